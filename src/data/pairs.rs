@@ -1,0 +1,147 @@
+//! Frame pairs: two consecutive frames, the IMU window between them and their ground truth.
+
+use super::{DataError, Frame, ImuWindowConfig, Result, Sequence, resample_imu_window};
+use crate::geometry::{Pose, relative_pose};
+use crate::sensors::ImuSample;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// How frames are paired.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PairingConfig {
+    /// IMU window layout.
+    pub imu_window: ImuWindowConfig,
+    /// Use every `frame_stride`-th frame (2 turns 20 Hz EuRoC into 10 Hz pairs).
+    pub frame_stride: usize,
+    /// Longest ground-truth gap to interpolate across, nanoseconds.
+    pub ground_truth_max_gap_ns: i64,
+}
+
+impl Default for PairingConfig {
+    fn default() -> Self {
+        Self {
+            imu_window: ImuWindowConfig::default(),
+            frame_stride: 1,
+            ground_truth_max_gap_ns: 200_000_000,
+        }
+    }
+}
+
+/// Two frames and everything measured between them.
+#[derive(Debug, Clone)]
+pub struct FramePair {
+    /// Index of the pair (0 for the first two frames used).
+    pub index: usize,
+    /// The earlier frame.
+    pub prev: Arc<Frame>,
+    /// The later frame.
+    pub curr: Arc<Frame>,
+    /// IMU resampled between `prev.t_ns` and `curr.t_ns` (empty without IMU).
+    pub imu_window: Vec<ImuSample>,
+    /// Ground-truth body pose at `prev`.
+    pub world_from_prev: Option<Pose>,
+    /// Ground-truth body pose at `curr`.
+    pub world_from_curr: Option<Pose>,
+}
+
+impl FramePair {
+    /// Ground-truth relative body motion `prev_from_curr`, when both poses are known.
+    pub fn prev_from_curr(&self) -> Option<Pose> {
+        Some(relative_pose(
+            &self.world_from_prev?,
+            &self.world_from_curr?,
+        ))
+    }
+}
+
+/// Iterator over the frame pairs of a sequence; holds only the previous frame.
+pub struct FramePairs<'a> {
+    sequence: &'a dyn Sequence,
+    frames: Box<dyn Iterator<Item = Result<Frame>> + Send + 'a>,
+    cfg: PairingConfig,
+    prev: Option<(Arc<Frame>, Option<Pose>)>,
+    next_index: usize,
+    gt_times_ns: Vec<i64>,
+    gt_poses: Vec<Pose>,
+}
+
+impl<'a> FramePairs<'a> {
+    /// Pairs the frames of `sequence`.
+    pub fn new(sequence: &'a dyn Sequence, cfg: PairingConfig) -> Self {
+        let stride = cfg.frame_stride.max(1);
+        let frames = Box::new(sequence.frames().step_by(stride));
+        let gt = sequence.ground_truth();
+        Self {
+            sequence,
+            frames,
+            cfg: PairingConfig {
+                frame_stride: stride,
+                ..cfg
+            },
+            prev: None,
+            next_index: 0,
+            gt_times_ns: gt.iter().map(|p| p.t_ns).collect(),
+            gt_poses: gt.iter().map(|p| p.world_from_body).collect(),
+        }
+    }
+
+    /// Number of pairs this iterator yields in total.
+    pub fn len_hint(&self) -> usize {
+        let frames = self.sequence.frame_count().div_ceil(self.cfg.frame_stride);
+        frames.saturating_sub(1)
+    }
+
+    fn ground_truth_at(&self, t_ns: i64) -> Option<Pose> {
+        crate::geometry::PoseInterpolator::new(&self.gt_times_ns, &self.gt_poses)
+            .at(t_ns, self.cfg.ground_truth_max_gap_ns)
+    }
+}
+
+impl Iterator for FramePairs<'_> {
+    type Item = Result<FramePair>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            let frame = match self.frames.next()? {
+                Ok(f) => Arc::new(f),
+                Err(e) => return Some(Err(e)),
+            };
+            let gt = self.ground_truth_at(frame.t_ns);
+            let Some((prev, prev_gt)) = self.prev.replace((frame.clone(), gt)) else {
+                continue;
+            };
+            let imu = self.sequence.imu();
+            let imu_window = if imu.is_empty() {
+                Vec::new()
+            } else {
+                let times = self.cfg.imu_window.sample_times_ns(prev.t_ns, frame.t_ns);
+                match resample_imu_window(imu, &times) {
+                    Some(w) => w,
+                    None => {
+                        return Some(Err(DataError::Frame {
+                            sequence: self.sequence.info().name.clone(),
+                            frame: prev.index,
+                            message: format!(
+                                "the IMU ({} .. {} ns) does not cover the window {} .. {} ns",
+                                imu[0].t_ns,
+                                imu[imu.len() - 1].t_ns,
+                                prev.t_ns,
+                                frame.t_ns
+                            ),
+                        }));
+                    }
+                }
+            };
+            let index = self.next_index;
+            self.next_index += 1;
+            return Some(Ok(FramePair {
+                index,
+                prev,
+                curr: frame,
+                imu_window,
+                world_from_prev: prev_gt,
+                world_from_curr: gt,
+            }));
+        }
+    }
+}

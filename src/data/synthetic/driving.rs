@@ -1,0 +1,289 @@
+//! The `driving` world: a KITTI-like town built around the drive (road with markings,
+//! sidewalks, grass, building facades, poles, trees, parked cars).
+
+use super::scene::{Primitive, Scene, Shape};
+use super::texture::{Material, ROAD_HALF_WIDTH_M, RoadField};
+use super::trajectory::SplineTrajectory;
+use rand::Rng;
+use std::sync::Arc;
+
+/// A point of the drive's centreline.
+#[derive(Debug, Clone, Copy)]
+struct PathPoint {
+    x: f32,
+    y: f32,
+    yaw: f32,
+    along_m: f32,
+}
+
+fn sample_path(traj: &SplineTrajectory, t_end: f64) -> Vec<PathPoint> {
+    let mut out = Vec::new();
+    let mut along = 0.0f32;
+    let mut last: Option<(f32, f32)> = None;
+    let steps = (t_end / 0.02).ceil() as usize;
+    for k in 0..=steps {
+        let p = traj.world_from_body(k as f64 * 0.02);
+        let (x, y) = (p.translation.vector.x as f32, p.translation.vector.y as f32);
+        let d = last.map(|(lx, ly)| ((x - lx).powi(2) + (y - ly).powi(2)).sqrt());
+        if d.is_none() || d.is_some_and(|d| d >= 1.0) {
+            along += d.unwrap_or(0.0);
+            let f = p.rotation * nalgebra::Vector3::x();
+            out.push(PathPoint {
+                x,
+                y,
+                yaw: f.y.atan2(f.x) as f32,
+                along_m: along,
+            });
+            last = Some((x, y));
+        }
+    }
+    out
+}
+
+fn build_road_field(path: &[PathPoint]) -> RoadField {
+    const RES_M: f32 = 0.5;
+    let cap = RoadField::CAP_M;
+    let (mut minx, mut miny, mut maxx, mut maxy) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
+    for p in path {
+        minx = minx.min(p.x);
+        miny = miny.min(p.y);
+        maxx = maxx.max(p.x);
+        maxy = maxy.max(p.y);
+    }
+    let origin = [minx - cap - 2.0, miny - cap - 2.0];
+    let nx = ((maxx - minx + 2.0 * cap + 4.0) / RES_M).ceil() as usize;
+    let ny = ((maxy - miny + 2.0 * cap + 4.0) / RES_M).ceil() as usize;
+    let mut dist_m = vec![cap; nx * ny];
+    let mut along_m = vec![0.0f32; nx * ny];
+    let segments: Vec<(PathPoint, PathPoint)> = if path.len() == 1 {
+        vec![(path[0], path[0])]
+    } else {
+        path.windows(2).map(|w| (w[0], w[1])).collect()
+    };
+    for (a, b) in segments {
+        let (sx, sy) = (b.x - a.x, b.y - a.y);
+        let len2 = (sx * sx + sy * sy).max(1e-9);
+        let i0 = (((a.x.min(b.x) - cap - origin[0]) / RES_M).floor().max(0.0)) as usize;
+        let i1 = (((a.x.max(b.x) + cap - origin[0]) / RES_M).ceil() as usize).min(nx - 1);
+        let j0 = (((a.y.min(b.y) - cap - origin[1]) / RES_M).floor().max(0.0)) as usize;
+        let j1 = (((a.y.max(b.y) + cap - origin[1]) / RES_M).ceil() as usize).min(ny - 1);
+        for j in j0..=j1 {
+            let cy = origin[1] + (j as f32 + 0.5) * RES_M;
+            for i in i0..=i1 {
+                let cx = origin[0] + (i as f32 + 0.5) * RES_M;
+                let u = (((cx - a.x) * sx + (cy - a.y) * sy) / len2).clamp(0.0, 1.0);
+                let (px, py) = (a.x + u * sx, a.y + u * sy);
+                let d = ((cx - px).powi(2) + (cy - py).powi(2)).sqrt();
+                let cell = j * nx + i;
+                if d < dist_m[cell].abs() {
+                    // Signed (left of the drive positive) so bilinear sampling stays exact
+                    // across the centreline, where the lane marking is drawn.
+                    let side = sx * (cy - a.y) - sy * (cx - a.x);
+                    dist_m[cell] = if side >= 0.0 { d } else { -d };
+                    along_m[cell] = a.along_m + u * (b.along_m - a.along_m);
+                }
+            }
+        }
+    }
+    RoadField {
+        origin,
+        res_m: RES_M,
+        nx,
+        ny,
+        dist_m,
+        along_m,
+    }
+}
+
+const FACADE_COLOURS: [[f32; 3]; 8] = [
+    [0.72, 0.62, 0.5],
+    [0.6, 0.35, 0.28],
+    [0.8, 0.78, 0.72],
+    [0.55, 0.55, 0.58],
+    [0.85, 0.75, 0.55],
+    [0.45, 0.4, 0.36],
+    [0.7, 0.5, 0.4],
+    [0.62, 0.66, 0.6],
+];
+const CAR_COLOURS: [[f32; 3]; 6] = [
+    [0.7, 0.1, 0.1],
+    [0.1, 0.2, 0.6],
+    [0.85, 0.85, 0.85],
+    [0.1, 0.1, 0.1],
+    [0.5, 0.5, 0.52],
+    [0.2, 0.45, 0.3],
+];
+
+/// True when every probe point of a yaw-oriented rectangle is at least `clearance_m` from the
+/// centreline.
+fn clear_of_road(
+    field: &RoadField,
+    cx: f32,
+    cy: f32,
+    yaw: f32,
+    half: [f32; 2],
+    clearance_m: f32,
+) -> bool {
+    let (c, s) = (yaw.cos(), yaw.sin());
+    for fu in [-1.0f32, -0.5, 0.0, 0.5, 1.0] {
+        for fv in [-1.0f32, 0.0, 1.0] {
+            let (lx, ly) = (fu * half[0], fv * half[1]);
+            let (x, y) = (cx + c * lx - s * ly, cy + s * lx + c * ly);
+            if field.sample(x, y).0 < clearance_m {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// Builds the town around `traj` (covering `t_end` seconds of it).
+pub fn build_town(traj: &SplineTrajectory, t_end: f64, rng: &mut impl Rng) -> Scene {
+    let path = sample_path(traj, t_end);
+    let field = Arc::new(build_road_field(&path));
+    let mut prims: Vec<Primitive> = Vec::new();
+    // Each side of the road gets its own frontage walk.
+    for side in [1.0f32, -1.0] {
+        let mut next_building = [
+            rng.random_range(0.0..10.0f32),
+            rng.random_range(0.0..30.0f32),
+        ];
+        let mut next_pole = rng.random_range(5.0..20.0f32);
+        let mut next_car = rng.random_range(5.0..30.0f32);
+        let mut next_tree = rng.random_range(5.0..25.0f32);
+        for p in &path {
+            let (nx, ny) = (-p.yaw.sin() * side, p.yaw.cos() * side); // lateral unit vector
+            let (fx, fy) = (p.yaw.cos(), p.yaw.sin());
+            // Frontage buildings, and a taller back row that fills junctions and gaps.
+            for row in 0..2 {
+                let next_building = &mut next_building[row];
+                if p.along_m >= *next_building {
+                    let width = rng.random_range(8.0..22.0f32);
+                    let depth = rng.random_range(8.0..16.0f32);
+                    let height = rng.random_range(6.0..22.0f32) * if row == 1 { 1.5 } else { 1.0 };
+                    let setback = if row == 0 {
+                        rng.random_range(9.5..14.0f32)
+                    } else {
+                        rng.random_range(26.0..34.0f32)
+                    };
+                    let lat = setback + depth / 2.0;
+                    let (cx, cy) = (
+                        p.x + nx * lat + fx * width / 2.0,
+                        p.y + ny * lat + fy * width / 2.0,
+                    );
+                    if rng.random_bool(0.85)
+                        && clear_of_road(&field, cx, cy, p.yaw, [width / 2.0, depth / 2.0], 8.5)
+                    {
+                        let cell_w = rng.random_range(2.2..3.5f32);
+                        let cell_h = rng.random_range(2.8..3.5f32);
+                        let wall = FACADE_COLOURS[rng.random_range(0..FACADE_COLOURS.len())];
+                        prims.push(Primitive {
+                            shape: Shape::Box {
+                                c: [cx, cy, height / 2.0],
+                                h: [width / 2.0, depth / 2.0, height / 2.0],
+                                cos_yaw: p.yaw.cos(),
+                                sin_yaw: p.yaw.sin(),
+                            },
+                            material: Material::Facade {
+                                wall,
+                                glass: [0.25, 0.3, 0.38],
+                                cell_w_m: cell_w,
+                                cell_h_m: cell_h,
+                                seed: rng_seed(rng),
+                            },
+                        });
+                    }
+                    *next_building = p.along_m
+                        + width
+                        + rng.random_range(1.0..7.0) * if row == 1 { 3.0 } else { 1.0 };
+                }
+            }
+            if p.along_m >= next_pole {
+                let lat = rng.random_range(5.6..6.2f32);
+                let (x, y) = (p.x + nx * lat, p.y + ny * lat);
+                if field.sample(x, y).0 > 5.3 {
+                    prims.push(Primitive {
+                        shape: Shape::Cylinder {
+                            x,
+                            y,
+                            r: 0.12,
+                            z0: 0.0,
+                            z1: rng.random_range(5.0..8.0),
+                        },
+                        material: Material::Noise {
+                            a: [0.3, 0.3, 0.32],
+                            b: [0.55, 0.55, 0.58],
+                            freq: 4.0,
+                            seed: rng_seed(rng),
+                        },
+                    });
+                }
+                next_pole = p.along_m + rng.random_range(18.0..35.0);
+            }
+            if p.along_m >= next_car {
+                let lat = rng.random_range(5.0..5.4f32);
+                let (cx, cy) = (p.x + nx * lat, p.y + ny * lat);
+                let half = [2.1f32, 0.9];
+                if clear_of_road(&field, cx, cy, p.yaw, half, ROAD_HALF_WIDTH_M) {
+                    let paint = CAR_COLOURS[rng.random_range(0..CAR_COLOURS.len())];
+                    let s = rng_seed(rng);
+                    prims.push(Primitive {
+                        shape: Shape::Box {
+                            c: [cx, cy, 0.75],
+                            h: [half[0], half[1], 0.75],
+                            cos_yaw: p.yaw.cos(),
+                            sin_yaw: p.yaw.sin(),
+                        },
+                        material: Material::Car { paint, seed: s },
+                    });
+                }
+                next_car = p.along_m + rng.random_range(6.0..45.0);
+            }
+            if p.along_m >= next_tree {
+                let lat = rng.random_range(7.0..9.0f32);
+                let (x, y) = (p.x + nx * lat, p.y + ny * lat);
+                if field.sample(x, y).0 > 6.6 {
+                    let trunk_h = rng.random_range(2.0..3.5f32);
+                    let crown_r = rng.random_range(1.2..2.4f32);
+                    prims.push(Primitive {
+                        shape: Shape::Cylinder {
+                            x,
+                            y,
+                            r: 0.2,
+                            z0: 0.0,
+                            z1: trunk_h + crown_r * 0.5,
+                        },
+                        material: Material::Noise {
+                            a: [0.2, 0.14, 0.08],
+                            b: [0.4, 0.3, 0.2],
+                            freq: 5.0,
+                            seed: rng_seed(rng),
+                        },
+                    });
+                    prims.push(Primitive {
+                        shape: Shape::Sphere {
+                            c: [x, y, trunk_h + crown_r],
+                            r: crown_r,
+                        },
+                        material: Material::Noise {
+                            a: [0.06, 0.2, 0.05],
+                            b: [0.3, 0.5, 0.15],
+                            freq: 3.0,
+                            seed: rng_seed(rng),
+                        },
+                    });
+                }
+                next_tree = p.along_m + rng.random_range(8.0..30.0);
+            }
+        }
+    }
+    let ground = Material::TownGround {
+        field,
+        seed: rng_seed(rng),
+    };
+    Scene::new(prims, Some(ground), 4.0)
+}
+
+fn rng_seed(rng: &mut impl Rng) -> u32 {
+    rng.random()
+}

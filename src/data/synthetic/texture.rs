@@ -1,0 +1,377 @@
+//! Procedural materials: value-noise detail (so image motion is learnable at low resolution),
+//! structured patterns (windows, planks, tiles, lane markings), filtered by the pixel footprint
+//! to limit aliasing.
+
+use std::sync::Arc;
+
+/// Linear RGB in `[0, 1]`.
+pub type Rgb = [f32; 3];
+
+/// Integer lattice hash to `[0, 1)`.
+#[inline]
+fn hash3(x: i32, y: i32, z: i32, seed: u32) -> f32 {
+    let mut h = (x as u32).wrapping_mul(0x8da6_b343)
+        ^ (y as u32).wrapping_mul(0xd816_3841)
+        ^ (z as u32).wrapping_mul(0xcb1a_b31f)
+        ^ seed.wrapping_mul(0x1656_67b1);
+    h ^= h >> 13;
+    h = h.wrapping_mul(0x5bd1_e995);
+    h ^= h >> 15;
+    (h & 0x00ff_ffff) as f32 / 16_777_216.0
+}
+
+#[inline]
+fn smooth(t: f32) -> f32 {
+    t * t * (3.0 - 2.0 * t)
+}
+
+#[inline]
+fn lerp(a: f32, b: f32, t: f32) -> f32 {
+    a + (b - a) * t
+}
+
+/// 3D value noise in `[0, 1)`.
+pub fn value_noise3(p: [f32; 3], seed: u32) -> f32 {
+    let (fx, fy, fz) = (p[0].floor(), p[1].floor(), p[2].floor());
+    let (ix, iy, iz) = (fx as i32, fy as i32, fz as i32);
+    let (tx, ty, tz) = (smooth(p[0] - fx), smooth(p[1] - fy), smooth(p[2] - fz));
+    let c = |dx, dy, dz| hash3(ix + dx, iy + dy, iz + dz, seed);
+    let x00 = lerp(c(0, 0, 0), c(1, 0, 0), tx);
+    let x10 = lerp(c(0, 1, 0), c(1, 1, 0), tx);
+    let x01 = lerp(c(0, 0, 1), c(1, 0, 1), tx);
+    let x11 = lerp(c(0, 1, 1), c(1, 1, 1), tx);
+    lerp(lerp(x00, x10, ty), lerp(x01, x11, ty), tz)
+}
+
+/// Fractal noise in `[0, 1)` starting at `base_freq` cycles per metre; octaves finer than the
+/// pixel footprint (metres) are replaced by their mean, which keeps distant surfaces from
+/// aliasing.
+pub fn fbm(p: [f32; 3], base_freq: f32, footprint_m: f32, octaves: u32, seed: u32) -> f32 {
+    let mut sum = 0.0;
+    let mut norm = 0.0;
+    let mut amp = 1.0;
+    let mut f = base_freq;
+    for k in 0..octaves {
+        // Fade an octave out as its wavelength approaches two pixels.
+        let w = (1.5 - f * footprint_m * 2.0).clamp(0.0, 1.0);
+        let v = if w > 0.0 {
+            value_noise3([p[0] * f, p[1] * f, p[2] * f], seed.wrapping_add(k * 7919))
+        } else {
+            0.5
+        };
+        sum += amp * (w * v + (1.0 - w) * 0.5);
+        norm += amp;
+        amp *= 0.55;
+        f *= 2.0;
+    }
+    sum / norm
+}
+
+fn mix(a: Rgb, b: Rgb, t: f32) -> Rgb {
+    [
+        lerp(a[0], b[0], t),
+        lerp(a[1], b[1], t),
+        lerp(a[2], b[2], t),
+    ]
+}
+
+fn scale(a: Rgb, s: f32) -> Rgb {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
+/// Blend weight of a periodic pattern of `period_m` seen with `footprint_m` pixels: 1 when
+/// resolved, fading to 0 (the mean colour) when a period shrinks below about two pixels.
+fn resolve(period_m: f32, footprint_m: f32) -> f32 {
+    ((period_m / footprint_m.max(1e-6) - 2.0) / 2.0).clamp(0.0, 1.0)
+}
+
+/// Distance from each ground point to the drive's centreline, rastered once per world.
+#[derive(Debug, Clone)]
+pub struct RoadField {
+    /// World xy of cell (0, 0).
+    pub origin: [f32; 2],
+    /// Cell size, metres.
+    pub res_m: f32,
+    /// Columns.
+    pub nx: usize,
+    /// Rows.
+    pub ny: usize,
+    /// Signed distance to the centreline (left positive), metres, capped at `CAP_M`.
+    pub dist_m: Vec<f32>,
+    /// Arc length of the nearest centreline point, metres.
+    pub along_m: Vec<f32>,
+}
+
+impl RoadField {
+    /// Distance cap, metres.
+    pub const CAP_M: f32 = 30.0;
+
+    /// Distance to the centreline (bilinear on the signed field) and the nearest arc length.
+    pub fn sample(&self, x: f32, y: f32) -> (f32, f32) {
+        let u = (x - self.origin[0]) / self.res_m - 0.5;
+        let v = (y - self.origin[1]) / self.res_m - 0.5;
+        if u < 0.0 || v < 0.0 || u >= (self.nx - 1) as f32 || v >= (self.ny - 1) as f32 {
+            return (Self::CAP_M, 0.0);
+        }
+        let (i, j) = (u as usize, v as usize);
+        let (fu, fv) = (u - i as f32, v - j as f32);
+        let at = |ii: usize, jj: usize| self.dist_m[jj * self.nx + ii];
+        let d = lerp(
+            lerp(at(i, j), at(i + 1, j), fu),
+            lerp(at(i, j + 1), at(i + 1, j + 1), fu),
+            fv,
+        )
+        .abs();
+        let ni = if fu < 0.5 { i } else { i + 1 };
+        let nj = if fv < 0.5 { j } else { j + 1 };
+        (d, self.along_m[nj * self.nx + ni])
+    }
+}
+
+/// Half width of the asphalt, metres.
+pub const ROAD_HALF_WIDTH_M: f32 = 4.2;
+/// Outer edge of the sidewalk, metres from the centreline.
+pub const SIDEWALK_OUTER_M: f32 = 6.5;
+
+/// Surface appearance of a primitive.
+#[derive(Debug, Clone)]
+pub enum Material {
+    /// One colour.
+    Solid {
+        /// Colour.
+        rgb: Rgb,
+    },
+    /// Fractal noise between two colours (plaster, bark, foliage, fabric).
+    Noise {
+        /// Dark colour.
+        a: Rgb,
+        /// Light colour.
+        b: Rgb,
+        /// Base frequency, cycles per metre.
+        freq: f32,
+        /// Noise seed.
+        seed: u32,
+    },
+    /// Building facade: wall with a grid of windows, floor by floor.
+    Facade {
+        /// Wall colour.
+        wall: Rgb,
+        /// Glass colour.
+        glass: Rgb,
+        /// Window cell width, metres.
+        cell_w_m: f32,
+        /// Floor height, metres.
+        cell_h_m: f32,
+        /// Noise seed.
+        seed: u32,
+    },
+    /// Wooden planks along u (floors, shelves).
+    Planks {
+        /// Colour.
+        wood: Rgb,
+        /// Plank width, metres.
+        width_m: f32,
+        /// Noise seed.
+        seed: u32,
+    },
+    /// Stripes or tiles (wallpaper, tiled floors): `period_m` along u, and along v when `tiles`.
+    Pattern {
+        /// First colour.
+        a: Rgb,
+        /// Second colour.
+        b: Rgb,
+        /// Period, metres.
+        period_m: f32,
+        /// Checker tiles rather than vertical stripes.
+        tiles: bool,
+        /// Noise seed.
+        seed: u32,
+    },
+    /// A poster: blocky random colours.
+    Poster {
+        /// Noise seed.
+        seed: u32,
+    },
+    /// Vehicle paint with a dark window band.
+    Car {
+        /// Paint colour.
+        paint: Rgb,
+        /// Noise seed.
+        seed: u32,
+    },
+    /// The town's ground: asphalt, lane markings, sidewalk, grass, from the road field.
+    TownGround {
+        /// Distance field of the drive.
+        field: Arc<RoadField>,
+        /// Noise seed.
+        seed: u32,
+    },
+}
+
+impl Material {
+    /// Albedo at world point `p` with surface coordinates `uv` (metres), seen with a pixel
+    /// footprint of `footprint_m` metres.
+    pub fn albedo(&self, p: [f32; 3], uv: [f32; 2], footprint_m: f32) -> Rgb {
+        match self {
+            Material::Solid { rgb } => *rgb,
+            Material::Noise { a, b, freq, seed } => {
+                mix(*a, *b, fbm(p, *freq, footprint_m, 5, *seed))
+            }
+            Material::Facade {
+                wall,
+                glass,
+                cell_w_m,
+                cell_h_m,
+                seed,
+            } => {
+                let n = fbm(p, 3.0, footprint_m, 5, *seed);
+                let wall_c = scale(*wall, 0.75 + 0.5 * n);
+                let (fu, fv) = ((uv[0] / cell_w_m).fract(), (uv[1] / cell_h_m).fract());
+                let ground_floor = uv[1] < *cell_h_m * 0.9;
+                let in_window =
+                    !ground_floor && (0.2..0.8).contains(&fu) && (0.25..0.8).contains(&fv);
+                let cell_id = hash3(
+                    (uv[0] / cell_w_m) as i32,
+                    (uv[1] / cell_h_m) as i32,
+                    0,
+                    *seed,
+                );
+                let glass_c = scale(*glass, 0.6 + 0.6 * cell_id + 0.2 * n);
+                let sharp = if in_window { glass_c } else { wall_c };
+                let mean = mix(wall_c, glass_c, 0.33);
+                mix(
+                    mean,
+                    sharp,
+                    resolve(cell_w_m.min(*cell_h_m) * 0.6, footprint_m),
+                )
+            }
+            Material::Planks {
+                wood,
+                width_m,
+                seed,
+            } => {
+                let row = (uv[1] / width_m).floor() as i32;
+                let shade = 0.7 + 0.5 * hash3(row, 0, 0, *seed);
+                let grain = fbm(
+                    [uv[0] * 0.3, uv[1] * 8.0, row as f32],
+                    2.0,
+                    footprint_m,
+                    4,
+                    *seed,
+                );
+                let seam = (uv[1] / width_m).fract() < 0.06;
+                let sharp = if seam {
+                    scale(*wood, 0.35)
+                } else {
+                    scale(*wood, shade * (0.7 + 0.5 * grain))
+                };
+                mix(scale(*wood, 0.75), sharp, resolve(*width_m, footprint_m))
+            }
+            Material::Pattern {
+                a,
+                b,
+                period_m,
+                tiles,
+                seed,
+            } => {
+                let su = ((uv[0] / period_m).floor() as i32) & 1;
+                let sv = if *tiles {
+                    ((uv[1] / period_m).floor() as i32) & 1
+                } else {
+                    0
+                };
+                let n = fbm(p, 4.0, footprint_m, 4, *seed);
+                let sharp = if su ^ sv == 0 { *a } else { *b };
+                let c = mix(mix(*a, *b, 0.5), sharp, resolve(*period_m, footprint_m));
+                scale(c, 0.8 + 0.4 * n)
+            }
+            Material::Poster { seed } => {
+                let cell = 0.12;
+                let (i, j) = ((uv[0] / cell).floor() as i32, (uv[1] / cell).floor() as i32);
+                let c = [
+                    hash3(i, j, 1, *seed),
+                    hash3(i, j, 2, *seed),
+                    hash3(i, j, 3, *seed),
+                ];
+                mix([0.5, 0.5, 0.5], c, resolve(cell, footprint_m))
+            }
+            Material::Car { paint, seed } => {
+                let n = fbm(p, 6.0, footprint_m, 3, *seed);
+                // The window band sits in the upper part of the body (uv[1] is height from the bottom).
+                if uv[1] > 1.0 {
+                    scale([0.08, 0.1, 0.12], 0.8 + 0.4 * n)
+                } else {
+                    scale(*paint, 0.8 + 0.3 * n)
+                }
+            }
+            Material::TownGround { field, seed } => {
+                let (d, along) = field.sample(p[0], p[1]);
+                let n = fbm(p, 1.5, footprint_m, 6, *seed);
+                if d < ROAD_HALF_WIDTH_M {
+                    let asphalt = scale([0.24, 0.24, 0.25], 0.45 + 1.1 * n);
+                    // Dashed centre line (3 m dash, 3 m gap) and solid edge lines.
+                    let centre = d < 0.08 && (along / 6.0).fract() < 0.5;
+                    let edge = (d - (ROAD_HALF_WIDTH_M - 0.35)).abs() < 0.08;
+                    let marking_w = resolve(0.3, footprint_m);
+                    if centre || edge {
+                        mix(asphalt, [0.85, 0.85, 0.8], marking_w)
+                    } else {
+                        asphalt
+                    }
+                } else if d < SIDEWALK_OUTER_M {
+                    let tile =
+                        (((p[0] / 0.6).floor() as i32 + (p[1] / 0.6).floor() as i32) & 1) as f32;
+                    let c = scale([0.55, 0.53, 0.5], 0.8 + 0.2 * n);
+                    scale(c, 1.0 - 0.12 * tile * resolve(0.6, footprint_m))
+                } else {
+                    let g = fbm(p, 0.7, footprint_m, 6, seed.wrapping_add(17));
+                    mix([0.18, 0.28, 0.1], [0.42, 0.45, 0.2], g)
+                }
+            }
+        }
+    }
+}
+
+/// Simple outdoor lighting: ambient plus a sun from the south-west, a little above the horizon.
+pub fn sun_shading(normal: [f32; 3]) -> f32 {
+    const SUN: [f32; 3] = [0.48, 0.36, 0.8];
+    let d = normal[0] * SUN[0] + normal[1] * SUN[1] + normal[2] * SUN[2];
+    0.45 + 0.6 * d.max(0.0)
+}
+
+/// Indoor lighting: ceiling light plus a window side.
+pub fn room_shading(normal: [f32; 3]) -> f32 {
+    0.55 + 0.3 * normal[2].max(0.0) + 0.2 * normal[0].max(0.0) + 0.1 * (-normal[1]).max(0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn noise_is_deterministic_bounded_and_varied() {
+        let a = value_noise3([1.3, 2.7, -0.4], 5);
+        assert_eq!(a, value_noise3([1.3, 2.7, -0.4], 5));
+        let samples: Vec<f32> = (0..200)
+            .map(|i| fbm([i as f32 * 0.37, 0.5, 0.1], 1.0, 0.0, 5, 1))
+            .collect();
+        assert!(samples.iter().all(|v| (0.0..1.0).contains(v)));
+        let mean = samples.iter().sum::<f32>() / 200.0;
+        let var = samples.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / 200.0;
+        assert!(var > 1e-3, "texture must carry detail, variance {var}");
+    }
+
+    #[test]
+    fn far_away_detail_fades_to_the_mean() {
+        let near: Vec<f32> = (0..100)
+            .map(|i| fbm([i as f32 * 0.11, 0.0, 0.0], 4.0, 0.001, 5, 2))
+            .collect();
+        let far: Vec<f32> = (0..100)
+            .map(|i| fbm([i as f32 * 0.11, 0.0, 0.0], 4.0, 10.0, 5, 2))
+            .collect();
+        let spread = |v: &[f32]| {
+            v.iter().cloned().fold(f32::MIN, f32::max) - v.iter().cloned().fold(f32::MAX, f32::min)
+        };
+        assert!(spread(&far) < 0.05 && spread(&near) > 0.2);
+    }
+}

@@ -1,0 +1,231 @@
+//! TUM RGB-D folders (`rgb.txt`, `depth.txt`, `groundtruth.txt`, `accelerometer.txt`) and the
+//! TUM trajectory format `t tx ty tz qx qy qz qw` (seconds).
+
+use super::text::{check_strictly_increasing, read_text, rows};
+use super::{
+    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SourceFormat,
+    load_depth_png, load_image,
+};
+use crate::geometry::pose_from_translation_quaternion_xyzw;
+use crate::sensors::{Calibration, CameraIntrinsics, ImuSample, PoseStamped};
+use nalgebra::Vector3;
+use std::path::{Path, PathBuf};
+
+/// TUM depth PNGs store 5000 units per metre.
+pub const TUM_DEPTH_UNITS_PER_METRE: f32 = 5000.0;
+/// Largest rgb/depth timestamp difference for association (the TUM tools' default 0.02 s).
+pub const TUM_ASSOCIATION_MAX_DIFF_NS: i64 = 20_000_000;
+
+/// Reads a TUM trajectory file (`t tx ty tz qx qy qz qw`, seconds) as `world_from_body`.
+pub fn read_tum_trajectory(path: &Path) -> Result<Vec<PoseStamped>> {
+    let text = read_text(path)?;
+    let mut out = Vec::new();
+    let mut labels = Vec::new();
+    for row in rows(&text) {
+        row.expect_fields(path, 8)?;
+        let t_ns = row.seconds_as_nanos(path, 0)?;
+        let v: [f64; 7] = row.f64s(path, 1)?;
+        let pose =
+            pose_from_translation_quaternion_xyzw([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])
+                .ok_or_else(|| DataError::parse(path, row.line, "quaternion has zero norm"))?;
+        out.push(PoseStamped {
+            t_ns,
+            world_from_body: pose,
+        });
+        labels.push(format!("line {}", row.line));
+    }
+    let times: Vec<i64> = out.iter().map(|s| s.t_ns).collect();
+    check_strictly_increasing(&path.display().to_string(), &times, &labels)?;
+    Ok(out)
+}
+
+/// A TUM RGB-D sequence with RGB associated to the nearest depth image.
+pub struct TumSequence {
+    info: SequenceInfo,
+    frame_times_ns: Vec<i64>,
+    rgb_paths: Vec<PathBuf>,
+    depth_paths: Vec<Option<PathBuf>>,
+    imu: Vec<ImuSample>,
+    ground_truth: Vec<PoseStamped>,
+}
+
+/// Reads a TUM file list `t filename` (seconds).
+fn read_file_list(path: &Path, dir: &Path) -> Result<Vec<(i64, PathBuf)>> {
+    let text = read_text(path)?;
+    let mut out = Vec::new();
+    let mut labels = Vec::new();
+    for row in rows(&text) {
+        row.expect_fields(path, 2)?;
+        let t = row.seconds_as_nanos(path, 0)?;
+        let file = dir.join(row.field(path, 1)?);
+        if !file.is_file() {
+            return Err(DataError::Missing {
+                path: file,
+                what: format!("the image listed at {}:{}", path.display(), row.line),
+            });
+        }
+        out.push((t, file));
+        labels.push(format!("line {}", row.line));
+    }
+    let times: Vec<i64> = out.iter().map(|s| s.0).collect();
+    check_strictly_increasing(&path.display().to_string(), &times, &labels)?;
+    Ok(out)
+}
+
+impl TumSequence {
+    /// Opens a TUM RGB-D folder. Intrinsics are the TUM ROS defaults (525, 525, 319.5, 239.5).
+    pub fn open(dir: &Path) -> Result<Self> {
+        let rgb = read_file_list(&dir.join("rgb.txt"), dir)?;
+        let depth_list = dir.join("depth.txt");
+        let depth = if depth_list.is_file() {
+            read_file_list(&depth_list, dir)?
+        } else {
+            Vec::new()
+        };
+        let depth_times: Vec<i64> = depth.iter().map(|d| d.0).collect();
+        let depth_paths = rgb
+            .iter()
+            .map(|(t, _)| {
+                nearest_within(&depth_times, *t, TUM_ASSOCIATION_MAX_DIFF_NS)
+                    .map(|i| depth[i].1.clone())
+            })
+            .collect::<Vec<_>>();
+        let gt_path = dir.join("groundtruth.txt");
+        let ground_truth = if gt_path.is_file() {
+            read_tum_trajectory(&gt_path)?
+        } else {
+            Vec::new()
+        };
+        let acc_path = dir.join("accelerometer.txt");
+        let imu = if acc_path.is_file() {
+            read_accelerometer(&acc_path)?
+        } else {
+            Vec::new()
+        };
+        let first_rgb = rgb.first().ok_or_else(|| DataError::Missing {
+            path: dir.join("rgb.txt"),
+            what: "at least one image row".into(),
+        })?;
+        let probe = load_image(&first_rgb.1)?;
+        let camera = CameraIntrinsics {
+            width: 640,
+            height: 480,
+            fx: 525.0,
+            fy: 525.0,
+            cx: 319.5,
+            cy: 239.5,
+            distortion: Vec::new(),
+        }
+        .scaled_to(probe.width, probe.height);
+        Ok(Self {
+            info: SequenceInfo {
+                name: dir
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "tum".into()),
+                source: dir.to_path_buf(),
+                format: SourceFormat::TumRgbd,
+                calibration: Calibration {
+                    camera: Some(camera),
+                    ..Calibration::default()
+                },
+                sensors: SensorSet {
+                    camera: Some(probe.format),
+                    depth: depth_paths.iter().any(Option::is_some),
+                    lidar: false,
+                    imu: if imu.is_empty() {
+                        ImuKind::None
+                    } else {
+                        ImuKind::AccelOnly
+                    },
+                    ground_truth: !ground_truth.is_empty(),
+                },
+            },
+            frame_times_ns: rgb.iter().map(|r| r.0).collect(),
+            rgb_paths: rgb.into_iter().map(|r| r.1).collect(),
+            depth_paths,
+            imu,
+            ground_truth,
+        })
+    }
+}
+
+/// TUM accelerometer rows `t ax ay az` (m/s^2) as IMU samples with zero gyro.
+fn read_accelerometer(path: &Path) -> Result<Vec<ImuSample>> {
+    let text = read_text(path)?;
+    let mut out = Vec::new();
+    let mut labels = Vec::new();
+    for row in rows(&text) {
+        row.expect_fields(path, 4)?;
+        let t_ns = row.seconds_as_nanos(path, 0)?;
+        let a: [f64; 3] = row.f64s(path, 1)?;
+        out.push(ImuSample {
+            t_ns,
+            gyro_rad_per_s: Vector3::zeros(),
+            accel_m_per_s2: Vector3::new(a[0], a[1], a[2]),
+        });
+        labels.push(format!("line {}", row.line));
+    }
+    let times: Vec<i64> = out.iter().map(|s| s.t_ns).collect();
+    check_strictly_increasing(&path.display().to_string(), &times, &labels)?;
+    Ok(out)
+}
+
+/// Index of the entry of sorted `times` nearest to `t`, if within `max_diff_ns`.
+pub fn nearest_within(times: &[i64], t: i64, max_diff_ns: i64) -> Option<usize> {
+    let i = times.partition_point(|&x| x < t);
+    let mut best: Option<usize> = None;
+    for j in [i.wrapping_sub(1), i] {
+        if j < times.len() && (times[j] - t).abs() <= max_diff_ns {
+            if best.is_none_or(|b| (times[j] - t).abs() < (times[b] - t).abs()) {
+                best = Some(j);
+            }
+        }
+    }
+    best
+}
+
+impl Sequence for TumSequence {
+    fn info(&self) -> &SequenceInfo {
+        &self.info
+    }
+    fn frame_times_ns(&self) -> &[i64] {
+        &self.frame_times_ns
+    }
+    fn imu(&self) -> &[ImuSample] {
+        &self.imu
+    }
+    fn ground_truth(&self) -> &[PoseStamped] {
+        &self.ground_truth
+    }
+    fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {
+        Box::new((start..self.frame_times_ns.len()).map(move |i| {
+            let depth = match &self.depth_paths[i] {
+                Some(p) => Some(load_depth_png(p, TUM_DEPTH_UNITS_PER_METRE, None)?),
+                None => None,
+            };
+            Ok(Frame {
+                index: i,
+                t_ns: self.frame_times_ns[i],
+                image: Some(load_image(&self.rgb_paths[i])?),
+                depth,
+                lidar: None,
+            })
+        }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nearest_within_picks_closest_inside_tolerance() {
+        let t = [0, 10, 20, 35];
+        assert_eq!(nearest_within(&t, 14, 5), Some(1));
+        assert_eq!(nearest_within(&t, 16, 5), Some(2));
+        assert_eq!(nearest_within(&t, 28, 5), None);
+        assert_eq!(nearest_within(&t, 100, 5), None);
+        assert_eq!(nearest_within(&[], 1, 5), None);
+    }
+}

@@ -1,0 +1,10 @@
+//! selectfusion: learned selective sensor fusion (SelectFusion, Chen et al., IEEE TNNLS 2022)
+//! made visible and measurable. This crate holds all logic; `main.rs` is a thin CLI.
+//!
+//! Data flows one way: [`data`] (sequences: real formats and synthetic worlds) -> degrade ->
+//! model -> analysis -> sinks. See `README.md` for which parts exist today.
+
+pub mod data;
+pub mod geometry;
+pub mod rng;
+pub mod sensors;

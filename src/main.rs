@@ -1,0 +1,270 @@
+//! The `selectfusion` command line: parses arguments, builds configs, calls the library.
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use selectfusion::data::mcap::{McapTopics, write_sequence_mcap};
+use selectfusion::data::synthetic::{SyntheticSpec, World};
+use selectfusion::data::{OpenOptions, SequenceSummary, open_sequence};
+use std::path::PathBuf;
+
+/// Learned selective sensor fusion (SelectFusion, TNNLS 2022): generate and inspect sensor
+/// sequences for visual-inertial, LIDAR-visual and RGB-depth state estimation.
+#[derive(Parser)]
+#[command(name = "selectfusion", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// MCAP topic names (defaults are what `generate` writes).
+#[derive(clap::Args, Clone)]
+struct TopicArgs {
+    /// Camera topic (sensor_msgs/Image or CompressedImage).
+    #[arg(long, default_value = "/camera/image_raw")]
+    topic_image: String,
+    /// Depth topic (sensor_msgs/Image, 32FC1 metres or 16UC1 millimetres).
+    #[arg(long, default_value = "/camera/depth/image_raw")]
+    topic_depth: String,
+    /// LIDAR topic (sensor_msgs/PointCloud2).
+    #[arg(long, default_value = "/lidar/points")]
+    topic_lidar: String,
+    /// IMU topic (sensor_msgs/Imu).
+    #[arg(long, default_value = "/imu/data")]
+    topic_imu: String,
+    /// Ground-truth topic (geometry_msgs/PoseStamped, body pose in the world).
+    #[arg(long, default_value = "/ground_truth/pose")]
+    topic_pose: String,
+}
+
+impl TopicArgs {
+    fn topics(&self) -> McapTopics {
+        McapTopics {
+            image: self.topic_image.clone(),
+            depth: self.topic_depth.clone(),
+            lidar: self.topic_lidar.clone(),
+            imu: self.topic_imu.clone(),
+            pose: self.topic_pose.clone(),
+            ..McapTopics::default()
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a synthetic sequence (deterministic by seed) and write it as an MCAP file with
+    /// ROS 2 messages: camera (sensor_msgs/Image), depth, LIDAR (PointCloud2), IMU
+    /// (sensor_msgs/Imu), ground truth (geometry_msgs/PoseStamped), calibration.
+    Generate {
+        /// Which world: `driving` (KITTI-like town, 10 Hz) or `room` (7-Scenes-like, 30 Hz).
+        #[arg(long, value_enum, default_value_t = World::Driving)]
+        world: World,
+        /// Seed of the world layout, route and sensor noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Number of camera frames.
+        #[arg(long, default_value_t = 800)]
+        frames: usize,
+        /// Camera width in pixels (default: 416 driving, 320 room).
+        #[arg(long)]
+        width: Option<u32>,
+        /// Camera height in pixels (default: 128 driving, 240 room).
+        #[arg(long)]
+        height: Option<u32>,
+        /// Driving: follow a KITTI pose file (e.g. ../shared/data/kitti_poses/05.txt).
+        #[arg(long)]
+        trajectory: Option<PathBuf>,
+        /// Room: which hand-held trajectory through the scene (0, 1, 2, ...).
+        #[arg(long, default_value_t = 0)]
+        take: u64,
+        /// Driving: skip the LIDAR.
+        #[arg(long)]
+        no_lidar: bool,
+        /// Output MCAP file.
+        #[arg(long, default_value = "recordings/sequence.mcap")]
+        out: PathBuf,
+        #[command(flatten)]
+        topics: TopicArgs,
+    },
+    /// Summarise a sequence in any supported format by reading all of it: frames, rates,
+    /// duration, path length, sensors, calibration. PATH is an .mcap file, a folder (EuRoC,
+    /// KITTI odometry, KITTI raw, TUM RGB-D, 7-Scenes) or a spec like `synthetic:driving?seed=1`.
+    Info {
+        /// The sequence.
+        path: String,
+        /// KITTI odometry: the ground-truth pose file (default ../../poses/XX.txt).
+        #[arg(long)]
+        kitti_poses: Option<PathBuf>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        topics: TopicArgs,
+    },
+    /// Write a contact sheet PNG of some frames of a sequence: camera image, depth (when
+    /// present) and the LIDAR range image (when present), one row per frame.
+    Preview {
+        /// The sequence (as for `info`).
+        path: String,
+        /// Frame indices to show.
+        #[arg(long, value_delimiter = ',', default_value = "0")]
+        frames: Vec<usize>,
+        /// Output PNG.
+        #[arg(long, default_value = "recordings/preview.png")]
+        out: PathBuf,
+        #[command(flatten)]
+        topics: TopicArgs,
+    },
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template(&format!(
+            "{what} {{bar:40}} {{pos}}/{{len}} frames, {{per_sec}}, ETA {{eta}}"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    pb
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Generate {
+            world,
+            seed,
+            frames,
+            width,
+            height,
+            trajectory,
+            take,
+            no_lidar,
+            out,
+            topics,
+        } => {
+            let mut spec = SyntheticSpec::new(world, seed, frames);
+            spec.width = width.unwrap_or(spec.width);
+            spec.height = height.unwrap_or(spec.height);
+            spec.trajectory = trajectory;
+            spec.take = take;
+            spec.lidar = spec.lidar && !no_lidar;
+            let start = std::time::Instant::now();
+            let seq = spec.build().context("building the synthetic world")?;
+            if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+            }
+            let pb = bar(
+                selectfusion::data::Sequence::frame_count(&seq) as u64,
+                "rendering",
+            );
+            let stats =
+                write_sequence_mcap(&seq, &out, &topics.topics(), |n| pb.set_position(n as u64))
+                    .with_context(|| format!("writing {}", out.display()))?;
+            pb.finish_and_clear();
+            println!(
+                "wrote {}: {} frames, {} IMU samples, {} poses, {:.1} MB in {:.1} s ({})",
+                out.display(),
+                stats.frames,
+                stats.imu,
+                stats.poses,
+                stats.bytes as f64 / 1e6,
+                start.elapsed().as_secs_f64(),
+                spec.to_spec_string()
+            );
+        }
+        Command::Info {
+            path,
+            kitti_poses,
+            json,
+            topics,
+        } => {
+            let opts = OpenOptions {
+                topics: topics.topics(),
+                kitti_poses,
+            };
+            let seq = open_sequence(&path, &opts).with_context(|| format!("opening {path}"))?;
+            let pb = bar(seq.frame_count() as u64, "reading");
+            let summary = SequenceSummary::compute(seq.as_ref(), |n| pb.set_position(n as u64))?;
+            pb.finish_and_clear();
+            if json {
+                println!("{}", serde_json::to_string_pretty(&summary)?);
+            } else {
+                print_summary(&summary, seq.as_ref());
+            }
+        }
+        Command::Preview {
+            path,
+            frames,
+            out,
+            topics,
+        } => {
+            let opts = OpenOptions {
+                topics: topics.topics(),
+                kitti_poses: None,
+            };
+            let seq = open_sequence(&path, &opts).with_context(|| format!("opening {path}"))?;
+            let sheet = selectfusion::data::preview::contact_sheet(seq.as_ref(), &frames)?;
+            selectfusion::data::preview::save_png(&sheet, &out)?;
+            println!(
+                "wrote {} ({} x {})",
+                out.display(),
+                sheet.width,
+                sheet.height
+            );
+        }
+    }
+    Ok(())
+}
+
+fn print_summary(s: &SequenceSummary, seq: &dyn selectfusion::data::Sequence) {
+    let info = seq.info();
+    let opt = |v: Option<f64>, unit: &str| {
+        v.map(|v| format!("{v:.2} {unit}"))
+            .unwrap_or_else(|| "-".into())
+    };
+    println!("sequence        {} ({:?})", s.name, s.format);
+    println!("source          {}", info.source.display());
+    println!(
+        "frames          {} ({} images, {} depth, {} LIDAR)",
+        s.frames, s.images, s.depth_images, s.lidar_scans
+    );
+    if let Some([w, h]) = s.image_size {
+        println!("image size      {w} x {h} ({:?})", info.sensors.camera);
+    }
+    println!("camera rate     {}", opt(s.camera_rate_hz, "Hz"));
+    println!("duration        {:.2} s", s.duration_secs);
+    println!(
+        "IMU             {} samples, {} ({:?})",
+        s.imu_samples,
+        opt(s.imu_rate_hz, "Hz"),
+        s.imu
+    );
+    if let Some(p) = s.mean_lidar_points {
+        println!("LIDAR           {p:.0} points per scan");
+    }
+    println!(
+        "ground truth    {} poses, {} of {} frames covered, path {:.1} m",
+        s.ground_truth_poses, s.frames_with_ground_truth, s.frames, s.path_length_m
+    );
+    let cal = &info.calibration;
+    if let Some(c) = &cal.camera {
+        println!(
+            "intrinsics      fx {:.3} fy {:.3} cx {:.3} cy {:.3} ({}x{})",
+            c.fx, c.fy, c.cx, c.cy, c.width, c.height
+        );
+    }
+    let t = cal.body_from_camera.translation.vector;
+    println!(
+        "body_from_camera t = [{:.4}, {:.4}, {:.4}] m",
+        t.x, t.y, t.z
+    );
+    if let Some(l) = &cal.body_from_lidar {
+        let t = l.translation.vector;
+        println!(
+            "body_from_lidar  t = [{:.4}, {:.4}, {:.4}] m",
+            t.x, t.y, t.z
+        );
+    }
+}

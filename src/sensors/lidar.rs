@@ -1,0 +1,125 @@
+//! LIDAR scans and the paper's cylindrical range-image projection (PAPER.md section 1).
+
+use serde::{Deserialize, Serialize};
+
+/// One LIDAR sweep: points in the LIDAR frame (metres) with optional intensities.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LidarScan {
+    /// Points `[x, y, z]` in the LIDAR frame, metres.
+    pub points_in_lidar: Vec<[f32; 3]>,
+    /// Reflectance per point, when the sensor reports it.
+    pub intensity: Option<Vec<f32>>,
+}
+
+/// Parameters of the cylindrical projection
+/// `col = atan2(y, x) / d_alpha`, `row = asin(z / r) / d_beta`, value `r = |p|`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RangeProjection {
+    /// Rows (beams / elevation bins).
+    pub rows: usize,
+    /// Columns (azimuth bins over 360 degrees).
+    pub cols: usize,
+    /// Highest elevation angle covered, degrees (row 0).
+    pub elevation_max_deg: f64,
+    /// Lowest elevation angle covered, degrees (last row).
+    pub elevation_min_deg: f64,
+}
+
+impl RangeProjection {
+    /// A 32-beam sensor like the Velodyne HDL-32E (+10.67 to -30.67 degrees).
+    pub const HDL32: Self = Self {
+        rows: 32,
+        cols: 512,
+        elevation_max_deg: 10.67,
+        elevation_min_deg: -30.67,
+    };
+
+    /// Elevation step `d_beta` between rows, radians.
+    pub fn d_beta_rad(&self) -> f64 {
+        (self.elevation_max_deg - self.elevation_min_deg).to_radians() / (self.rows - 1) as f64
+    }
+
+    /// Azimuth step `d_alpha` between columns, radians.
+    pub fn d_alpha_rad(&self) -> f64 {
+        std::f64::consts::TAU / self.cols as f64
+    }
+
+    /// Projects a scan. Column 0 looks backwards and azimuth decreases to the right, so the
+    /// forward direction (`+x`) sits in the middle column, left of it is `+y`. Cells that receive
+    /// several points keep the nearest; empty cells are `0.0`.
+    pub fn project(&self, scan: &LidarScan) -> RangeImage {
+        let mut range_m = vec![0.0f32; self.rows * self.cols];
+        let d_alpha = self.d_alpha_rad();
+        let d_beta = self.d_beta_rad();
+        let beta_max = self.elevation_max_deg.to_radians();
+        for p in &scan.points_in_lidar {
+            let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+            let r = (x * x + y * y + z * z).sqrt();
+            if !(r.is_finite() && r > 1e-3) {
+                continue;
+            }
+            let alpha = y.atan2(x); // (-pi, pi], 0 = forward, + = left
+            let beta = (z / r).clamp(-1.0, 1.0).asin();
+            let col = ((std::f64::consts::PI - alpha) / d_alpha).round() as isize;
+            let col = col.rem_euclid(self.cols as isize) as usize;
+            let row = ((beta_max - beta) / d_beta).round();
+            if row < 0.0 || row >= self.rows as f64 {
+                continue;
+            }
+            let cell = &mut range_m[row as usize * self.cols + col];
+            if *cell == 0.0 || (r as f32) < *cell {
+                *cell = r as f32;
+            }
+        }
+        RangeImage {
+            rows: self.rows,
+            cols: self.cols,
+            range_m,
+        }
+    }
+}
+
+/// A cylindrical range image, row-major `rows x cols`, metres; `0.0` = no return.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RangeImage {
+    /// Rows (elevation).
+    pub rows: usize,
+    /// Columns (azimuth).
+    pub cols: usize,
+    /// Range per cell, metres.
+    pub range_m: Vec<f32>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn forward_point_lands_in_middle_column_at_its_elevation() {
+        let proj = RangeProjection::HDL32;
+        let scan = LidarScan {
+            points_in_lidar: vec![[10.0, 0.0, 0.0], [0.0, 5.0, 0.0]],
+            intensity: None,
+        };
+        let img = proj.project(&scan);
+        // Elevation 0 -> row (10.67 / d_beta).
+        let row = (10.67f64.to_radians() / proj.d_beta_rad()).round() as usize;
+        assert_eq!(img.range_m[row * proj.cols + proj.cols / 2], 10.0);
+        // +y (left) is a quarter turn before the middle.
+        assert_eq!(img.range_m[row * proj.cols + proj.cols / 4], 5.0);
+        let filled = img.range_m.iter().filter(|r| **r > 0.0).count();
+        assert_eq!(filled, 2);
+    }
+
+    #[test]
+    fn nearest_point_wins_and_out_of_fov_is_dropped() {
+        let proj = RangeProjection::HDL32;
+        let scan = LidarScan {
+            points_in_lidar: vec![[10.0, 0.0, 0.0], [4.0, 0.0, 0.0], [1.0, 0.0, 5.0]],
+            intensity: None,
+        };
+        let img = proj.project(&scan);
+        let vals: Vec<f32> = img.range_m.iter().copied().filter(|r| *r > 0.0).collect();
+        assert_eq!(vals, vec![4.0]);
+    }
+}
