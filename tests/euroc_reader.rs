@@ -1,8 +1,6 @@
 //! The EuRoC reader on the real V1_01_easy excerpt in ../shared/data (see its README).
 
-use selectfusion::data::{
-    FramePairs, OpenOptions, PairingConfig, Sequence, SequenceSummary, open_sequence,
-};
+use selectfusion::data::{FramePairs, OpenOptions, PairingConfig, SequenceSummary, open_sequence};
 use selectfusion::sensors::PixelFormat;
 use std::path::PathBuf;
 
@@ -24,7 +22,7 @@ fn frames_timestamps_and_imu_rate() {
     // First IMU row: w = (-0.00209..., 0.01745..., 0.07749...), a = (9.0875, 0.1308, -3.6938).
     let s0 = seq.imu()[0];
     assert!((s0.gyro_rad_per_s.x - -0.0020943951023931952).abs() < 1e-15);
-    assert!((s0.accel_m_per_s2.z - -3.6938381666666662).abs() < 1e-12);
+    assert!((s0.accel_m_per_s2.z - -3.693_838_166_666_666).abs() < 1e-12);
     let summary = SequenceSummary::compute(seq.as_ref(), |_| {}).unwrap();
     assert!(
         (summary.imu_rate_hz.unwrap() - 200.0).abs() < 0.5,

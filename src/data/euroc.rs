@@ -300,11 +300,11 @@ fn find_key(text: &str, key: &str) -> Option<usize> {
     let mut offset = 0;
     for line in text.split_inclusive('\n') {
         let trimmed = line.trim_start();
-        if let Some(rest) = trimmed.strip_prefix(key) {
-            if let Some(after) = rest.strip_prefix(':') {
-                let _ = after;
-                return Some(offset + (line.len() - trimmed.len()) + key.len() + 1);
-            }
+        if trimmed
+            .strip_prefix(key)
+            .is_some_and(|rest| rest.starts_with(':'))
+        {
+            return Some(offset + (line.len() - trimmed.len()) + key.len() + 1);
         }
         offset += line.len();
     }

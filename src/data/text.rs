@@ -152,10 +152,8 @@ pub fn parse_seconds_to_nanos(s: &str) -> Option<i64> {
         frac_ns += (c as i64 - '0' as i64) * 10i64.pow(8 - k as u32);
     }
     // Round on the tenth digit.
-    if let Some(c) = frac_part.chars().nth(9) {
-        if c >= '5' {
-            frac_ns += 1;
-        }
+    if frac_part.chars().nth(9).is_some_and(|c| c >= '5') {
+        frac_ns += 1;
     }
     let total = secs.checked_mul(1_000_000_000)?.checked_add(frac_ns)?;
     Some(if neg { -total } else { total })

@@ -83,13 +83,12 @@ impl TumSequence {
             Vec::new()
         };
         let depth_times: Vec<i64> = depth.iter().map(|d| d.0).collect();
-        let depth_paths = rgb
-            .iter()
-            .map(|(t, _)| {
-                nearest_within(&depth_times, *t, TUM_ASSOCIATION_MAX_DIFF_NS)
-                    .map(|i| depth[i].1.clone())
-            })
-            .collect::<Vec<_>>();
+        let rgb_times: Vec<i64> = rgb.iter().map(|r| r.0).collect();
+        let depth_paths =
+            associate_one_to_one(&rgb_times, &depth_times, TUM_ASSOCIATION_MAX_DIFF_NS)
+                .into_iter()
+                .map(|m| m.map(|i| depth[i].1.clone()))
+                .collect::<Vec<_>>();
         let gt_path = dir.join("groundtruth.txt");
         let ground_truth = if gt_path.is_file() {
             read_tum_trajectory(&gt_path)?
@@ -171,15 +170,42 @@ fn read_accelerometer(path: &Path) -> Result<Vec<ImuSample>> {
     Ok(out)
 }
 
+/// One-to-one association of two sorted timestamp lists as the TUM `associate.py` does: all
+/// pairs within `max_diff_ns`, taken greedily from the smallest difference, each entry used at
+/// most once. Returns, for each entry of `a`, its partner in `b`.
+pub fn associate_one_to_one(a: &[i64], b: &[i64], max_diff_ns: i64) -> Vec<Option<usize>> {
+    let mut candidates = Vec::new();
+    for (i, &t) in a.iter().enumerate() {
+        let lo = b.partition_point(|&x| x < t - max_diff_ns);
+        for (j, &u) in b.iter().enumerate().skip(lo) {
+            if u > t + max_diff_ns {
+                break;
+            }
+            candidates.push(((t - u).abs(), i, j));
+        }
+    }
+    candidates.sort_unstable();
+    let mut out = vec![None; a.len()];
+    let mut used = vec![false; b.len()];
+    for (_, i, j) in candidates {
+        if out[i].is_none() && !used[j] {
+            out[i] = Some(j);
+            used[j] = true;
+        }
+    }
+    out
+}
+
 /// Index of the entry of sorted `times` nearest to `t`, if within `max_diff_ns`.
 pub fn nearest_within(times: &[i64], t: i64, max_diff_ns: i64) -> Option<usize> {
     let i = times.partition_point(|&x| x < t);
     let mut best: Option<usize> = None;
     for j in [i.wrapping_sub(1), i] {
-        if j < times.len() && (times[j] - t).abs() <= max_diff_ns {
-            if best.is_none_or(|b| (times[j] - t).abs() < (times[b] - t).abs()) {
-                best = Some(j);
-            }
+        if j < times.len()
+            && (times[j] - t).abs() <= max_diff_ns
+            && best.is_none_or(|b| (times[j] - t).abs() < (times[b] - t).abs())
+        {
+            best = Some(j);
         }
     }
     best
@@ -227,5 +253,17 @@ mod tests {
         assert_eq!(nearest_within(&t, 28, 5), None);
         assert_eq!(nearest_within(&t, 100, 5), None);
         assert_eq!(nearest_within(&[], 1, 5), None);
+    }
+
+    #[test]
+    fn one_to_one_association_is_greedy_by_difference() {
+        // b[1] is nearest to both a[1] and a[2]; a[1] is closer, so a[2] takes b[2].
+        let a = [0, 100, 110];
+        let b = [5, 104, 128];
+        assert_eq!(
+            associate_one_to_one(&a, &b, 20),
+            vec![Some(0), Some(1), Some(2)]
+        );
+        assert_eq!(associate_one_to_one(&a, &b, 3), vec![None, None, None]);
     }
 }

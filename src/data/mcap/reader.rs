@@ -1,6 +1,6 @@
-//! Reads an MCAP file of ROS 2 CDR messages as a [`Sequence`]. The file is memory-mapped and
-//! streamed: opening scans it once (IMU, poses, calibration, frame stamps); frames are decoded
-//! one at a time when streamed.
+//! Reads an MCAP file of ROS 2 CDR messages as a [`Sequence`]. The file is streamed: opening
+//! reads it once (IMU, poses, calibration, frame stamps); frames are decoded one at a time as
+//! they are streamed, so memory stays bounded by a chunk.
 
 use super::messages::*;
 use super::{McapTopics, frame_ids};
@@ -16,13 +16,11 @@ use crate::sensors::{
 use nalgebra::Vector3;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 /// An MCAP sequence.
 pub struct McapSequence {
     info: SequenceInfo,
     path: PathBuf,
-    mmap: Arc<memmap2::Mmap>,
     topics: ResolvedTopics,
     frame_times_ns: Vec<i64>,
     imu: Vec<ImuSample>,
@@ -64,20 +62,29 @@ fn msg_err(path: &Path, topic: &str, index: usize, message: impl Into<String>) -
     }
 }
 
-fn map_file(path: &Path) -> Result<memmap2::Mmap> {
+/// Largest record (or decompressed chunk) accepted, bytes: far above any real sensor message,
+/// low enough that a corrupt length fails cleanly instead of exhausting memory.
+const RECORD_LENGTH_LIMIT: usize = 1 << 30;
+
+/// A streaming message reader over the file that checks chunk CRCs before yielding messages and
+/// rejects implausible record lengths.
+fn message_reader(
+    path: &Path,
+) -> Result<mcap::io::MessageReader<std::io::BufReader<std::fs::File>>> {
     let file = std::fs::File::open(path).map_err(|e| DataError::io(path, e))?;
-    // SAFETY: the map is read-only and private to this process; a file truncated by another
-    // process while mapped would fault, which is the documented limitation of every mmap reader
-    // (mcap's own examples map files the same way). This is the only mmap in the crate.
-    unsafe { memmap2::Mmap::map(&file) }.map_err(|e| DataError::io(path, e))
+    let options = mcap::sans_io::LinearReaderOptions::default()
+        .with_prevalidate_chunk_crcs(true)
+        .with_record_length_limit(RECORD_LENGTH_LIMIT);
+    Ok(mcap::io::MessageReader::new_with_options(
+        std::io::BufReader::new(file),
+        options,
+    ))
 }
 
 impl McapSequence {
     /// Opens `path`, resolving `topics` (a configured topic that is absent falls back to the
     /// only topic of the right message type).
     pub fn open(path: &Path, topics: &McapTopics) -> Result<Self> {
-        let mmap = map_file(path)?;
-        let bytes: &[u8] = &mmap;
         // One streaming pass: schema names per topic, small messages, frame stamps.
         let mut schema_of: BTreeMap<String, String> = BTreeMap::new();
         let mut imu = Vec::new();
@@ -88,8 +95,7 @@ impl McapSequence {
         let mut counts: HashMap<String, usize> = HashMap::new();
         let mut imu_meta: BTreeMap<String, String> = BTreeMap::new();
         let mut messages: Vec<(String, RosType, i64, Vec<u8>)> = Vec::new();
-        let stream = mcap::MessageStream::new(bytes).map_err(|e| mcap_err(path, e))?;
-        for msg in stream {
+        for msg in message_reader(path)? {
             let msg = msg.map_err(|e| mcap_err(path, e))?;
             let topic = msg.channel.topic.clone();
             let schema = msg
@@ -196,10 +202,10 @@ impl McapSequence {
                         world_from_body: pose,
                     });
                 }
-                RosType::CameraInfo if Some(&topic) == resolved.camera_info.as_ref() => {
-                    if camera_info.is_none() {
-                        camera_info = Some(from_cdr(&data).map_err(bad)?);
-                    }
+                RosType::CameraInfo
+                    if Some(&topic) == resolved.camera_info.as_ref() && camera_info.is_none() =>
+                {
+                    camera_info = Some(from_cdr(&data).map_err(bad)?);
                 }
                 RosType::TfMessage if Some(&topic) == resolved.tf_static.as_ref() => {
                     let m: RosTfMessage = from_cdr(&data).map_err(bad)?;
@@ -299,7 +305,6 @@ impl McapSequence {
                 },
             },
             path: path.to_path_buf(),
-            mmap: Arc::new(mmap),
             topics: resolved,
             frame_times_ns,
             imu,
@@ -380,10 +385,8 @@ fn resolve_topics(cfg: &McapTopics, schema_of: &BTreeMap<String, String>) -> Res
 fn decode_image(m: &RosImage) -> std::result::Result<Image, String> {
     let (w, h) = (m.width as usize, m.height as usize);
     let step = m.step as usize;
-    let (format, bpp, reorder): (PixelFormat, usize, fn(&[u8]) -> [u8; 3]) = match m
-        .encoding
-        .as_str()
-    {
+    type Reorder = fn(&[u8]) -> [u8; 3];
+    let (format, bpp, reorder): (PixelFormat, usize, Reorder) = match m.encoding.as_str() {
         "mono8" | "8UC1" => (PixelFormat::Gray8, 1, |p| [p[0], 0, 0]),
         "rgb8" => (PixelFormat::Rgb8, 3, |p| [p[0], p[1], p[2]]),
         "bgr8" => (PixelFormat::Rgb8, 3, |p| [p[2], p[1], p[0]]),
@@ -575,11 +578,12 @@ struct PartialFrame {
 /// Streams frames from the mapped file.
 struct FrameStream<'a> {
     seq: &'a McapSequence,
-    stream: Option<mcap::MessageStream<'a>>,
+    stream: Option<mcap::io::MessageReader<std::io::BufReader<std::fs::File>>>,
     start: usize,
     next_emit: usize,
     pending: BTreeMap<usize, PartialFrame>,
     counts: HashMap<String, usize>,
+    peeked: Option<mcap::Message<'static>>,
     done: bool,
 }
 
@@ -623,7 +627,23 @@ impl Iterator for FrameStream<'_> {
                 self.done = true;
                 continue;
             };
-            let msg = match stream.next() {
+            // A message past the next frame's time completes that frame: emit it before
+            // decoding the message, which belongs to a later frame.
+            let next_t = self.seq.frame_times_ns[self.next_emit];
+            if self
+                .peeked
+                .as_ref()
+                .is_some_and(|m| (m.log_time as i64) > next_t + self.seq.attach_tolerance_ns)
+            {
+                let i = self.next_emit;
+                self.next_emit += 1;
+                return Some(Ok(self.emit(i)));
+            }
+            let next = match self.peeked.take() {
+                Some(m) => Some(Ok(m)),
+                None => stream.next(),
+            };
+            let msg = match next {
                 None => {
                     self.done = true;
                     continue;
@@ -635,7 +655,10 @@ impl Iterator for FrameStream<'_> {
                 }
                 Some(Ok(m)) => m,
             };
-            let log_time = msg.log_time as i64;
+            if (msg.log_time as i64) > next_t + self.seq.attach_tolerance_ns {
+                self.peeked = Some(msg);
+                continue;
+            }
             let topic = msg.channel.topic.as_str();
             let t = &self.seq.topics;
             let role = if Some(topic) == t.image.as_deref() {
@@ -693,13 +716,6 @@ impl Iterator for FrameStream<'_> {
                     }
                 }
             }
-            // Emit frames the stream has moved past.
-            let next_t = self.seq.frame_times_ns[self.next_emit];
-            if log_time > next_t + self.seq.attach_tolerance_ns {
-                let i = self.next_emit;
-                self.next_emit += 1;
-                return Some(Ok(self.emit(i)));
-            }
         }
     }
 }
@@ -718,9 +734,7 @@ impl Sequence for McapSequence {
         &self.ground_truth
     }
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {
-        let bytes: &[u8] = &self.mmap;
-        let stream = mcap::MessageStream::new(bytes);
-        match stream {
+        match message_reader(&self.path) {
             Ok(stream) => Box::new(FrameStream {
                 seq: self,
                 stream: Some(stream),
@@ -728,6 +742,7 @@ impl Sequence for McapSequence {
                 next_emit: start,
                 pending: BTreeMap::new(),
                 counts: HashMap::new(),
+                peeked: None,
                 done: false,
             }),
             Err(e) => Box::new(std::iter::once(Err(mcap_err(&self.path, e)))),

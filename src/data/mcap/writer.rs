@@ -90,6 +90,47 @@ pub fn write_sequence_mcap(
     }
 }
 
+type FileWriter = mcap::Writer<BufWriter<std::fs::File>>;
+
+/// The open writer with its message counter; every message goes through [`Out::put`].
+struct Out<'a> {
+    w: FileWriter,
+    sequence_no: u32,
+    path: &'a Path,
+}
+
+impl Out<'_> {
+    fn channel(&mut self, topic: &str, ty: RosType, meta: BTreeMap<String, String>) -> Result<u16> {
+        let path = self.path;
+        let schema = self
+            .w
+            .add_schema(ty.schema_name(), "ros2msg", ty.schema_text().as_bytes())
+            .map_err(|e| mcap_err(path, e))?;
+        self.w
+            .add_channel(schema, topic, "cdr", &meta)
+            .map_err(|e| mcap_err(path, e))
+    }
+
+    /// Writes one message stamped `t_ns` (log and publish time; negative times clamp to 0).
+    fn put<T: serde::Serialize>(&mut self, channel_id: u16, t_ns: i64, msg: &T) -> Result<()> {
+        let path = self.path;
+        let bytes = to_cdr(msg).map_err(|e| mcap_err(path, format!("CDR encoding failed: {e}")))?;
+        self.sequence_no += 1;
+        let t = t_ns.max(0) as u64;
+        self.w
+            .write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id,
+                    sequence: self.sequence_no,
+                    log_time: t,
+                    publish_time: t,
+                },
+                &bytes,
+            )
+            .map_err(|e| mcap_err(path, e))
+    }
+}
+
 fn write_to(
     seq: &dyn Sequence,
     tmp: &Path,
@@ -98,18 +139,16 @@ fn write_to(
     on_frame: &mut dyn FnMut(usize),
 ) -> Result<McapWriteStats> {
     let file = std::fs::File::create(tmp).map_err(|e| DataError::io(tmp, e))?;
-    let mut w = mcap::WriteOptions::new()
+    let w = mcap::WriteOptions::new()
         .profile("ros2")
         .library(concat!("selectfusion ", env!("CARGO_PKG_VERSION")))
         .compression(Some(mcap::Compression::Zstd))
         .create(BufWriter::new(file))
         .map_err(|e| mcap_err(path, e))?;
-    let mut channel = |topic: &str, ty: RosType, meta: BTreeMap<String, String>| -> Result<u16> {
-        let schema = w
-            .add_schema(ty.schema_name(), "ros2msg", ty.schema_text().as_bytes())
-            .map_err(|e| mcap_err(path, e))?;
-        w.add_channel(schema, topic, "cdr", &meta)
-            .map_err(|e| mcap_err(path, e))
+    let mut out = Out {
+        w,
+        sequence_no: 0,
+        path,
     };
     let info = seq.info();
     let mut imu_meta = BTreeMap::new();
@@ -132,44 +171,19 @@ fn write_to(
         );
     }
     let ch = Channels {
-        image: channel(&topics.image, RosType::Image, BTreeMap::new())?,
-        depth: channel(&topics.depth, RosType::Image, BTreeMap::new())?,
-        lidar: channel(&topics.lidar, RosType::PointCloud2, BTreeMap::new())?,
-        imu: channel(&topics.imu, RosType::Imu, imu_meta)?,
-        pose: channel(&topics.pose, RosType::PoseStamped, BTreeMap::new())?,
-        camera_info: channel(&topics.camera_info, RosType::CameraInfo, BTreeMap::new())?,
-        tf_static: channel(&topics.tf_static, RosType::TfMessage, BTreeMap::new())?,
+        image: out.channel(&topics.image, RosType::Image, BTreeMap::new())?,
+        depth: out.channel(&topics.depth, RosType::Image, BTreeMap::new())?,
+        lidar: out.channel(&topics.lidar, RosType::PointCloud2, BTreeMap::new())?,
+        imu: out.channel(&topics.imu, RosType::Imu, imu_meta)?,
+        pose: out.channel(&topics.pose, RosType::PoseStamped, BTreeMap::new())?,
+        camera_info: out.channel(&topics.camera_info, RosType::CameraInfo, BTreeMap::new())?,
+        tf_static: out.channel(&topics.tf_static, RosType::TfMessage, BTreeMap::new())?,
     };
-    let mut sequence_no = 0u32;
-    let mut put = |w: &mut mcap::Writer<BufWriter<std::fs::File>>,
-                   channel_id: u16,
-                   t_ns: i64,
-                   bytes: Vec<u8>|
-     -> Result<()> {
-        sequence_no += 1;
-        let t = t_ns.max(0) as u64;
-        w.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id,
-                sequence: sequence_no,
-                log_time: t,
-                publish_time: t,
-            },
-            &bytes,
-        )
-        .map_err(|e| mcap_err(path, e))
-    };
-    let enc = |e: String| mcap_err(path, format!("CDR encoding failed: {e}"));
 
-    let t0 = seq.frame_times_ns().first().copied().unwrap_or(0);
     // Static calibration first.
+    let t0 = seq.frame_times_ns().first().copied().unwrap_or(0);
     if let Some(cam) = &info.calibration.camera {
-        put(
-            &mut w,
-            ch.camera_info,
-            t0,
-            to_cdr(&camera_info(t0, cam)).map_err(enc)?,
-        )?;
+        out.put(ch.camera_info, t0, &camera_info(t0, cam))?;
     }
     let mut transforms = vec![RosTransformStamped {
         header: header(t0, frame_ids::BODY),
@@ -183,44 +197,20 @@ fn write_to(
             transform: ros_transform(l),
         });
     }
-    put(
-        &mut w,
-        ch.tf_static,
-        t0,
-        to_cdr(&RosTfMessage { transforms }).map_err(enc)?,
-    )?;
+    out.put(ch.tf_static, t0, &RosTfMessage { transforms })?;
 
-    let imu = seq.imu();
-    let gt = seq.ground_truth();
+    // Frames interleaved in time order with the IMU and ground-truth streams.
+    let (imu, gt) = (seq.imu(), seq.ground_truth());
     let (mut next_imu, mut next_gt) = (0usize, 0usize);
     let mut stats = McapWriteStats::default();
-    let mut flush_until = |w: &mut mcap::Writer<BufWriter<std::fs::File>>,
-                           put: &mut dyn FnMut(
-        &mut mcap::Writer<BufWriter<std::fs::File>>,
-        u16,
-        i64,
-        Vec<u8>,
-    ) -> Result<()>,
-                           t_ns: i64,
-                           stats: &mut McapWriteStats|
-     -> Result<()> {
+    let mut flush_until = |out: &mut Out, t_ns: i64, stats: &mut McapWriteStats| -> Result<()> {
         while next_imu < imu.len() && imu[next_imu].t_ns <= t_ns {
-            put(
-                w,
-                ch.imu,
-                imu[next_imu].t_ns,
-                to_cdr(&imu_msg(&imu[next_imu])).map_err(enc)?,
-            )?;
+            out.put(ch.imu, imu[next_imu].t_ns, &imu_msg(&imu[next_imu]))?;
             next_imu += 1;
             stats.imu += 1;
         }
         while next_gt < gt.len() && gt[next_gt].t_ns <= t_ns {
-            put(
-                w,
-                ch.pose,
-                gt[next_gt].t_ns,
-                to_cdr(&pose_msg(&gt[next_gt])).map_err(enc)?,
-            )?;
+            out.put(ch.pose, gt[next_gt].t_ns, &pose_msg(&gt[next_gt]))?;
             next_gt += 1;
             stats.poses += 1;
         }
@@ -228,37 +218,21 @@ fn write_to(
     };
     for frame in seq.frames() {
         let frame = frame?;
-        flush_until(&mut w, &mut put, frame.t_ns, &mut stats)?;
+        flush_until(&mut out, frame.t_ns, &mut stats)?;
         if let Some(img) = &frame.image {
-            put(
-                &mut w,
-                ch.image,
-                frame.t_ns,
-                to_cdr(&image_msg(frame.t_ns, img)).map_err(enc)?,
-            )?;
+            out.put(ch.image, frame.t_ns, &image_msg(frame.t_ns, img))?;
         }
         if let Some(d) = &frame.depth {
-            put(
-                &mut w,
-                ch.depth,
-                frame.t_ns,
-                to_cdr(&depth_msg(frame.t_ns, d)).map_err(enc)?,
-            )?;
+            out.put(ch.depth, frame.t_ns, &depth_msg(frame.t_ns, d))?;
         }
         if let Some(l) = &frame.lidar {
-            put(
-                &mut w,
-                ch.lidar,
-                frame.t_ns,
-                to_cdr(&cloud_msg(frame.t_ns, l)).map_err(enc)?,
-            )?;
+            out.put(ch.lidar, frame.t_ns, &cloud_msg(frame.t_ns, l))?;
         }
         stats.frames += 1;
         on_frame(stats.frames);
     }
-    flush_until(&mut w, &mut put, i64::MAX, &mut stats)?;
-    w.finish().map_err(|e| mcap_err(path, e))?;
-    drop(w);
+    flush_until(&mut out, i64::MAX, &mut stats)?;
+    out.w.finish().map_err(|e| mcap_err(path, e))?;
     Ok(stats)
 }
 

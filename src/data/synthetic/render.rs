@@ -133,8 +133,11 @@ pub fn render_camera(
                         let cos =
                             (hit.normal[0] * d[0] + hit.normal[1] * d[1] + hit.normal[2] * d[2])
                                 .abs()
-                                .max(0.15);
-                        let footprint = hit.t * rig.pixel_angle_rad / cos;
+                                .max(0.05);
+                        // Geometric mean of the footprint's two axes (t*a across, t*a/cos along):
+                        // an isotropic stand-in for anisotropic filtering, so grazing road
+                        // surfaces keep their lateral detail.
+                        let footprint = hit.t * rig.pixel_angle_rad / cos.sqrt();
                         let albedo = scene
                             .material(&hit)
                             .map(|m| m.albedo(p, hit.uv, footprint))

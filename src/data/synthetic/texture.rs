@@ -43,7 +43,7 @@ pub fn value_noise3(p: [f32; 3], seed: u32) -> f32 {
     lerp(lerp(x00, x10, ty), lerp(x01, x11, ty), tz)
 }
 
-/// Fractal noise in `[0, 1)` starting at `base_freq` cycles per metre; octaves finer than the
+/// Contrast-stretched fractal noise in `[0, 1]` starting at `base_freq` cycles per metre; octaves finer than the
 /// pixel footprint (metres) are replaced by their mean, which keeps distant surfaces from
 /// aliasing.
 pub fn fbm(p: [f32; 3], base_freq: f32, footprint_m: f32, octaves: u32, seed: u32) -> f32 {
@@ -52,8 +52,8 @@ pub fn fbm(p: [f32; 3], base_freq: f32, footprint_m: f32, octaves: u32, seed: u3
     let mut amp = 1.0;
     let mut f = base_freq;
     for k in 0..octaves {
-        // Fade an octave out as its wavelength approaches two pixels.
-        let w = (1.5 - f * footprint_m * 2.0).clamp(0.0, 1.0);
+        // Fade an octave out as its wavelength shrinks from two pixels to one.
+        let w = (2.0 - f * footprint_m * 2.0).clamp(0.0, 1.0);
         let v = if w > 0.0 {
             value_noise3([p[0] * f, p[1] * f, p[2] * f], seed.wrapping_add(k * 7919))
         } else {
@@ -64,7 +64,8 @@ pub fn fbm(p: [f32; 3], base_freq: f32, footprint_m: f32, octaves: u32, seed: u3
         amp *= 0.55;
         f *= 2.0;
     }
-    sum / norm
+    // Value-noise octaves average towards 0.5; stretch back to a usable contrast.
+    (0.5 + (sum / norm - 0.5) * 2.2).clamp(0.0, 1.0)
 }
 
 fn mix(a: Rgb, b: Rgb, t: f32) -> Rgb {
@@ -306,7 +307,7 @@ impl Material {
             }
             Material::TownGround { field, seed } => {
                 let (d, along) = field.sample(p[0], p[1]);
-                let n = fbm(p, 1.5, footprint_m, 6, *seed);
+                let n = fbm(p, 2.5, footprint_m, 6, *seed);
                 if d < ROAD_HALF_WIDTH_M {
                     let asphalt = scale([0.24, 0.24, 0.25], 0.45 + 1.1 * n);
                     // Dashed centre line (3 m dash, 3 m gap) and solid edge lines.
@@ -324,7 +325,7 @@ impl Material {
                     let c = scale([0.55, 0.53, 0.5], 0.8 + 0.2 * n);
                     scale(c, 1.0 - 0.12 * tile * resolve(0.6, footprint_m))
                 } else {
-                    let g = fbm(p, 0.7, footprint_m, 6, seed.wrapping_add(17));
+                    let g = fbm(p, 1.5, footprint_m, 6, seed.wrapping_add(17));
                     mix([0.18, 0.28, 0.1], [0.42, 0.45, 0.2], g)
                 }
             }
@@ -355,7 +356,7 @@ mod tests {
         let samples: Vec<f32> = (0..200)
             .map(|i| fbm([i as f32 * 0.37, 0.5, 0.1], 1.0, 0.0, 5, 1))
             .collect();
-        assert!(samples.iter().all(|v| (0.0..1.0).contains(v)));
+        assert!(samples.iter().all(|v| (0.0..=1.0).contains(v)));
         let mean = samples.iter().sum::<f32>() / 200.0;
         let var = samples.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / 200.0;
         assert!(var > 1e-3, "texture must carry detail, variance {var}");
@@ -372,6 +373,6 @@ mod tests {
         let spread = |v: &[f32]| {
             v.iter().cloned().fold(f32::MIN, f32::max) - v.iter().cloned().fold(f32::MAX, f32::min)
         };
-        assert!(spread(&far) < 0.05 && spread(&near) > 0.2);
+        assert!(spread(&far) < 0.1 && spread(&near) > 0.4);
     }
 }

@@ -258,10 +258,10 @@ mod tests {
             }
             let yaw = crate::geometry::euler_zyx_from_rotation(&p.rotation)[2];
             let mut d = yaw - last_yaw;
-            if d > 3.14 {
+            if d > std::f64::consts::PI {
                 d -= std::f64::consts::TAU;
             }
-            if d < -3.14 {
+            if d < -std::f64::consts::PI {
                 d += std::f64::consts::TAU;
             }
             yaw_change += d.abs();
