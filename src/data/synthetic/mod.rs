@@ -350,22 +350,28 @@ impl SyntheticSequence {
             &(world_from_body * cal.body_from_camera),
             self.lighting,
         );
-        let lidar = match (&self.lidar, cal.body_from_lidar) {
-            (Some(rig), Some(body_from_lidar)) => Some(render::scan_lidar(
-                &self.scene,
-                rig,
-                &(world_from_body * body_from_lidar),
-                &mut rng_for(self.spec.seed, "lidar-noise", index as u64),
-            )),
-            _ => None,
-        };
         Frame {
             index,
             t_ns,
             image: Some(image),
             depth: Some(depth),
-            lidar,
+            lidar: self.lidar_scan(index),
         }
+    }
+
+    /// The LIDAR sweep of frame `index` (range noise seeded by the world seed and the index),
+    /// when the sequence has a LIDAR.
+    pub fn lidar_scan(&self, index: usize) -> Option<crate::sensors::LidarScan> {
+        let rig = self.lidar.as_ref()?;
+        let body_from_lidar = self.info.calibration.body_from_lidar?;
+        let t_ns = *self.frame_times_ns.get(index)?;
+        let world_from_body = self.trajectory.world_from_body(t_ns as f64 * 1e-9);
+        Some(render::scan_lidar(
+            &self.scene,
+            rig,
+            &(world_from_body * body_from_lidar),
+            &mut rng_for(self.spec.seed, "lidar-noise", index as u64),
+        ))
     }
 }
 
