@@ -1,7 +1,7 @@
 //! Synthetic rendering and sequence generation speed (run: `cargo bench --bench synthetic`).
 //! Prints one table; the README's performance section quotes it with the machine it ran on.
 
-use selectfusion::data::mcap::{write_sequence_mcap, McapTopics};
+use selectfusion::data::mcap::{McapTopics, write_sequence_mcap};
 use selectfusion::data::synthetic::{SyntheticSpec, World};
 use std::time::Instant;
 
@@ -26,10 +26,34 @@ fn main() {
     println!("| what | rate | x real time |");
     println!("|---|---|---|");
     let cases = [
-        ("driving camera RGB+depth 192x64 (compact model input)", World::Driving, 192, 64, 10.0),
-        ("driving camera RGB+depth 416x128 (generate default)", World::Driving, 416, 128, 10.0),
-        ("driving camera RGB+depth 512x256 (paper model input)", World::Driving, 512, 256, 10.0),
-        ("room camera RGB+depth 320x240 (generate default)", World::Room, 320, 240, 30.0),
+        (
+            "driving camera RGB+depth 192x64 (compact model input)",
+            World::Driving,
+            192,
+            64,
+            10.0,
+        ),
+        (
+            "driving camera RGB+depth 416x128 (generate default)",
+            World::Driving,
+            416,
+            128,
+            10.0,
+        ),
+        (
+            "driving camera RGB+depth 512x256 (paper model input)",
+            World::Driving,
+            512,
+            256,
+            10.0,
+        ),
+        (
+            "room camera RGB+depth 320x240 (generate default)",
+            World::Room,
+            320,
+            240,
+            30.0,
+        ),
     ];
     for (name, world, w, h, rate_hz) in cases {
         let fps = frames_per_second(world, w, h, false, 200);
@@ -45,13 +69,18 @@ fn main() {
         std::hint::black_box(seq.lidar_scan(i));
     }
     let scans = 100.0 / start.elapsed().as_secs_f64();
-    println!("| driving LIDAR, 32 beams x 512 columns (HDL-32 layout) | {scans:.0} scans/s | {:.0}x |", scans / 10.0);
+    println!(
+        "| driving LIDAR, 32 beams x 512 columns (HDL-32 layout) | {scans:.0} scans/s | {:.0}x |",
+        scans / 10.0
+    );
 
     let dir = std::env::temp_dir().join(format!("selectfusion-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join("bench.mcap");
     let start = Instant::now();
-    let seq = SyntheticSpec::new(World::Driving, 7, 1000).build().expect("world builds");
+    let seq = SyntheticSpec::new(World::Driving, 7, 1000)
+        .build()
+        .expect("world builds");
     let built = start.elapsed().as_secs_f64();
     let stats = write_sequence_mcap(&seq, &path, &McapTopics::default(), |_| {}).expect("writes");
     let total = start.elapsed().as_secs_f64();

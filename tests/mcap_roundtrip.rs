@@ -140,3 +140,69 @@ fn independent_reader_decodes_our_messages() {
     assert_eq!(tf[0][1], "camera");
     assert_eq!(tf[0][3], 0.72);
 }
+
+#[test]
+fn compressed_images_and_16bit_depth_from_another_writer() {
+    use selectfusion::data::mcap::messages::*;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("compressed.mcap");
+    let file = std::fs::File::create(&path).unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .compression(Some(mcap::Compression::Lz4))
+        .create(std::io::BufWriter::new(file))
+        .unwrap();
+    let mut channel = |topic: &str, ty: RosType| {
+        let s = w
+            .add_schema(ty.schema_name(), "ros2msg", ty.schema_text().as_bytes())
+            .unwrap();
+        w.add_channel(s, topic, "cdr", &Default::default()).unwrap()
+    };
+    let cam = channel("/cam/compressed", RosType::CompressedImage);
+    let depth = channel("/camera/depth/image_raw", RosType::Image);
+    let img = image::RgbImage::from_fn(8, 4, |x, y| image::Rgb([x as u8 * 30, y as u8 * 60, 7]));
+    let mut png = Vec::new();
+    image::DynamicImage::ImageRgb8(img.clone())
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    for k in 0..3i64 {
+        let t = 1_000_000_000 + k * 100_000_000;
+        let header = Header {
+            stamp: Time::from_nanos(t),
+            frame_id: "camera".into(),
+        };
+        let c = RosCompressedImage {
+            header: header.clone(),
+            format: "png".into(),
+            data: png.clone(),
+        };
+        let mm: Vec<u8> = (0..32u16).flat_map(|i| (1000 + i).to_le_bytes()).collect();
+        let d = RosImage {
+            header,
+            height: 4,
+            width: 8,
+            encoding: "16UC1".into(),
+            is_bigendian: 0,
+            step: 16,
+            data: mm,
+        };
+        for (ch, bytes) in [(cam, to_cdr(&c).unwrap()), (depth, to_cdr(&d).unwrap())] {
+            let h = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: 0,
+                log_time: t as u64,
+                publish_time: t as u64,
+            };
+            w.write_to_known_channel(&h, &bytes).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    drop(w);
+    let seq = McapSequence::open(&path, &McapTopics::default()).unwrap();
+    assert_eq!(seq.frame_count(), 3);
+    let frames: Vec<_> = seq.frames().collect::<Result<_, _>>().unwrap();
+    let im = frames[1].image.as_ref().unwrap();
+    assert_eq!(im.data, img.into_raw());
+    let d = frames[2].depth.as_ref().unwrap();
+    assert!((d.depth_m[0] - 1.0).abs() < 1e-6 && (d.depth_m[31] - 1.031).abs() < 1e-6);
+}
