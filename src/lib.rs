@@ -5,6 +5,7 @@
 //! model -> analysis -> sinks. See `README.md` for which parts exist today.
 
 pub mod data;
+pub mod degrade;
 pub mod geometry;
 pub mod rng;
 pub mod sensors;

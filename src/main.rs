@@ -6,6 +6,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use selectfusion::data::mcap::{McapTopics, write_sequence_mcap};
 use selectfusion::data::synthetic::{SyntheticSpec, World};
 use selectfusion::data::{OpenOptions, SequenceSummary, open_sequence};
+use selectfusion::degrade::{BlurModel, DegradeConfig, TemporalModel};
 use std::path::PathBuf;
 
 /// Learned selective sensor fusion (SelectFusion, TNNLS 2022): generate and inspect sensor
@@ -47,6 +48,74 @@ impl TopicArgs {
             pose: self.topic_pose.clone(),
             ..McapTopics::default()
         }
+    }
+}
+
+/// Sensor degradations (the same flags wherever a stream is degraded).
+#[derive(clap::Args, Clone)]
+struct DegradeArgs {
+    /// Degradations as `name=probability[:severity][@first-last]`, comma-separated, e.g.
+    /// `occlusion=0.1,imu-noise=0.05:3,blur=1@100-200`. Severity 1-5, 3 = the paper's setting.
+    /// Names: occlusion, blur, missing-image, imu-noise, imu-missing, spatial-misalignment,
+    /// temporal-misalignment, image-noise, brightness, darkness, frozen-frame, frame-drop,
+    /// imu-scale, imu-bias-drift, imu-saturation, imu-dropout, lidar-point-dropout,
+    /// lidar-beam-dropout, lidar-noise, depth-holes, depth-noise.
+    #[arg(long)]
+    degrade: Option<String>,
+    /// A named test set: `clean`, `vision` (occlusion, blur, missing images at 10%), `all`
+    /// (the paper's seven at 5%), or a degradation name (that type alone at 30%).
+    #[arg(long, conflicts_with = "degrade")]
+    degrade_preset: Option<String>,
+    /// A TOML or JSON degradation config file (seed, blur, temporal, [[degradation]] entries).
+    #[arg(long, conflicts_with_all = ["degrade", "degrade_preset"])]
+    degrade_file: Option<PathBuf>,
+    /// Seed of the degradation schedules and draws.
+    #[arg(long, default_value_t = 0)]
+    degrade_seed: u64,
+    /// Motion blur model: ego-motion (from the camera's motion) or the authors' box blur.
+    #[arg(long, value_enum)]
+    blur_model: Option<BlurArg>,
+    /// Temporal misalignment model: a real time shift, or the authors' per-sample zeroing.
+    #[arg(long, value_enum)]
+    temporal_model: Option<TemporalArg>,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum BlurArg {
+    EgoMotion,
+    Box,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum TemporalArg {
+    Shift,
+    ZeroSamples,
+}
+
+impl DegradeArgs {
+    fn config(&self) -> Result<DegradeConfig> {
+        let mut cfg = if let Some(path) = &self.degrade_file {
+            DegradeConfig::from_file(path)?
+        } else if let Some(p) = &self.degrade_preset {
+            DegradeConfig::preset(p, self.degrade_seed)?
+        } else if let Some(d) = &self.degrade {
+            DegradeConfig::parse_cli(d, self.degrade_seed)?
+        } else {
+            DegradeConfig::clean(self.degrade_seed)
+        };
+        if let Some(b) = self.blur_model {
+            cfg.blur = match b {
+                BlurArg::EgoMotion => BlurModel::EgoMotion,
+                BlurArg::Box => BlurModel::Box,
+            };
+        }
+        if let Some(t) = self.temporal_model {
+            cfg.temporal = match t {
+                TemporalArg::Shift => TemporalModel::Shift,
+                TemporalArg::ZeroSamples => TemporalModel::ZeroSamples,
+            };
+        }
+        Ok(cfg)
     }
 }
 
@@ -112,6 +181,25 @@ enum Command {
         /// Output PNG.
         #[arg(long, default_value = "recordings/preview.png")]
         out: PathBuf,
+        #[command(flatten)]
+        topics: TopicArgs,
+    },
+    /// Apply degradations to a sequence and report, per frame pair, what was applied (JSON
+    /// lines), with counts per type; optionally a contact sheet of degraded frames.
+    Degrade {
+        /// The sequence (as for `info`).
+        path: String,
+        #[command(flatten)]
+        degrade: DegradeArgs,
+        /// Per-pair report (JSON lines: pair, frames, applied degradations with parameters).
+        #[arg(long, default_value = "recordings/degradations.jsonl")]
+        report: PathBuf,
+        /// Also write a contact sheet of these (degraded) frames.
+        #[arg(long, value_delimiter = ',')]
+        preview_frames: Vec<usize>,
+        /// Contact sheet path.
+        #[arg(long, default_value = "recordings/degraded.png")]
+        preview: PathBuf,
         #[command(flatten)]
         topics: TopicArgs,
     },
@@ -214,6 +302,74 @@ fn main() -> Result<()> {
                 sheet.height
             );
         }
+        Command::Degrade {
+            path,
+            degrade,
+            report,
+            preview_frames,
+            preview,
+            topics,
+        } => {
+            let cfg = degrade.config()?;
+            let opts = OpenOptions {
+                topics: topics.topics(),
+                kitti_poses: None,
+            };
+            let seq = open_sequence(&path, &opts).with_context(|| format!("opening {path}"))?;
+            run_degrade(seq.as_ref(), cfg, &report, &preview_frames, &preview)?;
+        }
+    }
+    Ok(())
+}
+
+fn run_degrade(
+    seq: &dyn selectfusion::data::Sequence,
+    cfg: DegradeConfig,
+    report: &std::path::Path,
+    preview_frames: &[usize],
+    preview: &std::path::Path,
+) -> Result<()> {
+    use selectfusion::degrade::DegradedPairs;
+    let pb = bar(seq.frame_count() as u64, "degrading");
+    let mut lines = String::new();
+    let mut counts: std::collections::BTreeMap<&'static str, usize> = Default::default();
+    let mut sheet_frames = Vec::new();
+    let mut pairs = 0usize;
+    for pair in DegradedPairs::new(seq, cfg, Default::default()) {
+        let p = pair?;
+        pairs += 1;
+        for a in &p.applied {
+            *counts.entry(a.kind.name()).or_default() += 1;
+        }
+        lines.push_str(&serde_json::to_string(&serde_json::json!({
+            "pair": p.pair.index,
+            "prev_frame": p.pair.prev.index,
+            "frame": p.pair.curr.index,
+            "t_ns": p.pair.curr.t_ns,
+            "applied": p.applied,
+        }))?);
+        lines.push('\n');
+        if preview_frames.contains(&p.pair.curr.index) {
+            sheet_frames.push((*p.pair.curr).clone());
+        }
+        pb.set_position(p.pair.curr.index as u64 + 1);
+    }
+    pb.finish_and_clear();
+    if let Some(dir) = report.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    selectfusion::data::kitti::write_atomically(report, lines.as_bytes())?;
+    println!("{pairs} frame pairs; report in {}", report.display());
+    for (name, n) in &counts {
+        println!(
+            "  {name:<24} {n:>6} pairs ({:.1}%)",
+            100.0 * *n as f64 / pairs.max(1) as f64
+        );
+    }
+    if !sheet_frames.is_empty() {
+        let sheet = selectfusion::data::preview::frames_sheet(&sheet_frames);
+        selectfusion::data::preview::save_png(&sheet, preview)?;
+        println!("degraded frames in {}", preview.display());
     }
     Ok(())
 }

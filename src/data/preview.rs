@@ -40,7 +40,7 @@ fn blit(dst: &mut Image, src: &Image, x0: u32, y0: u32) {
 /// One row per requested frame: image | depth | LIDAR range image (32 x 512, HDL-32 layout),
 /// each scaled to the image height.
 pub fn contact_sheet(seq: &dyn Sequence, indices: &[usize]) -> Result<Image> {
-    let mut tiles: Vec<Vec<Image>> = Vec::new();
+    let mut frames = Vec::new();
     for &i in indices {
         if i >= seq.frame_count() {
             return Err(DataError::Frame {
@@ -58,6 +58,15 @@ pub fn contact_sheet(seq: &dyn Sequence, indices: &[usize]) -> Result<Image> {
                 frame: i,
                 message: "no frame".into(),
             })?;
+        frames.push(frame);
+    }
+    Ok(frames_sheet(&frames))
+}
+
+/// The contact sheet of frames already in memory (see [`contact_sheet`]).
+pub fn frames_sheet(frames: &[super::Frame]) -> Image {
+    let mut tiles: Vec<Vec<Image>> = Vec::new();
+    for frame in frames {
         let mut row = Vec::new();
         let h = frame.image.as_ref().map(|im| im.height).unwrap_or(128);
         if let Some(img) = &frame.image {
@@ -100,7 +109,7 @@ pub fn contact_sheet(seq: &dyn Sequence, indices: &[usize]) -> Result<Image> {
         }
         y += row.iter().map(|t| t.height).max().unwrap_or(0) + 4;
     }
-    Ok(sheet)
+    sheet
 }
 
 /// Saves an image as PNG (via a temporary file and a rename).
