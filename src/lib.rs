@@ -7,5 +7,6 @@
 pub mod data;
 pub mod degrade;
 pub mod geometry;
+pub mod model;
 pub mod rng;
 pub mod sensors;

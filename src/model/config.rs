@@ -1,0 +1,239 @@
+//! Model configuration (serde) and the `paper` / `compact` presets.
+
+use super::flownet::FlowNetConfig;
+use super::fusion::Fusion;
+use super::imu_lstm::ImuEncoderConfig;
+use super::resnet::ResNetConfig;
+use super::temporal::TemporalConfig;
+use serde::{Deserialize, Serialize};
+
+/// The estimation task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Task {
+    /// Visual-inertial odometry: image pair + IMU window -> relative pose.
+    Vio,
+    /// LIDAR-visual odometry: image pair + range-image pair -> relative pose.
+    Lvo,
+    /// RGB-depth relocalization: RGB + depth -> absolute pose.
+    Reloc,
+}
+
+/// A sensor modality.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Modality {
+    /// Stacked image pair (FlowNetS).
+    Visual,
+    /// IMU window (BiLSTM).
+    Inertial,
+    /// Stacked range-image pair (FlowNetS).
+    Lidar,
+    /// RGB image (ResNet18).
+    Rgb,
+    /// Depth image (ResNet18, 1 channel).
+    Depth,
+}
+
+impl Modality {
+    /// Name in metrics and recordings.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Visual => "visual",
+            Self::Inertial => "inertial",
+            Self::Lidar => "lidar",
+            Self::Rgb => "rgb",
+            Self::Depth => "depth",
+        }
+    }
+}
+
+impl Task {
+    /// The two modalities, in the order their features are concatenated (`[a1; a2]`).
+    pub fn modalities(self) -> [Modality; 2] {
+        match self {
+            Self::Vio => [Modality::Visual, Modality::Inertial],
+            Self::Lvo => [Modality::Visual, Modality::Lidar],
+            Self::Reloc => [Modality::Rgb, Modality::Depth],
+        }
+    }
+
+    /// Name used in model file names.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Vio => "vio",
+            Self::Lvo => "lvo",
+            Self::Reloc => "reloc",
+        }
+    }
+}
+
+/// What the network fuses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "type", content = "value")]
+pub enum ModelKind {
+    /// Both modalities through a fusion function.
+    Fused(Fusion),
+    /// One modality alone with the same trunk (the paper's single-modality baselines).
+    Single(Modality),
+}
+
+impl ModelKind {
+    /// `direct`, `soft`, `hard`, or the modality name (metrics' `fusion` field).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Fused(f) => f.name(),
+            Self::Single(Modality::Visual) => "vision",
+            Self::Single(Modality::Inertial) => "imu",
+            Self::Single(m) => m.name(),
+        }
+    }
+}
+
+/// Hard-mask behaviour at inference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HardInference {
+    /// Gumbel noise is sampled at inference too, with the final temperature (authors' code).
+    #[default]
+    Sample,
+    /// Deterministic: keep where the keep logit wins, no noise.
+    Argmax,
+}
+
+/// A named size preset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// The paper's sizes: 256x512 input, FlowNetS widths, 512-dimensional fused features.
+    Paper,
+    /// Narrow encoders at 64x192 (odometry) / 64x64 (relocalization), trainable on 2 cores.
+    Compact,
+}
+
+/// The whole network configuration, stored beside the weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    /// Task.
+    pub task: Task,
+    /// Fusion function or single modality.
+    pub kind: ModelKind,
+    /// Preset it was built from.
+    pub preset: Preset,
+    /// Image (and range-image) encoder for odometry tasks.
+    pub flownet: FlowNetConfig,
+    /// LIDAR encoder (LVO): a FlowNetS over stacked range images.
+    pub lidar_flownet: FlowNetConfig,
+    /// IMU encoder (VIO).
+    pub imu: ImuEncoderConfig,
+    /// RGB encoder (relocalization).
+    pub rgb_resnet: ResNetConfig,
+    /// Depth encoder (relocalization).
+    pub depth_resnet: ResNetConfig,
+    /// Temporal model.
+    pub temporal: TemporalConfig,
+    /// Gumbel-softmax temperature used at inference (training anneals 1.0 -> this).
+    pub temperature: f64,
+    /// Hard-mask inference mode.
+    pub hard_inference: HardInference,
+    /// Rotation loss weight for odometry (`MSE(t) + w * MSE(r)`; paper 100).
+    pub rotation_loss_weight: f64,
+    /// Quaternion loss weight for relocalization (`L1(p) + w * L1(q)`; paper 10).
+    pub quaternion_loss_weight: f64,
+    /// Seed of inference-time Gumbel noise.
+    pub seed: u64,
+}
+
+impl ModelConfig {
+    /// A preset configuration.
+    pub fn preset(preset: Preset, task: Task, kind: ModelKind) -> Self {
+        let (flownet, lidar_flownet, imu, rgb, depth, temporal) = match preset {
+            Preset::Paper => (
+                FlowNetConfig::paper(6, 256, 512, 256),
+                FlowNetConfig::paper(2, 64, 1024, 256),
+                ImuEncoderConfig {
+                    input_dim: 6,
+                    hidden_dim: 128,
+                    layers: 2,
+                    window: 11,
+                    dropout: 0.2,
+                },
+                ResNetConfig::resnet18(3, 224, 224, 256),
+                ResNetConfig::resnet18(1, 224, 224, 256),
+                TemporalConfig {
+                    input_dim: 512,
+                    hidden_dim: 512,
+                    layers: 2,
+                    dropout: 0.2,
+                },
+            ),
+            Preset::Compact => (
+                FlowNetConfig::compact(6, 64, 192, 64),
+                FlowNetConfig::compact(2, 32, 512, 64),
+                ImuEncoderConfig {
+                    input_dim: 6,
+                    hidden_dim: 32,
+                    layers: 2,
+                    window: 11,
+                    dropout: 0.2,
+                },
+                ResNetConfig::compact(3, 64, 64, 64),
+                ResNetConfig::compact(1, 64, 64, 64),
+                TemporalConfig {
+                    input_dim: 128,
+                    hidden_dim: 128,
+                    layers: 2,
+                    dropout: 0.2,
+                },
+            ),
+        };
+        let mut cfg = Self {
+            task,
+            kind,
+            preset,
+            flownet,
+            lidar_flownet,
+            imu,
+            rgb_resnet: rgb,
+            depth_resnet: depth,
+            temporal,
+            temperature: 0.5,
+            hard_inference: HardInference::Sample,
+            rotation_loss_weight: 100.0,
+            quaternion_loss_weight: 10.0,
+            seed: 0,
+        };
+        cfg.temporal.input_dim = cfg.fused_dim();
+        cfg
+    }
+
+    /// Feature dimension of a modality's encoder.
+    pub fn feature_dim(&self, m: Modality) -> usize {
+        match m {
+            Modality::Visual => self.flownet.feature_dim,
+            Modality::Lidar => self.lidar_flownet.feature_dim,
+            Modality::Inertial => self.imu.output_dim(),
+            Modality::Rgb => self.rgb_resnet.feature_dim,
+            Modality::Depth => self.depth_resnet.feature_dim,
+        }
+    }
+
+    /// Modalities the network reads, in concatenation order.
+    pub fn modalities(&self) -> Vec<Modality> {
+        match self.kind {
+            ModelKind::Fused(_) => self.task.modalities().to_vec(),
+            ModelKind::Single(m) => vec![m],
+        }
+    }
+
+    /// Width of the (fused) feature fed to the temporal model.
+    pub fn fused_dim(&self) -> usize {
+        self.modalities().iter().map(|m| self.feature_dim(*m)).sum()
+    }
+
+    /// The shipped-model name `<task>-<kind>` (e.g. `vio-hard`).
+    pub fn name(&self) -> String {
+        format!("{}-{}", self.task.name(), self.kind.name())
+    }
+}

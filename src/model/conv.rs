@@ -1,0 +1,367 @@
+//! 2D convolution as im2col + one gemm (a custom op with a col2im backward). candle 0.11's
+//! CPU conv2d (tiled im2col) runs the paper FlowNetS at about 11x the gemm roofline on 2 cores;
+//! this lowering puts the work in a single large matmul per layer (measured side by side in
+//! `benches/inference.rs`). Weights keep candle/PyTorch layout `(c_out, c_in, k, k)` and names.
+
+use candle_core::{Module, Tensor};
+use candle_nn::VarBuilder;
+
+/// How convolutions run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ConvImpl {
+    /// A custom im2col kernel (with its col2im backward), then one matmul (default).
+    #[default]
+    Im2colGemm,
+    /// candle's built-in conv2d.
+    Candle,
+}
+
+/// Geometry of a square-kernel convolution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConvSpec {
+    /// Input channels.
+    pub c_in: usize,
+    /// Output channels.
+    pub c_out: usize,
+    /// Kernel side.
+    pub k: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Zero padding on each side.
+    pub padding: usize,
+    /// With a bias term.
+    pub bias: bool,
+}
+
+/// A square-kernel convolution with optional bias.
+#[derive(Debug, Clone)]
+pub struct Conv2dLayer {
+    weight: Tensor,
+    bias: Option<Tensor>,
+    k: usize,
+    stride: usize,
+    padding: usize,
+    imp: ConvImpl,
+}
+
+impl Conv2dLayer {
+    /// A convolution of `spec`; tensors `weight` (and `bias`) at `vb`, initialised as
+    /// candle_nn::conv2d does.
+    pub fn new(spec: ConvSpec, imp: ConvImpl, vb: VarBuilder) -> candle_core::Result<Self> {
+        let ConvSpec {
+            c_in,
+            c_out,
+            k,
+            stride,
+            padding,
+            bias,
+        } = spec;
+        let weight = vb.get_with_hints(
+            (c_out, c_in, k, k),
+            "weight",
+            candle_nn::init::DEFAULT_KAIMING_NORMAL,
+        )?;
+        let bias = if bias {
+            let bound = 1.0 / (c_in as f64).sqrt();
+            Some(vb.get_with_hints(
+                c_out,
+                "bias",
+                candle_nn::Init::Uniform {
+                    lo: -bound,
+                    up: bound,
+                },
+            )?)
+        } else {
+            None
+        };
+        Ok(Self {
+            weight,
+            bias,
+            k,
+            stride,
+            padding,
+            imp,
+        })
+    }
+
+    /// Output spatial size for an input of `h x w`.
+    pub fn output_hw(&self, h: usize, w: usize) -> (usize, usize) {
+        (
+            (h + 2 * self.padding - self.k) / self.stride + 1,
+            (w + 2 * self.padding - self.k) / self.stride + 1,
+        )
+    }
+
+    fn im2col_gemm(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let (b, c, h, w) = x.dims4()?;
+        let (oh, ow) = self.output_hw(h, w);
+        let op = Im2Col {
+            k: self.k,
+            stride: self.stride,
+            padding: self.padding,
+            c,
+            h,
+            w,
+        };
+        let cols = x.contiguous()?.apply_op1(op)?; // (B, C*k*k, oh*ow)
+        let c_out = self.weight.dim(0)?;
+        let wmat = self.weight.reshape((c_out, c * self.k * self.k))?;
+        let y = wmat.broadcast_matmul(&cols)?.reshape((b, c_out, oh, ow))?;
+        match &self.bias {
+            Some(bias) => y.broadcast_add(&bias.reshape((1, c_out, 1, 1))?),
+            None => Ok(y),
+        }
+    }
+}
+
+/// im2col as a candle custom op: `(B, C, H, W) -> (B, C*k*k, oh*ow)`, rows ordered
+/// `(c, ky, kx)` like the weight; its backward is the matching col2im.
+#[derive(Debug, Clone, Copy)]
+struct Im2Col {
+    k: usize,
+    stride: usize,
+    padding: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+}
+
+impl Im2Col {
+    fn out_hw(&self) -> (usize, usize) {
+        (
+            (self.h + 2 * self.padding - self.k) / self.stride + 1,
+            (self.w + 2 * self.padding - self.k) / self.stride + 1,
+        )
+    }
+
+    /// For output column `o` of kernel offset `kk`, the input offset (or none in the padding).
+    #[inline]
+    fn src(&self, ky: usize, kx: usize, oy: usize, ox: usize) -> Option<usize> {
+        let iy = (oy * self.stride + ky) as isize - self.padding as isize;
+        let ix = (ox * self.stride + kx) as isize - self.padding as isize;
+        (iy >= 0 && ix >= 0 && (iy as usize) < self.h && (ix as usize) < self.w)
+            .then(|| iy as usize * self.w + ix as usize)
+    }
+}
+
+fn f32_slice<'a>(
+    storage: &'a candle_core::CpuStorage,
+    layout: &candle_core::Layout,
+) -> candle_core::Result<&'a [f32]> {
+    let data = storage.as_slice::<f32>()?;
+    match layout.contiguous_offsets() {
+        Some((a, b)) => Ok(&data[a..b]),
+        None => candle_core::bail!("im2col/col2im need a contiguous input"),
+    }
+}
+
+impl candle_core::CustomOp1 for Im2Col {
+    fn name(&self) -> &'static str {
+        "im2col"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &candle_core::CpuStorage,
+        layout: &candle_core::Layout,
+    ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        use rayon::prelude::*;
+        let x = f32_slice(storage, layout)?;
+        let b = layout.dims()[0];
+        let (oh, ow) = self.out_hw();
+        let (k, plane, l) = (self.k, self.h * self.w, oh * ow);
+        let mut out = vec![0f32; b * self.c * k * k * l];
+        // One (batch, channel) block of k*k rows per task.
+        out.par_chunks_mut(k * k * l)
+            .enumerate()
+            .for_each(|(bc, block)| {
+                let src = &x[bc * plane..(bc + 1) * plane];
+                for ky in 0..k {
+                    for kx in 0..k {
+                        let row = &mut block[(ky * k + kx) * l..(ky * k + kx + 1) * l];
+                        for oy in 0..oh {
+                            for ox in 0..ow {
+                                if let Some(i) = self.src(ky, kx, oy, ox) {
+                                    row[oy * ow + ox] = src[i];
+                                }
+                            }
+                        }
+                    }
+                }
+            });
+        Ok((
+            candle_core::CpuStorage::F32(out),
+            candle_core::Shape::from((b, self.c * k * k, l)),
+        ))
+    }
+
+    fn bwd(
+        &self,
+        _arg: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> candle_core::Result<Option<Tensor>> {
+        Ok(Some(
+            grad_res.contiguous()?.apply_op1_no_bwd(&Col2Im(*self))?,
+        ))
+    }
+}
+
+/// The adjoint of [`Im2Col`]: sums column gradients back onto the input grid.
+struct Col2Im(Im2Col);
+
+impl candle_core::CustomOp1 for Col2Im {
+    fn name(&self) -> &'static str {
+        "col2im"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &candle_core::CpuStorage,
+        layout: &candle_core::Layout,
+    ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        use rayon::prelude::*;
+        let op = &self.0;
+        let g = f32_slice(storage, layout)?;
+        let b = layout.dims()[0];
+        let (oh, ow) = op.out_hw();
+        let (k, plane, l) = (op.k, op.h * op.w, oh * ow);
+        let mut out = vec![0f32; b * op.c * plane];
+        out.par_chunks_mut(plane).enumerate().for_each(|(bc, dst)| {
+            let block = &g[bc * k * k * l..(bc + 1) * k * k * l];
+            for ky in 0..k {
+                for kx in 0..k {
+                    let row = &block[(ky * k + kx) * l..(ky * k + kx + 1) * l];
+                    for oy in 0..oh {
+                        for ox in 0..ow {
+                            if let Some(i) = op.src(ky, kx, oy, ox) {
+                                dst[i] += row[oy * ow + ox];
+                            }
+                        }
+                    }
+                }
+            }
+        });
+        Ok((
+            candle_core::CpuStorage::F32(out),
+            candle_core::Shape::from((b, op.c, op.h, op.w)),
+        ))
+    }
+}
+
+impl Module for Conv2dLayer {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        match self.imp {
+            ConvImpl::Im2colGemm => self.im2col_gemm(x),
+            ConvImpl::Candle => {
+                let y = x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?;
+                match &self.bias {
+                    Some(bias) => y.broadcast_add(&bias.reshape((1, bias.dim(0)?, 1, 1))?),
+                    None => Ok(y),
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device};
+
+    #[test]
+    fn im2col_matches_candle_conv_for_all_strides_and_kernels() {
+        let d = Device::Cpu;
+        for (k, s, p, h, w) in [
+            (7, 2, 3, 19, 23),
+            (5, 2, 2, 16, 16),
+            (3, 1, 1, 9, 14),
+            (3, 2, 1, 8, 5),
+            (1, 1, 0, 4, 4),
+        ] {
+            let varmap = candle_nn::VarMap::new();
+            let vb = VarBuilder::from_varmap(&varmap, DType::F32, &d);
+            let a = Conv2dLayer::new(
+                ConvSpec {
+                    c_in: 3,
+                    c_out: 5,
+                    k,
+                    stride: s,
+                    padding: p,
+                    bias: true,
+                },
+                ConvImpl::Im2colGemm,
+                vb.clone(),
+            )
+            .unwrap();
+            let b = Conv2dLayer {
+                imp: ConvImpl::Candle,
+                ..a.clone()
+            };
+            let x = Tensor::randn(0f32, 1.0, (2, 3, h, w), &d).unwrap();
+            let (ya, yb) = (a.forward(&x).unwrap(), b.forward(&x).unwrap());
+            assert_eq!(ya.dims(), yb.dims());
+            let diff = (ya - yb)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(diff < 1e-4, "k{k} s{s}: {diff}");
+        }
+    }
+
+    #[test]
+    fn im2col_backward_matches_candle_conv_gradients() {
+        let d = Device::Cpu;
+        let x =
+            candle_core::Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 3, 11, 9), &d).unwrap())
+                .unwrap();
+        let varmap = candle_nn::VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &d);
+        let a = Conv2dLayer::new(
+            ConvSpec {
+                c_in: 3,
+                c_out: 4,
+                k: 5,
+                stride: 2,
+                padding: 2,
+                bias: true,
+            },
+            ConvImpl::Im2colGemm,
+            vb,
+        )
+        .unwrap();
+        let b = Conv2dLayer {
+            imp: ConvImpl::Candle,
+            ..a.clone()
+        };
+        let w = Tensor::randn(0f32, 1.0, (2, 4, 6, 5), &d).unwrap();
+        let ga = (a.forward(x.as_tensor()).unwrap() * &w)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let gb = (b.forward(x.as_tensor()).unwrap() * &w)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        for t in [x.as_tensor(), &a.weight] {
+            let diff = (ga.get(t).unwrap() - gb.get(t).unwrap())
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(diff < 1e-3, "{diff}");
+        }
+    }
+}

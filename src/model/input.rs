@@ -1,0 +1,106 @@
+//! Sensor data to network inputs: resizing, the authors' normalisation, later-first stacking.
+
+use super::{ModelConfig, ModelError, Result};
+use crate::sensors::{DepthImage, Image, ImuSample, LidarScan, RangeProjection};
+use candle_core::{Device, Tensor};
+
+/// Per-channel mean subtracted after `x / 255` (the authors' code).
+pub const IMAGE_MEAN: [f32; 3] = [0.411, 0.432, 0.45];
+/// Range normalisation for LIDAR range images, metres.
+pub const RANGE_SCALE_M: f32 = 80.0;
+/// Depth normalisation for relocalization, metres.
+pub const DEPTH_SCALE_M: f32 = 10.0;
+
+fn image_chw(img: &Image, h: usize, w: usize) -> Vec<f32> {
+    let rgb = img.to_rgb().resized(w as u32, h as u32);
+    let mut out = vec![0f32; 3 * h * w];
+    for (i, px) in rgb.data.chunks_exact(3).enumerate() {
+        for c in 0..3 {
+            out[c * h * w + i] = px[c] as f32 / 255.0 - IMAGE_MEAN[c];
+        }
+    }
+    out
+}
+
+/// `(1, 6, H, W)`: `[curr, prev]` (later first), each resized and normalised.
+pub fn visual_input(
+    prev: &Image,
+    curr: &Image,
+    cfg: &ModelConfig,
+    device: &Device,
+) -> Result<Tensor> {
+    let (h, w) = (cfg.flownet.height, cfg.flownet.width);
+    let mut v = image_chw(curr, h, w);
+    v.extend(image_chw(prev, h, w));
+    Ok(Tensor::from_vec(v, (1, 6, h, w), device)?)
+}
+
+/// `(1, T, 6)`: channels `[ax, ay, az, wx, wy, wz]`; the window must have the model's length.
+pub fn imu_input(window: &[ImuSample], cfg: &ModelConfig, device: &Device) -> Result<Tensor> {
+    if window.len() != cfg.imu.window {
+        return Err(ModelError::Input {
+            input: "inertial",
+            message: format!(
+                "IMU window has {} samples, the model expects {} (set the pairing's IMU window to match)",
+                window.len(),
+                cfg.imu.window
+            ),
+        });
+    }
+    let v: Vec<f32> = window
+        .iter()
+        .flat_map(|s| s.channels().map(|c| c as f32))
+        .collect();
+    Ok(Tensor::from_vec(v, (1, window.len(), 6), device)?)
+}
+
+fn range_hw(scan: &LidarScan, proj: &RangeProjection, h: usize, w: usize) -> Vec<f32> {
+    let r = proj.project(scan);
+    // Nearest-neighbour resize keeps empty cells empty.
+    let mut out = vec![0f32; h * w];
+    for y in 0..h {
+        let sy = y * r.rows / h;
+        for x in 0..w {
+            let sx = x * r.cols / w;
+            out[y * w + x] = r.range_m[sy * r.cols + sx] / RANGE_SCALE_M;
+        }
+    }
+    out
+}
+
+/// `(1, 2, H, W)`: range images of `[curr, prev]` (later first) in units of 80 m.
+pub fn lidar_input(
+    prev: &LidarScan,
+    curr: &LidarScan,
+    proj: &RangeProjection,
+    cfg: &ModelConfig,
+    device: &Device,
+) -> Result<Tensor> {
+    let (h, w) = (cfg.lidar_flownet.height, cfg.lidar_flownet.width);
+    let mut v = range_hw(curr, proj, h, w);
+    v.extend(range_hw(prev, proj, h, w));
+    Ok(Tensor::from_vec(v, (1, 2, h, w), device)?)
+}
+
+/// `(1, 3, H, W)` normalised RGB.
+pub fn rgb_input(img: &Image, cfg: &ModelConfig, device: &Device) -> Result<Tensor> {
+    let (h, w) = (cfg.rgb_resnet.height, cfg.rgb_resnet.width);
+    Ok(Tensor::from_vec(
+        image_chw(img, h, w),
+        (1, 3, h, w),
+        device,
+    )?)
+}
+
+/// `(1, 1, H, W)` depth in units of 10 m (nearest-neighbour resize).
+pub fn depth_input(d: &DepthImage, cfg: &ModelConfig, device: &Device) -> Result<Tensor> {
+    let (h, w) = (cfg.depth_resnet.height, cfg.depth_resnet.width);
+    let (sw, sh) = (d.width as usize, d.height as usize);
+    let mut v = vec![0f32; h * w];
+    for y in 0..h {
+        for x in 0..w {
+            v[y * w + x] = d.depth_m[(y * sh / h) * sw + x * sw / w] / DEPTH_SCALE_M;
+        }
+    }
+    Ok(Tensor::from_vec(v, (1, 1, h, w), device)?)
+}

@@ -1,0 +1,363 @@
+//! The assembled network: encoders -> fusion -> temporal LSTM -> head, returning the pose and
+//! the masks it applied.
+
+use super::config::{HardInference, Modality, ModelConfig, ModelKind, Task};
+use super::flownet::FlowNetEncoder;
+use super::fusion::{FusionLayer, GumbelMode};
+use super::heads::{AbsolutePoseHead, RelativePoseHead};
+use super::imu_lstm::ImuEncoder;
+use super::resnet::ResNetEncoder;
+use super::temporal::{TemporalLstm, TemporalState};
+use super::{ModelError, Result};
+use candle_core::Tensor;
+use candle_nn::VarBuilder;
+
+/// Per-modality inputs, each batched over `N` samples (`N = B * T` for windows):
+/// visual `(N, 6, H, W)`, inertial `(N, window, 6)`, lidar `(N, 2, H, W)`, rgb `(N, 3, H, W)`,
+/// depth `(N, 1, H, W)`.
+#[derive(Debug, Clone, Default)]
+pub struct ModelInputs {
+    /// Stacked image pair (later first).
+    pub visual: Option<Tensor>,
+    /// IMU window.
+    pub inertial: Option<Tensor>,
+    /// Stacked range-image pair (later first).
+    pub lidar: Option<Tensor>,
+    /// RGB image.
+    pub rgb: Option<Tensor>,
+    /// Depth image.
+    pub depth: Option<Tensor>,
+}
+
+impl ModelInputs {
+    fn get(&self, m: Modality) -> Option<&Tensor> {
+        match m {
+            Modality::Visual => self.visual.as_ref(),
+            Modality::Inertial => self.inertial.as_ref(),
+            Modality::Lidar => self.lidar.as_ref(),
+            Modality::Rgb => self.rgb.as_ref(),
+            Modality::Depth => self.depth.as_ref(),
+        }
+    }
+}
+
+/// Randomness and mode of one forward pass.
+pub struct ForwardContext<'a> {
+    /// Training: dropout on, batch statistics, Gumbel sampling.
+    pub train: bool,
+    /// Gumbel-softmax temperature.
+    pub temperature: f64,
+    /// Seeded generator for dropout and Gumbel noise.
+    pub rng: &'a mut rand_chacha::ChaCha8Rng,
+}
+
+/// The masks applied, split per modality.
+#[derive(Debug, Clone)]
+pub struct ModalityMasks {
+    /// `(modality, (N, d_m) mask)` in concatenation order.
+    pub per_modality: Vec<(Modality, Tensor)>,
+    /// The whole `(N, n)` mask.
+    pub full: Tensor,
+}
+
+impl ModalityMasks {
+    /// Selection rate per sample and modality: fraction kept (hard) or mean weight (soft).
+    pub fn selection_rates(&self) -> Result<Vec<Vec<f32>>> {
+        let per: Vec<Vec<f32>> = self
+            .per_modality
+            .iter()
+            .map(|(_, m)| {
+                m.mean(1)?
+                    .to_dtype(candle_core::DType::F32)?
+                    .to_vec1::<f32>()
+            })
+            .collect::<candle_core::Result<_>>()?;
+        let n = per.first().map(|v| v.len()).unwrap_or(0);
+        Ok((0..n).map(|i| per.iter().map(|v| v[i]).collect()).collect())
+    }
+}
+
+/// One step (or window) of output.
+#[derive(Debug, Clone)]
+pub struct StepOutput {
+    /// `(B, 6)` relative `[t, r]` or `(B, 7)` absolute `[p, q]` per step (`(B, T, k)` for windows).
+    pub pose: Tensor,
+    /// Masks applied (fused models), `(N, ..)`.
+    pub masks: Option<ModalityMasks>,
+    /// The next recurrent state.
+    pub state: TemporalState,
+}
+
+impl StepOutput {
+    /// Outside training, outputs are cut from the autograd graph so nothing accumulates across
+    /// steps.
+    fn detached_unless(self, train: bool) -> Self {
+        if train {
+            return self;
+        }
+        Self {
+            pose: self.pose.detach(),
+            masks: self.masks.map(|m| ModalityMasks {
+                per_modality: m
+                    .per_modality
+                    .into_iter()
+                    .map(|(k, t)| (k, t.detach()))
+                    .collect(),
+                full: m.full.detach(),
+            }),
+            state: self.state.detach(),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+enum Head {
+    Relative(RelativePoseHead),
+    Absolute(AbsolutePoseHead),
+}
+
+enum Encoder {
+    FlowNet(FlowNetEncoder),
+    Imu(ImuEncoder),
+    ResNet(ResNetEncoder),
+}
+
+/// A SelectFusion network (or a single-modality baseline with the same trunk).
+pub struct SelectFusion {
+    cfg: ModelConfig,
+    encoders: Vec<(Modality, Encoder)>,
+    fusion: FusionLayer,
+    temporal: TemporalLstm,
+    head: Head,
+}
+
+impl SelectFusion {
+    /// Builds the network at `vb`. Prefixes follow the authors' modules: `flownet` +
+    /// `fc_flownet` (visual), `lidar_flownet` + `fc_lidar_flownet`, `rec_imu`, `rgb_resnet`,
+    /// `depth_resnet`, `soft_mask` / `hard_mask`, `rec_feat` (temporal), `pose_regressor`.
+    pub fn new(cfg: &ModelConfig, vb: VarBuilder) -> Result<Self> {
+        let mut encoders = Vec::new();
+        for m in cfg.modalities() {
+            let e = match m {
+                Modality::Visual => Encoder::FlowNet(FlowNetEncoder::new(
+                    &cfg.flownet,
+                    vb.pp("flownet"),
+                    vb.pp("fc_flownet"),
+                )?),
+                Modality::Lidar => Encoder::FlowNet(FlowNetEncoder::new(
+                    &cfg.lidar_flownet,
+                    vb.pp("lidar_flownet"),
+                    vb.pp("fc_lidar_flownet"),
+                )?),
+                Modality::Inertial => Encoder::Imu(ImuEncoder::new(&cfg.imu, vb.pp("rec_imu"))?),
+                Modality::Rgb => {
+                    Encoder::ResNet(ResNetEncoder::new(&cfg.rgb_resnet, vb.pp("rgb_resnet"))?)
+                }
+                Modality::Depth => Encoder::ResNet(ResNetEncoder::new(
+                    &cfg.depth_resnet,
+                    vb.pp("depth_resnet"),
+                )?),
+            };
+            encoders.push((m, e));
+        }
+        let fusion = match cfg.kind {
+            ModelKind::Fused(f) => FusionLayer::new(f, cfg.fused_dim(), vb.clone())?,
+            ModelKind::Single(_) => FusionLayer::Direct,
+        };
+        let mut tcfg = cfg.temporal.clone();
+        tcfg.input_dim = cfg.fused_dim();
+        let temporal = TemporalLstm::new(&tcfg, vb.pp("rec_feat"))?;
+        let head = match cfg.task {
+            Task::Reloc => Head::Absolute(AbsolutePoseHead::new(
+                tcfg.hidden_dim,
+                vb.pp("pose_regressor"),
+            )?),
+            _ => Head::Relative(RelativePoseHead::new(
+                tcfg.hidden_dim,
+                vb.pp("pose_regressor"),
+            )?),
+        };
+        Ok(Self {
+            cfg: cfg.clone(),
+            encoders,
+            fusion,
+            temporal,
+            head,
+        })
+    }
+
+    /// The config.
+    pub fn config(&self) -> &ModelConfig {
+        &self.cfg
+    }
+
+    /// Zero recurrent state for a batch.
+    pub fn zero_state(&self, batch: usize) -> Result<TemporalState> {
+        Ok(self.temporal.zero_state(batch)?)
+    }
+
+    fn check(&self, m: Modality, x: &Tensor) -> Result<()> {
+        let dims = x.dims();
+        let (name, expected): (&'static str, Vec<usize>) = match m {
+            Modality::Visual => (
+                "visual",
+                vec![
+                    self.cfg.flownet.in_channels,
+                    self.cfg.flownet.height,
+                    self.cfg.flownet.width,
+                ],
+            ),
+            Modality::Lidar => (
+                "lidar",
+                vec![
+                    self.cfg.lidar_flownet.in_channels,
+                    self.cfg.lidar_flownet.height,
+                    self.cfg.lidar_flownet.width,
+                ],
+            ),
+            Modality::Inertial => (
+                "inertial",
+                vec![self.cfg.imu.window, self.cfg.imu.input_dim],
+            ),
+            Modality::Rgb => (
+                "rgb",
+                vec![
+                    self.cfg.rgb_resnet.in_channels,
+                    self.cfg.rgb_resnet.height,
+                    self.cfg.rgb_resnet.width,
+                ],
+            ),
+            Modality::Depth => (
+                "depth",
+                vec![
+                    self.cfg.depth_resnet.in_channels,
+                    self.cfg.depth_resnet.height,
+                    self.cfg.depth_resnet.width,
+                ],
+            ),
+        };
+        if dims.len() != expected.len() + 1 || dims[1..] != expected[..] {
+            let what = match m {
+                Modality::Inertial => "(N, window, channels)",
+                _ => "(N, channels, height, width)",
+            };
+            return Err(ModelError::Input {
+                input: name,
+                message: format!(
+                    "shape {dims:?} does not match the model's {what} = (N, {expected:?}) of the {:?} preset",
+                    self.cfg.preset
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// Encodes and concatenates: `(N, n)` features `[a1; a2]`.
+    pub fn encode(&self, inputs: &ModelInputs, ctx: &mut ForwardContext) -> Result<Tensor> {
+        let mut feats = Vec::with_capacity(2);
+        for (m, enc) in &self.encoders {
+            let x = inputs.get(*m).ok_or(ModelError::Input {
+                input: m.name(),
+                message: format!("the {} model needs this input", self.cfg.name()),
+            })?;
+            self.check(*m, x)?;
+            let f = match enc {
+                Encoder::FlowNet(e) => e.forward(x)?,
+                Encoder::Imu(e) => e.forward(x, ctx.train.then_some(&mut *ctx.rng))?,
+                Encoder::ResNet(e) => e.forward_t(x, ctx.train)?,
+            };
+            feats.push(f);
+        }
+        let n = feats[0].dim(0)?;
+        if feats.iter().any(|f| f.dim(0).ok() != Some(n)) {
+            return Err(ModelError::Input {
+                input: "batch",
+                message: "modalities have different batch sizes".into(),
+            });
+        }
+        Ok(Tensor::cat(&feats, 1)?)
+    }
+
+    /// Fuses `(N, n)` features; returns the fused features and the masks.
+    pub fn fuse(
+        &self,
+        concat: &Tensor,
+        ctx: &mut ForwardContext,
+    ) -> Result<(Tensor, Option<ModalityMasks>)> {
+        let mode = if ctx.train || self.cfg.hard_inference == HardInference::Sample {
+            GumbelMode::Sample(ctx.rng)
+        } else {
+            GumbelMode::Argmax
+        };
+        let out = self.fusion.forward(concat, ctx.temperature, mode)?;
+        let masks = match out.mask {
+            Some(full) => {
+                let mut per_modality = Vec::new();
+                let mut offset = 0;
+                for m in self.cfg.modalities() {
+                    let d = self.cfg.feature_dim(m);
+                    per_modality.push((m, full.narrow(1, offset, d)?));
+                    offset += d;
+                }
+                Some(ModalityMasks { per_modality, full })
+            }
+            None => None,
+        };
+        Ok((out.fused, masks))
+    }
+
+    fn head(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        match &self.head {
+            Head::Relative(h) => h.forward(x),
+            Head::Absolute(h) => h.forward(x),
+        }
+    }
+
+    /// One streaming step for a batch of `B` (usually 1): pose `(B, k)`, masks `(B, ..)`.
+    pub fn step(
+        &self,
+        inputs: &ModelInputs,
+        state: &TemporalState,
+        ctx: &mut ForwardContext,
+    ) -> Result<StepOutput> {
+        let concat = self.encode(inputs, ctx)?;
+        let (fused, masks) = self.fuse(&concat, ctx)?;
+        let (h, state) = self.temporal.step(&fused, state)?;
+        Ok(StepOutput {
+            pose: self.head(&h)?,
+            masks,
+            state,
+        }
+        .detached_unless(ctx.train))
+    }
+
+    /// A window of `t` steps for `b` sequences, inputs batched as `N = b * t` (sequence-major):
+    /// pose `(b, t, k)`, masks `(N, ..)`.
+    pub fn forward_window(
+        &self,
+        inputs: &ModelInputs,
+        b: usize,
+        t: usize,
+        state: &TemporalState,
+        ctx: &mut ForwardContext,
+    ) -> Result<StepOutput> {
+        let concat = self.encode(inputs, ctx)?;
+        if concat.dim(0)? != b * t {
+            return Err(ModelError::Input {
+                input: "batch",
+                message: format!("{} samples for {b} sequences of {t} steps", concat.dim(0)?),
+            });
+        }
+        let (fused, masks) = self.fuse(&concat, ctx)?;
+        let fused = fused.reshape((b, t, fused.dim(1)?))?;
+        let (h, state) =
+            self.temporal
+                .sequence(&fused, state, ctx.train.then_some(&mut *ctx.rng))?;
+        Ok(StepOutput {
+            pose: self.head(&h)?,
+            masks,
+            state,
+        }
+        .detached_unless(ctx.train))
+    }
+}

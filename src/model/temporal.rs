@@ -1,0 +1,133 @@
+//! The temporal model: a stacked LSTM with explicit state, stepped frame by frame for streaming
+//! inference or run over whole windows for training (the authors' `RecFeat`, names
+//! `lstm.weight_ih_l0`, ...).
+
+use candle_core::Tensor;
+use candle_nn::{LSTMConfig, RNN, VarBuilder};
+use serde::{Deserialize, Serialize};
+
+/// Temporal LSTM configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TemporalConfig {
+    /// Input width (the fused feature width).
+    pub input_dim: usize,
+    /// Hidden size (paper 512).
+    pub hidden_dim: usize,
+    /// Layers (paper 2).
+    pub layers: usize,
+    /// Dropout between layers and on the output in training (paper 0.2).
+    pub dropout: f64,
+}
+
+/// Recurrent state: one `(h, c)` per layer, each `(B, hidden)`.
+#[derive(Debug, Clone)]
+pub struct TemporalState {
+    /// Per-layer states.
+    pub layers: Vec<candle_nn::rnn::LSTMState>,
+}
+
+impl TemporalState {
+    /// The same state cut from the autograd graph (streaming inference must not chain the
+    /// graph of every past step).
+    pub fn detach(&self) -> Self {
+        Self {
+            layers: self
+                .layers
+                .iter()
+                .map(|s| candle_nn::rnn::LSTMState {
+                    h: s.h.detach(),
+                    c: s.c.detach(),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// The stacked LSTM.
+#[derive(Debug, Clone)]
+pub struct TemporalLstm {
+    layers: Vec<candle_nn::LSTM>,
+    cfg: TemporalConfig,
+}
+
+impl TemporalLstm {
+    /// Builds at `vb` (the LSTM at `vb.pp("lstm")`).
+    pub fn new(cfg: &TemporalConfig, vb: VarBuilder) -> candle_core::Result<Self> {
+        let layers = (0..cfg.layers)
+            .map(|l| {
+                let in_dim = if l == 0 {
+                    cfg.input_dim
+                } else {
+                    cfg.hidden_dim
+                };
+                candle_nn::lstm(
+                    in_dim,
+                    cfg.hidden_dim,
+                    LSTMConfig {
+                        layer_idx: l,
+                        ..Default::default()
+                    },
+                    vb.pp("lstm"),
+                )
+            })
+            .collect::<candle_core::Result<_>>()?;
+        Ok(Self {
+            layers,
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// Zero state for a batch.
+    pub fn zero_state(&self, batch: usize) -> candle_core::Result<TemporalState> {
+        Ok(TemporalState {
+            layers: self
+                .layers
+                .iter()
+                .map(|l| l.zero_state(batch))
+                .collect::<candle_core::Result<_>>()?,
+        })
+    }
+
+    /// One step: `(B, input) -> (B, hidden)` and the next state.
+    pub fn step(
+        &self,
+        x: &Tensor,
+        state: &TemporalState,
+    ) -> candle_core::Result<(Tensor, TemporalState)> {
+        let mut h = x.clone();
+        let mut next = Vec::with_capacity(self.layers.len());
+        for (layer, s) in self.layers.iter().zip(&state.layers) {
+            let ns = layer.step(&h, s)?;
+            h = ns.h.clone();
+            next.push(ns);
+        }
+        Ok((h, TemporalState { layers: next }))
+    }
+
+    /// A whole window from `state`: `(B, T, input) -> (B, T, hidden)`; with `train`, seeded
+    /// dropout between layers and on the output.
+    pub fn sequence(
+        &self,
+        xs: &Tensor,
+        state: &TemporalState,
+        mut train: Option<&mut rand_chacha::ChaCha8Rng>,
+    ) -> candle_core::Result<(Tensor, TemporalState)> {
+        let mut x = xs.clone();
+        let mut next = Vec::with_capacity(self.layers.len());
+        for (l, (layer, s)) in self.layers.iter().zip(&state.layers).enumerate() {
+            if l > 0
+                && let Some(rng) = train.as_deref_mut()
+            {
+                x = super::dropout(&x, self.cfg.dropout, rng)?;
+            }
+            let states = layer.seq_init(&x, s)?;
+            next.push(states.last().cloned().unwrap_or_else(|| s.clone()));
+            x = layer.states_to_tensor(&states)?;
+        }
+        if let Some(rng) = train {
+            x = super::dropout(&x, self.cfg.dropout, rng)?;
+        }
+        Ok((x, TemporalState { layers: next }))
+    }
+}

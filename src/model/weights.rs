@@ -1,0 +1,110 @@
+//! Weights I/O: safetensors (or a PyTorch `.pth` state dict) with the config JSON beside.
+//! Loading checks every tensor the config needs against the file, by name and shape.
+
+use super::{ModelConfig, ModelError, Result, SelectFusion};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// The config file beside a weights file (`x.safetensors` -> `x.json`).
+pub fn config_path(weights: &Path) -> PathBuf {
+    weights.with_extension("json")
+}
+
+/// Saves weights (safetensors) and the config JSON beside them, each via a temporary file.
+pub fn save_model(varmap: &VarMap, cfg: &ModelConfig, path: &Path) -> Result<()> {
+    let err = |p: &Path, e: String| ModelError::File {
+        path: p.to_path_buf(),
+        message: e,
+    };
+    let tmp = path.with_extension("safetensors.tmp");
+    varmap.save(&tmp).map_err(|e| err(path, e.to_string()))?;
+    std::fs::rename(&tmp, path).map_err(|e| err(path, e.to_string()))?;
+    let json = serde_json::to_string_pretty(cfg).map_err(|e| err(path, e.to_string()))?;
+    let cpath = config_path(path);
+    let ctmp = cpath.with_extension("json.tmp");
+    std::fs::write(&ctmp, json)
+        .and_then(|_| std::fs::rename(&ctmp, &cpath))
+        .map_err(|e| err(&cpath, e.to_string()))
+}
+
+/// Reads tensors from a `.safetensors` file or a PyTorch `.pth` / `.pt` state dict.
+pub fn read_tensors(path: &Path, device: &Device) -> Result<HashMap<String, Tensor>> {
+    let err = |e: String| ModelError::File {
+        path: path.to_path_buf(),
+        message: e,
+    };
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("pth") | Some("pt") => {
+            let v = candle_core::pickle::read_all(path).map_err(|e| err(e.to_string()))?;
+            Ok(v.into_iter().collect())
+        }
+        _ => candle_core::safetensors::load(path, device).map_err(|e| err(e.to_string())),
+    }
+}
+
+/// Builds a model for `cfg` and fills it from `path`: every tensor the config needs must be
+/// present with the right shape (extra tensors, e.g. `num_batches_tracked`, are ignored).
+pub fn load_with_config(
+    cfg: &ModelConfig,
+    path: &Path,
+    device: &Device,
+) -> Result<(SelectFusion, VarMap)> {
+    let varmap = VarMap::new();
+    let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
+    let model = SelectFusion::new(cfg, vb)?;
+    let tensors = read_tensors(path, device)?;
+    let data = varmap.data().lock().map_err(|_| ModelError::File {
+        path: path.to_path_buf(),
+        message: "weights lock poisoned".into(),
+    })?;
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    for name in names {
+        let var = &data[name];
+        let expected = var.dims().to_vec();
+        let t = tensors.get(name).ok_or_else(|| ModelError::MissingTensor {
+            path: path.to_path_buf(),
+            tensor: name.clone(),
+            expected: expected.clone(),
+        })?;
+        if t.dims() != expected.as_slice() {
+            return Err(ModelError::ShapeMismatch {
+                path: path.to_path_buf(),
+                tensor: name.clone(),
+                found: t.dims().to_vec(),
+                expected,
+            });
+        }
+        var.set(&t.to_dtype(DType::F32)?.to_device(device)?)?;
+    }
+    drop(data);
+    Ok((model, varmap))
+}
+
+/// Loads `path` with the config JSON beside it.
+pub fn load_model(path: &Path, device: &Device) -> Result<(SelectFusion, VarMap)> {
+    let cpath = config_path(path);
+    let text = std::fs::read_to_string(&cpath).map_err(|e| ModelError::File {
+        path: cpath.clone(),
+        message: e.to_string(),
+    })?;
+    let cfg: ModelConfig = serde_json::from_str(&text).map_err(|e| ModelError::File {
+        path: cpath.clone(),
+        message: format!("line {}: {e}", e.line()),
+    })?;
+    load_with_config(&cfg, path, device)
+}
+
+/// A short content hash of a file (FNV-1a 64, hex), recorded with results.
+pub fn model_hash(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| ModelError::File {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let h = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3)
+    });
+    Ok(format!("{h:016x}"))
+}
