@@ -38,35 +38,79 @@ fn gemm_gflops() -> f64 {
     2.0 * 512.0 * 4608.0 * 512.0 * 5.0 / start.elapsed().as_secs_f64() / 1e9
 }
 
-fn latency_ms(cfg: &ModelConfig, iters: usize) -> f64 {
-    let d = Device::Cpu;
-    let varmap = VarMap::new();
-    let model = SelectFusion::new(cfg, VarBuilder::from_varmap(&varmap, DType::F32, &d))
-        .expect("model builds");
-    let f = &cfg.flownet;
-    let inputs = ModelInputs {
-        visual: Some(
-            Tensor::randn(0f32, 1.0, (1, f.in_channels, f.height, f.width), &d).expect("tensor"),
-        ),
-        inertial: Some(Tensor::randn(0f32, 1.0, (1, cfg.imu.window, 6), &d).expect("tensor")),
-        ..Default::default()
-    };
-    let mut rng = selectfusion::rng::rng_for(0, "bench", 0);
-    let mut state = model.zero_state(1).expect("state");
-    let mut ctx = ForwardContext {
-        train: false,
-        temperature: cfg.temperature,
-        rng: &mut rng,
-    };
-    for _ in 0..3 {
-        state = model.step(&inputs, &state, &mut ctx).expect("step").state;
+/// A built model with its inputs and state, timed in interleaved rounds.
+struct Case {
+    model: SelectFusion,
+    inputs: ModelInputs,
+    state: selectfusion::model::TemporalState,
+    rng: rand_chacha::ChaCha8Rng,
+    rounds_ms: Vec<f64>,
+}
+
+impl Case {
+    fn new(cfg: &ModelConfig) -> Self {
+        let d = Device::Cpu;
+        let varmap = VarMap::new();
+        let model = SelectFusion::new(cfg, VarBuilder::from_varmap(&varmap, DType::F32, &d))
+            .expect("model builds");
+        let f = &cfg.flownet;
+        let inputs = ModelInputs {
+            visual: Some(
+                Tensor::randn(0f32, 1.0, (1, f.in_channels, f.height, f.width), &d)
+                    .expect("tensor"),
+            ),
+            inertial: Some(Tensor::randn(0f32, 1.0, (1, cfg.imu.window, 6), &d).expect("tensor")),
+            ..Default::default()
+        };
+        let state = model.zero_state(1).expect("state");
+        let mut case = Self {
+            model,
+            inputs,
+            state,
+            rng: selectfusion::rng::rng_for(0, "bench", 0),
+            rounds_ms: Vec::new(),
+        };
+        case.run(2); // warm-up
+        case.rounds_ms.clear();
+        case
     }
-    let start = Instant::now();
-    for _ in 0..iters {
-        let out = model.step(&inputs, &state, &mut ctx).expect("step");
-        state = out.state;
+
+    /// Times `iters` streaming steps; records the per-step mean of this round.
+    fn run(&mut self, iters: usize) {
+        let temperature = self.model.config().temperature;
+        let mut ctx = ForwardContext {
+            train: false,
+            temperature,
+            rng: &mut self.rng,
+        };
+        let start = Instant::now();
+        for _ in 0..iters {
+            let out = self
+                .model
+                .step(&self.inputs, &self.state, &mut ctx)
+                .expect("step");
+            self.state = out.state;
+        }
+        self.rounds_ms
+            .push(start.elapsed().as_secs_f64() * 1e3 / iters as f64);
     }
-    start.elapsed().as_secs_f64() * 1e3 / iters as f64
+
+    fn median_ms(&self) -> f64 {
+        let mut v = self.rounds_ms.clone();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    }
+}
+
+/// Median per-step latency of each config, measured in `rounds` interleaved rounds.
+fn measure(cfgs: &[ModelConfig], rounds: usize, iters: usize) -> Vec<f64> {
+    let mut cases: Vec<Case> = cfgs.iter().map(Case::new).collect();
+    for _ in 0..rounds {
+        for c in cases.iter_mut() {
+            c.run(iters);
+        }
+    }
+    cases.iter().map(Case::median_ms).collect()
 }
 
 fn main() {
@@ -74,19 +118,20 @@ fn main() {
         "selectfusion inference benchmark ({} threads), VIO, batch 1, one frame pair per step\n",
         rayon::current_num_threads()
     );
-    println!("| preset | model | ms / frame | vs direct | peak RSS so far |");
+    println!("| preset | model | ms / frame (median of rounds) | vs direct | peak RSS so far |");
     println!("|---|---|---|---|---|");
-    for (preset, iters) in [(Preset::Compact, 200), (Preset::Paper, 6)] {
+    for (preset, rounds, iters) in [(Preset::Compact, 9, 40), (Preset::Paper, 5, 2)] {
         let kinds = [
             ("vio-vision", ModelKind::Single(Modality::Visual)),
             ("vio-direct", ModelKind::Fused(Fusion::Direct)),
             ("vio-soft", ModelKind::Fused(Fusion::Soft)),
             ("vio-hard", ModelKind::Fused(Fusion::Hard)),
         ];
-        let times: Vec<f64> = kinds
+        let cfgs: Vec<ModelConfig> = kinds
             .iter()
-            .map(|(_, k)| latency_ms(&ModelConfig::preset(preset, Task::Vio, *k), iters))
+            .map(|(_, k)| ModelConfig::preset(preset, Task::Vio, *k))
             .collect();
+        let times = measure(&cfgs, rounds, iters);
         for ((name, _), t) in kinds.iter().zip(&times) {
             println!(
                 "| {preset:?} | {name} | {t:.2} | {:+.1}% | {:.0} MB |",
@@ -113,13 +158,21 @@ fn main() {
     );
     println!("\n| conv implementation | vio-vision (paper) ms / frame | x roofline |");
     println!("|---|---|---|");
-    for imp in [ConvImpl::Candle, ConvImpl::Im2colGemm] {
-        paper.flownet.conv_impl = imp;
-        let t = latency_ms(&paper, 6);
+    let imps = [ConvImpl::Candle, ConvImpl::Im2colGemm];
+    let cfgs: Vec<ModelConfig> = imps
+        .iter()
+        .map(|imp| {
+            paper.flownet.conv_impl = *imp;
+            paper.clone()
+        })
+        .collect();
+    let times = measure(&cfgs, 5, 2);
+    for (imp, t) in imps.iter().zip(times) {
+        let vs = gflop / measured_gflops * 1e3;
         println!(
             "| {imp:?} | {t:.0} | {:.2} (vs 250 GFLOP/s) / {:.2} (vs measured gemm) |",
             t / roofline_ms,
-            t / (gflop / measured_gflops * 1e3)
+            t / vs
         );
     }
 }

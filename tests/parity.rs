@@ -135,6 +135,18 @@ fn parity_hard_fusion_with_fixed_noise_and_its_gradient() {
         .forward(x, 0.7, GumbelMode::Noise(g.get("in.gumbel")))
         .unwrap();
     assert_close(&mask, g.get("out.mask"), "mask");
+    // The inference path (Gumbel-max without the relaxation) gives the same forward values.
+    let mut rng = selectfusion::rng::rng_for(0, "parity", 0);
+    let noise = selectfusion::model::fusion::gumbel_noise(4, 12, &mut rng, &Device::Cpu).unwrap();
+    let mut rng = selectfusion::rng::rng_for(0, "parity", 0);
+    let hard_path = hard
+        .forward(x, 0.7, GumbelMode::SampleHard(&mut rng))
+        .unwrap();
+    let relaxed = hard.forward(x, 0.7, GumbelMode::Noise(&noise)).unwrap();
+    assert_eq!(
+        hard_path.to_vec2::<f32>().unwrap(),
+        relaxed.to_vec2::<f32>().unwrap()
+    );
     let kept = mask.sum_all().unwrap().to_scalar::<f32>().unwrap();
     assert!(
         kept > 0.0 && kept < 48.0,

@@ -135,13 +135,24 @@ impl Im2Col {
         )
     }
 
-    /// For output column `o` of kernel offset `kk`, the input offset (or none in the padding).
+    /// Input row read by output row `oy` at kernel row `ky` (none in the padding).
     #[inline]
-    fn src(&self, ky: usize, kx: usize, oy: usize, ox: usize) -> Option<usize> {
-        let iy = (oy * self.stride + ky) as isize - self.padding as isize;
-        let ix = (ox * self.stride + kx) as isize - self.padding as isize;
-        (iy >= 0 && ix >= 0 && (iy as usize) < self.h && (ix as usize) < self.w)
-            .then(|| iy as usize * self.w + ix as usize)
+    fn input_row(&self, ky: usize, oy: usize) -> Option<usize> {
+        (oy * self.stride + ky)
+            .checked_sub(self.padding)
+            .filter(|&iy| iy < self.h)
+    }
+
+    /// Output columns `ox0..ox1` whose input column at kernel column `kx` is inside the image
+    /// (`ix = ox * stride + kx - padding` in `0..w`).
+    fn valid_ox(&self, kx: usize, ow: usize) -> (usize, usize) {
+        let s = self.stride;
+        let ox0 = self.padding.saturating_sub(kx).div_ceil(s);
+        let ox1 = (self.w + self.padding)
+            .saturating_sub(kx)
+            .div_ceil(s)
+            .min(ow);
+        (ox0.min(ox1), ox1)
     }
 }
 
@@ -180,11 +191,16 @@ impl candle_core::CustomOp1 for Im2Col {
                 for ky in 0..k {
                     for kx in 0..k {
                         let row = &mut block[(ky * k + kx) * l..(ky * k + kx + 1) * l];
+                        let (ox0, ox1) = self.valid_ox(kx, ow);
                         for oy in 0..oh {
-                            for ox in 0..ow {
-                                if let Some(i) = self.src(ky, kx, oy, ox) {
-                                    row[oy * ow + ox] = src[i];
-                                }
+                            let Some(iy) = self.input_row(ky, oy) else {
+                                continue;
+                            };
+                            let src_row = &src[iy * self.w..(iy + 1) * self.w];
+                            let mut ix = ox0 * self.stride + kx - self.padding;
+                            for d in &mut row[oy * ow + ox0..oy * ow + ox1] {
+                                *d = src_row[ix];
+                                ix += self.stride;
                             }
                         }
                     }
@@ -233,11 +249,16 @@ impl candle_core::CustomOp1 for Col2Im {
             for ky in 0..k {
                 for kx in 0..k {
                     let row = &block[(ky * k + kx) * l..(ky * k + kx + 1) * l];
+                    let (ox0, ox1) = op.valid_ox(kx, ow);
                     for oy in 0..oh {
-                        for ox in 0..ow {
-                            if let Some(i) = op.src(ky, kx, oy, ox) {
-                                dst[i] += row[oy * ow + ox];
-                            }
+                        let Some(iy) = op.input_row(ky, oy) else {
+                            continue;
+                        };
+                        let dst_row = &mut dst[iy * op.w..(iy + 1) * op.w];
+                        let mut ix = ox0 * op.stride + kx - op.padding;
+                        for v in &row[oy * ow + ox0..oy * ow + ox1] {
+                            dst_row[ix] += v;
+                            ix += op.stride;
                         }
                     }
                 }

@@ -56,6 +56,9 @@ pub enum GumbelMode<'a> {
     Sample(&'a mut rand_chacha::ChaCha8Rng),
     /// Given noise `(B, n, 2)` (parity tests).
     Noise(&'a Tensor),
+    /// Gumbel-max sample from this generator without the relaxation: the same forward values
+    /// as `Sample`, no gradient path (stochastic inference, the authors' behaviour).
+    SampleHard(&'a mut rand_chacha::ChaCha8Rng),
     /// No noise: argmax of the logits (deterministic inference).
     Argmax,
 }
@@ -132,6 +135,11 @@ impl HardMask {
         let logits = self.logits(x)?;
         let y = match mode {
             GumbelMode::Argmax => return keep_of_argmax(&logits),
+            GumbelMode::SampleHard(rng) => {
+                // argmax softmax((l + g) / tau) = argmax (l + g): the temperature cannot change it.
+                let g = gumbel_noise(x.dim(0)?, self.n, rng, x.device())?.to_dtype(x.dtype())?;
+                return keep_of_argmax(&(&logits + g)?);
+            }
             GumbelMode::Noise(g) => (&logits + g)?,
             GumbelMode::Sample(rng) => {
                 let g = gumbel_noise(x.dim(0)?, self.n, rng, x.device())?.to_dtype(x.dtype())?;

@@ -284,10 +284,10 @@ impl SelectFusion {
         concat: &Tensor,
         ctx: &mut ForwardContext,
     ) -> Result<(Tensor, Option<ModalityMasks>)> {
-        let mode = if ctx.train || self.cfg.hard_inference == HardInference::Sample {
-            GumbelMode::Sample(ctx.rng)
-        } else {
-            GumbelMode::Argmax
+        let mode = match (ctx.train, self.cfg.hard_inference) {
+            (true, _) => GumbelMode::Sample(ctx.rng),
+            (false, HardInference::Sample) => GumbelMode::SampleHard(ctx.rng),
+            (false, HardInference::Argmax) => GumbelMode::Argmax,
         };
         let out = self.fusion.forward(concat, ctx.temperature, mode)?;
         let masks = match out.mask {
