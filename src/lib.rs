@@ -6,6 +6,7 @@
 
 pub mod data;
 pub mod degrade;
+pub mod eval;
 pub mod geometry;
 pub mod model;
 pub mod rng;
