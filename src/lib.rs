@@ -4,10 +4,13 @@
 //! Data flows one way: [`data`] (sequences: real formats and synthetic worlds) -> degrade ->
 //! model -> analysis -> sinks. See `README.md` for which parts exist today.
 
+pub mod analysis;
 pub mod data;
 pub mod degrade;
 pub mod eval;
 pub mod geometry;
 pub mod model;
+pub mod pipeline;
 pub mod rng;
 pub mod sensors;
+pub mod train;

@@ -241,6 +241,44 @@ enum Command {
         #[arg(long)]
         csv: Option<String>,
     },
+    /// Train a model from a recipe (TOML): task, fusion, preset, data, epochs, batch, sequence
+    /// length, optimiser, temperature schedule, augmentation, seed. Writes the best weights
+    /// (by validation loss) to <out_dir>/<name>.safetensors with the config JSON and a training
+    /// log beside them, and a last checkpoint every epoch; Ctrl-C stops after the current step
+    /// with that checkpoint saved.
+    Train {
+        /// The recipe, e.g. assets/recipes/vio-hard.toml.
+        #[arg(long)]
+        recipe: PathBuf,
+        /// Continue from <out_dir>/<name>.last.safetensors and its log.
+        #[arg(long)]
+        resume: bool,
+        /// Override the recipe's epochs.
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// Override the recipe's output folder.
+        #[arg(long)]
+        out_dir: Option<PathBuf>,
+    },
+    /// Run trained models over held-out sequences (optionally degraded) and report each
+    /// model's KITTI t_rel / r_rel, ATE and mean selection rates, next to zero-motion and
+    /// constant-velocity baselines.
+    Evaluate {
+        /// Model weights (config JSON beside each), repeatable.
+        #[arg(long = "model", required = true)]
+        models: Vec<PathBuf>,
+        /// Sequences (paths or synthetic specs), repeatable.
+        #[arg(long = "sequence", required = true)]
+        sequences: Vec<String>,
+        #[command(flatten)]
+        degrade: DegradeArgs,
+        /// Seed of inference-time Gumbel noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Write the metrics as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Apply degradations to a sequence and report, per frame pair, what was applied (JSON
     /// lines), with counts per type; optionally a contact sheet of degraded frames.
     Degrade {
@@ -422,6 +460,97 @@ fn main() -> Result<()> {
             }
             if !printed {
                 print!("{}", report.table());
+            }
+        }
+        Command::Train {
+            recipe,
+            resume,
+            epochs,
+            out_dir,
+        } => {
+            let mut r = selectfusion::train::Recipe::from_file(&recipe)?;
+            if let Some(e) = epochs {
+                r.epochs = e;
+            }
+            if let Some(d) = out_dir {
+                r.out_dir = d;
+            }
+            static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+            ctrlc::set_handler(|| STOP.store(true, std::sync::atomic::Ordering::SeqCst))
+                .context("installing the Ctrl-C handler")?;
+            let start = std::time::Instant::now();
+            let out = selectfusion::train::train(&r, resume, &STOP)?;
+            let best = out
+                .log
+                .best
+                .map(|(e, l)| format!("epoch {} (validation loss {l:.5})", e + 1))
+                .unwrap_or_else(|| "none".into());
+            println!(
+                "{}: best {best}; weights {}; {:.0} s",
+                r.name,
+                out.weights.display(),
+                start.elapsed().as_secs_f64()
+            );
+        }
+        Command::Evaluate {
+            models,
+            sequences,
+            degrade,
+            seed,
+            json,
+        } => {
+            let cfg = degrade.config()?;
+            let kitti = KittiConfig::default();
+            let mut all = Vec::new();
+            for spec in &sequences {
+                let seq = open_sequence(spec, &OpenOptions::default())
+                    .with_context(|| format!("opening {spec}"))?;
+                let mut runners = models
+                    .iter()
+                    .map(|p| {
+                        selectfusion::pipeline::ModelRunner::load(p, seed)
+                            .with_context(|| format!("loading {}", p.display()))
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                let pb = bar(seq.frame_count() as u64, "evaluating");
+                let results =
+                    selectfusion::pipeline::run(seq.as_ref(), &mut runners, cfg.clone(), |r| {
+                        pb.set_position(r.pair.curr.index as u64)
+                    })?;
+                pb.finish_and_clear();
+                let metrics = selectfusion::analysis::model_metrics(&results, &runners, &kitti);
+                let baselines = selectfusion::analysis::baseline_metrics(&results, &kitti);
+                println!("{spec}");
+                println!(
+                    "  {:<22}{:>10}{:>14}{:>10}  selection rates",
+                    "model", "t_rel %", "r_rel deg/100m", "ATE m"
+                );
+                let f = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
+                for m in &metrics {
+                    let rates: Vec<String> = m
+                        .selection_rate
+                        .iter()
+                        .map(|(k, v)| format!("{k} {v:.2}"))
+                        .collect();
+                    println!(
+                        "  {:<22}{:>10}{:>14}{:>10.2}  {}",
+                        m.name,
+                        f(m.t_rel_percent),
+                        f(m.r_rel_deg_per_100m),
+                        m.ate_m,
+                        rates.join(", ")
+                    );
+                }
+                for (name, t, r, a) in &baselines {
+                    println!("  {:<22}{:>10}{:>14}{:>10.2}", name, f(*t), f(*r), a);
+                }
+                all.push(serde_json::json!({"sequence": spec, "models": metrics, "baselines": baselines.iter().map(|(n, t, r, a)| serde_json::json!({"name": n, "t_rel_percent": t, "r_rel_deg_per_100m": r, "ate_m": a})).collect::<Vec<_>>()}));
+            }
+            if let Some(path) = json {
+                let text = serde_json::to_string_pretty(
+                    &serde_json::json!({"degradation": cfg, "runs": all}),
+                )?;
+                selectfusion::data::kitti::write_atomically(&path, text.as_bytes())?;
             }
         }
         Command::Degrade {

@@ -104,3 +104,65 @@ pub fn depth_input(d: &DepthImage, cfg: &ModelConfig, device: &Device) -> Result
     }
     Ok(Tensor::from_vec(v, (1, 1, h, w), device)?)
 }
+
+/// The network inputs of one frame pair for `cfg`'s modalities (visual, inertial, lidar), each
+/// with a leading batch dimension of 1.
+pub fn pair_inputs(
+    pair: &crate::data::FramePair,
+    cfg: &ModelConfig,
+    lidar_projection: &RangeProjection,
+    device: &Device,
+) -> Result<super::ModelInputs> {
+    use super::Modality;
+    let mut out = super::ModelInputs::default();
+    for m in cfg.modalities() {
+        match m {
+            Modality::Visual => {
+                let (Some(a), Some(b)) = (pair.prev.image.as_ref(), pair.curr.image.as_ref())
+                else {
+                    return Err(ModelError::Input {
+                        input: "visual",
+                        message: format!("frame {} has no image", pair.curr.index),
+                    });
+                };
+                out.visual = Some(visual_input(a, b, cfg, device)?);
+            }
+            Modality::Inertial => out.inertial = Some(imu_input(&pair.imu_window, cfg, device)?),
+            Modality::Lidar => {
+                let (Some(a), Some(b)) = (pair.prev.lidar.as_ref(), pair.curr.lidar.as_ref())
+                else {
+                    return Err(ModelError::Input {
+                        input: "lidar",
+                        message: format!("frame {} has no LIDAR scan", pair.curr.index),
+                    });
+                };
+                out.lidar = Some(lidar_input(a, b, lidar_projection, cfg, device)?);
+            }
+            Modality::Rgb => {
+                let Some(img) = pair.curr.image.as_ref() else {
+                    return Err(ModelError::Input {
+                        input: "rgb",
+                        message: format!("frame {} has no image", pair.curr.index),
+                    });
+                };
+                out.rgb = Some(rgb_input(img, cfg, device)?);
+            }
+            Modality::Depth => {
+                let Some(d) = pair.curr.depth.as_ref() else {
+                    return Err(ModelError::Input {
+                        input: "depth",
+                        message: format!("frame {} has no depth", pair.curr.index),
+                    });
+                };
+                out.depth = Some(depth_input(d, cfg, device)?);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The odometry target of a pair: body `prev_from_curr` as `[tx, ty, tz, rx, ry, rz]`.
+pub fn relative_target(pair: &crate::data::FramePair) -> Option<[f32; 6]> {
+    let v = crate::geometry::pose_to_translation_euler(&pair.prev_from_curr()?);
+    Some(v.map(|x| x as f32))
+}

@@ -27,6 +27,8 @@ pub struct ModelInputs {
     pub rgb: Option<Tensor>,
     /// Depth image.
     pub depth: Option<Tensor>,
+    /// Precomputed `(N, d_m)` features of modalities whose encoder is skipped.
+    pub cached: Vec<(Modality, Tensor)>,
 }
 
 impl ModelInputs {
@@ -252,21 +254,44 @@ impl SelectFusion {
         Ok(())
     }
 
-    /// Encodes and concatenates: `(N, n)` features `[a1; a2]`.
+    /// Encodes one modality: `(N, ..) -> (N, d_m)`.
+    pub fn encode_modality(
+        &self,
+        m: Modality,
+        x: &Tensor,
+        ctx: &mut ForwardContext,
+    ) -> Result<Tensor> {
+        let enc = self
+            .encoders
+            .iter()
+            .find(|(k, _)| *k == m)
+            .map(|(_, e)| e)
+            .ok_or(ModelError::Input {
+                input: m.name(),
+                message: format!("the {} model has no {} encoder", self.cfg.name(), m.name()),
+            })?;
+        self.check(m, x)?;
+        Ok(match enc {
+            Encoder::FlowNet(e) => e.forward(x)?,
+            Encoder::Imu(e) => e.forward(x, ctx.train.then_some(&mut *ctx.rng))?,
+            Encoder::ResNet(e) => e.forward_t(x, ctx.train)?,
+        })
+    }
+
+    /// Encodes and concatenates: `(N, n)` features `[a1; a2]`. A modality with precomputed
+    /// features in `inputs.cached` skips its encoder (frozen, cached encoders in training).
     pub fn encode(&self, inputs: &ModelInputs, ctx: &mut ForwardContext) -> Result<Tensor> {
         let mut feats = Vec::with_capacity(2);
-        for (m, enc) in &self.encoders {
+        for (m, _) in &self.encoders {
+            if let Some((_, f)) = inputs.cached.iter().find(|(k, _)| k == m) {
+                feats.push(f.clone());
+                continue;
+            }
             let x = inputs.get(*m).ok_or(ModelError::Input {
                 input: m.name(),
                 message: format!("the {} model needs this input", self.cfg.name()),
             })?;
-            self.check(*m, x)?;
-            let f = match enc {
-                Encoder::FlowNet(e) => e.forward(x)?,
-                Encoder::Imu(e) => e.forward(x, ctx.train.then_some(&mut *ctx.rng))?,
-                Encoder::ResNet(e) => e.forward_t(x, ctx.train)?,
-            };
-            feats.push(f);
+            feats.push(self.encode_modality(*m, x, ctx)?);
         }
         let n = feats[0].dim(0)?;
         if feats.iter().any(|f| f.dim(0).ok() != Some(n)) {

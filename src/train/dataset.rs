@@ -1,0 +1,125 @@
+//! Frame-pair windows in memory: model inputs per pair, relative-pose targets, and windows that
+//! never cross a sequence boundary.
+
+use super::{Result, TrainError};
+use crate::data::{OpenOptions, PairingConfig, open_sequence};
+use crate::degrade::{DegradeConfig, DegradedPairs};
+use crate::model::input::{pair_inputs, relative_target};
+use crate::model::{Modality, ModelConfig, ModelInputs};
+use crate::sensors::RangeProjection;
+use candle_core::{Device, Tensor};
+
+/// Samples of one split.
+pub struct Dataset {
+    /// Per-modality inputs `(N, ..)`, concatenation order of the config.
+    pub inputs: Vec<(Modality, Tensor)>,
+    /// Targets `(N, 6)`.
+    pub targets: Tensor,
+    /// Start index of every window of `sequence_length` consecutive pairs.
+    pub windows: Vec<usize>,
+    /// Pairs.
+    pub len: usize,
+}
+
+impl Dataset {
+    /// The inputs and targets of windows `ids` (sequence-major, `B * T` rows).
+    pub fn batch(&self, ids: &[usize], t: usize) -> Result<(ModelInputs, Tensor)> {
+        let idx: Vec<u32> = ids
+            .iter()
+            .flat_map(|&w| (w..w + t).map(|i| i as u32))
+            .collect();
+        let idx = Tensor::from_vec(idx, ids.len() * t, self.targets.device())?;
+        let mut inputs = ModelInputs::default();
+        for (m, x) in &self.inputs {
+            let v = x.index_select(&idx, 0)?;
+            match m {
+                Modality::Visual => inputs.visual = Some(v),
+                Modality::Inertial => inputs.inertial = Some(v),
+                Modality::Lidar => inputs.lidar = Some(v),
+                Modality::Rgb => inputs.rgb = Some(v),
+                Modality::Depth => inputs.depth = Some(v),
+            }
+        }
+        Ok((inputs, self.targets.index_select(&idx, 0)?))
+    }
+
+    /// Replaces a modality's raw inputs by cached `(N, d)` features.
+    pub fn cache(&mut self, m: Modality, features: Tensor) {
+        for (k, x) in self.inputs.iter_mut() {
+            if *k == m {
+                *x = features.clone();
+            }
+        }
+    }
+}
+
+/// Reads every pair of `sequences` (degraded with `augment`), windowed by `t`.
+pub fn build_dataset(
+    sequences: &[String],
+    cfg: &ModelConfig,
+    augment: &DegradeConfig,
+    t: usize,
+    device: &Device,
+    mut progress: impl FnMut(usize),
+) -> Result<Dataset> {
+    let mut per: Vec<Vec<Tensor>> = vec![Vec::new(); cfg.modalities().len()];
+    let mut targets = Vec::new();
+    let mut windows = Vec::new();
+    let pairing = PairingConfig {
+        imu_window: crate::data::ImuWindowConfig {
+            samples: cfg.imu.window,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let proj = RangeProjection::HDL32;
+    let mut n = 0usize;
+    for (si, spec) in sequences.iter().enumerate() {
+        let seq = open_sequence(spec, &OpenOptions::default())?;
+        let mut aug = augment.clone();
+        aug.seed = crate::rng::derive_seed(augment.seed, "augment", si as u64);
+        let start = n;
+        for pair in DegradedPairs::new(seq.as_ref(), aug, pairing) {
+            let p = pair?.pair;
+            let Some(target) = relative_target(&p) else {
+                continue;
+            };
+            let inputs = pair_inputs(&p, cfg, &proj, device)?;
+            for (k, m) in cfg.modalities().iter().enumerate() {
+                let x = match m {
+                    Modality::Visual => inputs.visual.clone(),
+                    Modality::Inertial => inputs.inertial.clone(),
+                    Modality::Lidar => inputs.lidar.clone(),
+                    Modality::Rgb => inputs.rgb.clone(),
+                    Modality::Depth => inputs.depth.clone(),
+                };
+                per[k].push(x.ok_or_else(|| TrainError::File {
+                    path: spec.into(),
+                    message: format!("no {} input", m.name()),
+                })?);
+            }
+            targets.extend(target);
+            n += 1;
+            progress(n);
+        }
+        windows.extend((start..(n + 1).saturating_sub(t)).filter(|w| w + t <= n));
+    }
+    if n == 0 {
+        return Err(TrainError::File {
+            path: sequences.join(",").into(),
+            message: "no frame pairs with ground truth".into(),
+        });
+    }
+    let inputs = cfg
+        .modalities()
+        .into_iter()
+        .zip(per)
+        .map(|(m, v)| Ok((m, Tensor::cat(&v, 0)?)))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Dataset {
+        inputs,
+        targets: Tensor::from_vec(targets, (n, 6), device)?,
+        windows,
+        len: n,
+    })
+}

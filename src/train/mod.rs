@@ -1,0 +1,41 @@
+//! Training: recipes, datasets of frame-pair windows, the optimiser loop with checkpoints,
+//! resume, best-by-validation and a JSON log, and frozen cached encoders (the authors' frozen
+//! visual encoder: pre-train it in the vision-only model, then cache its features).
+
+mod dataset;
+mod recipe;
+mod trainer;
+
+pub use dataset::{Dataset, build_dataset};
+pub use recipe::{DataSpec, Recipe, TemperatureSchedule};
+pub use trainer::{TrainOutcome, train};
+
+use std::path::PathBuf;
+
+/// A training error.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Data could not be read or paired.
+    #[error(transparent)]
+    Data(#[from] crate::data::DataError),
+    /// A model problem.
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
+    /// A tensor operation failed.
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+    /// A degradation config problem.
+    #[error(transparent)]
+    Degrade(#[from] crate::degrade::DegradeError),
+    /// A recipe, checkpoint or log file problem.
+    #[error("{path}: {message}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// Result alias of the training layer.
+pub type Result<T, E = TrainError> = std::result::Result<T, E>;

@@ -1,0 +1,110 @@
+//! Training recipes (TOML).
+
+use super::{Result, TrainError};
+use crate::model::{ModelKind, Preset, Task};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Where training data comes from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataSpec {
+    /// Sequences (synthetic specs such as `synthetic:driving?seed=1&frames=800`, or paths).
+    pub train: Vec<String>,
+    /// Validation sequences.
+    pub validation: Vec<String>,
+    /// Degradation augmentation of the training sequences: a preset name or the CLI syntax
+    /// (empty: clean). Validation stays clean.
+    #[serde(default)]
+    pub augment: String,
+}
+
+/// Gumbel-softmax temperature over training.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "mode")]
+pub enum TemperatureSchedule {
+    /// The authors' code: reset to `start` each epoch, then every 10 iterations
+    /// `tau = max(start * exp(-rate * i), end)` with `i` the iteration within the epoch.
+    AuthorsPerEpoch {
+        /// Start (1.0).
+        start: f64,
+        /// Floor (0.5).
+        end: f64,
+        /// Rate (0.0006).
+        rate: f64,
+    },
+    /// Exponential from `start` to `end` over the whole run (the paper's "anneal to 0.5").
+    OverTraining {
+        /// Start (1.0).
+        start: f64,
+        /// End (0.5).
+        end: f64,
+    },
+}
+
+impl TemperatureSchedule {
+    /// Temperature at iteration `i_in_epoch` of `epoch` (of `epochs`, `iters` per epoch).
+    pub fn at(&self, epoch: usize, epochs: usize, i_in_epoch: usize, iters: usize) -> f64 {
+        match *self {
+            Self::AuthorsPerEpoch { start, end, rate } => {
+                (start * (-rate * (i_in_epoch / 10 * 10) as f64).exp()).max(end)
+            }
+            Self::OverTraining { start, end } => {
+                let total = (epochs * iters).max(1) as f64;
+                let x = (epoch * iters + i_in_epoch) as f64 / total;
+                start * (end / start).powf(x.min(1.0))
+            }
+        }
+    }
+}
+
+/// A training recipe.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Recipe {
+    /// Output name (`vio-hard`): weights at `<out_dir>/<name>.safetensors`.
+    pub name: String,
+    /// Task.
+    pub task: Task,
+    /// Fusion or single modality.
+    pub kind: ModelKind,
+    /// Size preset.
+    pub preset: Preset,
+    /// Data.
+    pub data: DataSpec,
+    /// Epochs.
+    pub epochs: usize,
+    /// Windows per batch.
+    pub batch: usize,
+    /// Frame pairs per window (paper 5).
+    pub sequence_length: usize,
+    /// Adam learning rate (paper 1e-4; no weight decay).
+    pub learning_rate: f64,
+    /// Temperature schedule (hard fusion).
+    pub temperature: TemperatureSchedule,
+    /// Seed of initialisation, batching order, dropout and Gumbel noise.
+    pub seed: u64,
+    /// Initialise from this model (matching tensor names are copied).
+    #[serde(default)]
+    pub init_from: Option<PathBuf>,
+    /// Modalities whose encoders are frozen (their features are computed once and cached).
+    #[serde(default)]
+    pub freeze: Vec<crate::model::Modality>,
+    /// Output folder.
+    pub out_dir: PathBuf,
+}
+
+impl Recipe {
+    /// Reads a TOML recipe; relative `init_from` / `out_dir` paths stay relative to the working
+    /// directory (recipes are run from the project root).
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| TrainError::File {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        toml::from_str(&text).map_err(|e| TrainError::File {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+    }
+}

@@ -1,0 +1,379 @@
+//! The optimiser loop.
+
+use super::{Dataset, Recipe, Result, TrainError, build_dataset};
+use crate::degrade::DegradeConfig;
+use crate::model::heads::{odometry_loss, relocalization_loss};
+use crate::model::{ForwardContext, Modality, ModelConfig, SelectFusion, Task, save_model};
+use crate::rng::rng_for;
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{Optimizer, VarBuilder, VarMap};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::Rng;
+use rand::seq::SliceRandom;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// One epoch of the training log.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EpochLog {
+    /// Epoch (0-based).
+    pub epoch: usize,
+    /// Mean training loss.
+    pub train_loss: f64,
+    /// Validation loss.
+    pub val_loss: f64,
+    /// Temperature at the epoch's end.
+    pub temperature: f64,
+    /// Wall time of the epoch, seconds.
+    pub seconds: f64,
+    /// Training frame pairs per second.
+    pub pairs_per_s: f64,
+}
+
+/// The training log written beside the weights.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainLog {
+    /// The recipe.
+    pub recipe: Recipe,
+    /// Per-epoch values.
+    pub epochs: Vec<EpochLog>,
+    /// Best validation loss and its epoch.
+    pub best: Option<(usize, f64)>,
+    /// Dataset sizes (train pairs, validation pairs) and seconds spent building and caching.
+    pub data: (usize, usize, f64),
+    /// Whether the run was interrupted (Ctrl-C) before its last epoch.
+    pub interrupted: bool,
+}
+
+/// What a run produced.
+#[derive(Debug, Clone)]
+pub struct TrainOutcome {
+    /// Best weights.
+    pub weights: PathBuf,
+    /// The log.
+    pub log: TrainLog,
+}
+
+/// Tensor-name prefixes of a modality's encoder.
+fn encoder_prefixes(m: Modality) -> &'static [&'static str] {
+    match m {
+        Modality::Visual => &["flownet.", "fc_flownet."],
+        Modality::Lidar => &["lidar_flownet.", "fc_lidar_flownet."],
+        Modality::Inertial => &["rec_imu."],
+        Modality::Rgb => &["rgb_resnet."],
+        Modality::Depth => &["depth_resnet."],
+    }
+}
+
+/// Seeded initialisation of every variable (candle's own initialisers draw from an unseedable
+/// generator): Xavier-uniform convolution and linear weights with zero biases (the authors'
+/// `init_weights`), PyTorch's `U(-1/sqrt(h), 1/sqrt(h))` for LSTMs, identity BatchNorm.
+fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
+    let data = varmap.data().lock().map_err(|_| TrainError::File {
+        path: "varmap".into(),
+        message: "lock poisoned".into(),
+    })?;
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    for name in names {
+        let var = &data[name];
+        let dims = var.dims().to_vec();
+        let n: usize = dims.iter().product();
+        let mut rng = rng_for(seed, name, 0);
+        let values: Vec<f32> = if name.contains("lstm.") {
+            let h = if name.contains("weight") {
+                dims[0] / 4
+            } else {
+                n / 4
+            };
+            let b = 1.0 / (h.max(1) as f32).sqrt();
+            (0..n).map(|_| rng.random_range(-b..b)).collect()
+        } else if name.ends_with("running_var") {
+            vec![1.0; n]
+        } else if name.ends_with("running_mean") || name.ends_with("bias") {
+            vec![0.0; n]
+        } else if dims.len() == 1 {
+            vec![1.0; n] // BatchNorm scale
+        } else {
+            let receptive: usize = dims[2..].iter().product::<usize>().max(1);
+            let (fan_in, fan_out) = (dims[1] * receptive, dims[0] * receptive);
+            let b = (6.0 / (fan_in + fan_out) as f32).sqrt();
+            (0..n).map(|_| rng.random_range(-b..b)).collect()
+        };
+        var.set(&Tensor::from_vec(values, dims, var.device())?)?;
+    }
+    Ok(())
+}
+
+fn copy_matching(varmap: &VarMap, path: &Path, device: &Device) -> Result<usize> {
+    let tensors = crate::model::read_tensors(path, device)?;
+    let data = varmap.data().lock().map_err(|_| TrainError::File {
+        path: path.into(),
+        message: "lock poisoned".into(),
+    })?;
+    let mut copied = 0;
+    for (name, var) in data.iter() {
+        if let Some(t) = tensors.get(name).filter(|t| t.dims() == var.dims()) {
+            var.set(&t.to_dtype(DType::F32)?)?;
+            copied += 1;
+        }
+    }
+    Ok(copied)
+}
+
+fn loss_of(cfg: &ModelConfig, pose: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
+    match cfg.task {
+        Task::Reloc => relocalization_loss(pose, target, cfg.quaternion_loss_weight),
+        _ => odometry_loss(pose, target, cfg.rotation_loss_weight),
+    }
+}
+
+fn file_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::File {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
+    let text = serde_json::to_string_pretty(v).map_err(|e| file_err(path, e))?;
+    crate::data::kitti::write_atomically(path, text.as_bytes()).map_err(|e| file_err(path, e))
+}
+
+/// Mean loss over all windows, in evaluation mode.
+fn validate(
+    model: &SelectFusion,
+    cfg: &ModelConfig,
+    data: &Dataset,
+    t: usize,
+    batch: usize,
+    seed: u64,
+) -> Result<f64> {
+    let mut rng = rng_for(seed, "validation", 0);
+    let (mut sum, mut n) = (0.0, 0);
+    for ids in data.windows.chunks(batch.max(1)) {
+        let (inputs, target) = data.batch(ids, t)?;
+        let mut ctx = ForwardContext {
+            train: false,
+            temperature: cfg.temperature,
+            rng: &mut rng,
+        };
+        let out = model.forward_window(
+            &inputs,
+            ids.len(),
+            t,
+            &model.zero_state(ids.len())?,
+            &mut ctx,
+        )?;
+        let target = target.reshape(out.pose.dims())?;
+        sum += loss_of(cfg, &out.pose, &target)?.to_scalar::<f32>()? as f64 * ids.len() as f64;
+        n += ids.len();
+    }
+    Ok(sum / n.max(1) as f64)
+}
+
+/// Encodes a frozen modality for every sample once.
+fn cache_features(model: &SelectFusion, data: &mut Dataset, m: Modality) -> Result<()> {
+    let Some((_, x)) = data.inputs.iter().find(|(k, _)| *k == m).cloned() else {
+        return Ok(());
+    };
+    let mut rng = rng_for(0, "cache", 0);
+    let mut feats = Vec::new();
+    let n = x.dim(0)?;
+    for start in (0..n).step_by(64) {
+        let len = 64.min(n - start);
+        let mut ctx = ForwardContext {
+            train: false,
+            temperature: 1.0,
+            rng: &mut rng,
+        };
+        feats.push(
+            model
+                .encode_modality(m, &x.narrow(0, start, len)?, &mut ctx)?
+                .detach(),
+        );
+    }
+    data.cache(m, Tensor::cat(&feats, 0)?);
+    Ok(())
+}
+
+fn bar(len: u64, prefix: String) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{prefix} {bar:30} {pos}/{len} {msg} ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    pb.set_prefix(prefix);
+    pb
+}
+
+/// Runs a recipe. With `resume`, continues from `<out_dir>/<name>.last.safetensors`. Setting
+/// `stop` (Ctrl-C) ends the run after the current step with a saved last checkpoint.
+pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOutcome> {
+    let device = Device::Cpu;
+    let mut cfg = ModelConfig::preset(recipe.preset, recipe.task, recipe.kind);
+    cfg.seed = recipe.seed;
+    std::fs::create_dir_all(&recipe.out_dir).map_err(|e| file_err(&recipe.out_dir, e))?;
+    let best_path = recipe.out_dir.join(format!("{}.safetensors", recipe.name));
+    let last_path = recipe
+        .out_dir
+        .join(format!("{}.last.safetensors", recipe.name));
+    let log_path = recipe.out_dir.join(format!("{}.log.json", recipe.name));
+    let varmap = VarMap::new();
+    let model = SelectFusion::new(&cfg, VarBuilder::from_varmap(&varmap, DType::F32, &device))?;
+    seeded_init(&varmap, recipe.seed)?;
+    if let Some(init) = &recipe.init_from {
+        let n = copy_matching(&varmap, init, &device)?;
+        eprintln!("initialised {n} tensors from {}", init.display());
+    }
+    let mut log = TrainLog {
+        recipe: recipe.clone(),
+        epochs: Vec::new(),
+        best: None,
+        data: (0, 0, 0.0),
+        interrupted: false,
+    };
+    if resume && last_path.is_file() {
+        copy_matching(&varmap, &last_path, &device)?;
+        if let Ok(text) = std::fs::read_to_string(&log_path) {
+            log = serde_json::from_str(&text).map_err(|e| file_err(&log_path, e))?;
+            log.interrupted = false;
+        }
+        eprintln!("resuming after epoch {}", log.epochs.len());
+    }
+    let t = recipe.sequence_length;
+    let t0 = Instant::now();
+    let augment = match recipe.data.augment.trim() {
+        "" => DegradeConfig::clean(recipe.seed),
+        s if !s.contains('=') => DegradeConfig::preset(s, recipe.seed)?,
+        s => DegradeConfig::parse_cli(s, recipe.seed)?,
+    };
+    let pb = bar(0, format!("{} data", recipe.name));
+    let mut train_set = build_dataset(&recipe.data.train, &cfg, &augment, t, &device, |n| {
+        pb.set_position(n as u64)
+    })?;
+    let mut val_set = build_dataset(
+        &recipe.data.validation,
+        &cfg,
+        &DegradeConfig::clean(recipe.seed),
+        t,
+        &device,
+        |n| pb.set_position(n as u64),
+    )?;
+    pb.finish_and_clear();
+    for &m in &recipe.freeze {
+        cache_features(&model, &mut train_set, m)?;
+        cache_features(&model, &mut val_set, m)?;
+    }
+    log.data = (train_set.len, val_set.len, t0.elapsed().as_secs_f64());
+    let frozen: Vec<&str> = recipe
+        .freeze
+        .iter()
+        .flat_map(|m| encoder_prefixes(*m).iter().copied())
+        .collect();
+    let vars: Vec<candle_core::Var> = {
+        let data = varmap
+            .data()
+            .lock()
+            .map_err(|_| file_err(&best_path, "lock poisoned"))?;
+        let mut named: Vec<(&String, &candle_core::Var)> = data
+            .iter()
+            .filter(|(k, _)| !frozen.iter().any(|p| k.starts_with(p)))
+            .collect();
+        named.sort_by(|a, b| a.0.cmp(b.0));
+        named
+            .into_iter()
+            .map(|(_, v)| v.clone())
+            .filter(|v| v.dtype() == DType::F32)
+            .collect()
+    };
+    let params = candle_nn::ParamsAdamW {
+        lr: recipe.learning_rate,
+        weight_decay: 0.0,
+        ..Default::default()
+    };
+    let mut opt = candle_nn::AdamW::new(vars, params)?;
+    let iters = train_set.windows.len().div_ceil(recipe.batch.max(1));
+    let mut best = log.best;
+    for epoch in log.epochs.len()..recipe.epochs {
+        let start = Instant::now();
+        let mut order = train_set.windows.clone();
+        order.shuffle(&mut rng_for(recipe.seed, "batch-order", epoch as u64));
+        let mut rng = rng_for(recipe.seed, "train-noise", epoch as u64);
+        let pb = bar(
+            iters as u64,
+            format!("{} epoch {}/{}", recipe.name, epoch + 1, recipe.epochs),
+        );
+        let (mut sum, mut count) = (0.0, 0usize);
+        let mut temperature = cfg.temperature;
+        for (i, ids) in order.chunks(recipe.batch.max(1)).enumerate() {
+            temperature = recipe.temperature.at(epoch, recipe.epochs, i, iters);
+            let (inputs, target) = train_set.batch(ids, t)?;
+            let mut ctx = ForwardContext {
+                train: true,
+                temperature,
+                rng: &mut rng,
+            };
+            let out = model.forward_window(
+                &inputs,
+                ids.len(),
+                t,
+                &model.zero_state(ids.len())?,
+                &mut ctx,
+            )?;
+            let loss = loss_of(&cfg, &out.pose, &target.reshape(out.pose.dims())?)?;
+            opt.backward_step(&loss)?;
+            sum += loss.to_scalar::<f32>()? as f64;
+            count += 1;
+            pb.set_position(i as u64 + 1);
+            pb.set_message(format!(
+                "loss {:.5} tau {temperature:.3}",
+                sum / count as f64
+            ));
+            if stop.load(Ordering::SeqCst) {
+                break;
+            }
+        }
+        pb.finish_and_clear();
+        let interrupted = stop.load(Ordering::SeqCst);
+        let val_loss = validate(&model, &cfg, &val_set, t, recipe.batch, recipe.seed)?;
+        let seconds = start.elapsed().as_secs_f64();
+        let e = EpochLog {
+            epoch,
+            train_loss: sum / count.max(1) as f64,
+            val_loss,
+            temperature,
+            seconds,
+            pairs_per_s: (count * recipe.batch * t) as f64 / seconds,
+        };
+        eprintln!(
+            "{} epoch {}: train {:.5} val {:.5} tau {:.3} ({:.0} s, {:.0} pairs/s)",
+            recipe.name,
+            epoch + 1,
+            e.train_loss,
+            e.val_loss,
+            e.temperature,
+            e.seconds,
+            e.pairs_per_s
+        );
+        log.epochs.push(e);
+        save_model(&varmap, &cfg, &last_path)?;
+        if best.is_none_or(|(_, b)| val_loss < b) {
+            best = Some((epoch, val_loss));
+            save_model(&varmap, &cfg, &best_path)?;
+        }
+        log.best = best;
+        log.interrupted = interrupted;
+        write_json(&log_path, &log)?;
+        if interrupted {
+            eprintln!("interrupted: last checkpoint {}", last_path.display());
+            break;
+        }
+    }
+    Ok(TrainOutcome {
+        weights: best_path,
+        log,
+    })
+}
