@@ -11,6 +11,7 @@ pub mod eval;
 pub mod geometry;
 pub mod model;
 pub mod pipeline;
+pub mod record;
 pub mod rng;
 pub mod sensors;
 pub mod train;

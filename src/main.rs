@@ -279,6 +279,37 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Run models over one (degraded) stream in lock-step and save everything to a Rerun
+    /// recording: trajectories, poses, the degraded image, selection rates, errors,
+    /// degradation lanes and events, metrics, and the run's properties (models, hashes,
+    /// configs, seeds).
+    Run {
+        /// The sequence (path or synthetic spec).
+        #[arg(long)]
+        sequence: String,
+        /// Model weights (config JSON beside each), repeatable.
+        #[arg(long = "model", required = true)]
+        models: Vec<PathBuf>,
+        #[command(flatten)]
+        degrade: DegradeArgs,
+        /// Seed of hard-mask noise at inference.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Recording to write.
+        #[arg(long, default_value = "recordings/run.rrd")]
+        save: PathBuf,
+        /// Metrics JSON to write.
+        #[arg(long)]
+        metrics: Option<PathBuf>,
+    },
+    /// The main job on the embedded default: a held-out synthetic drive, the shipped VIO models
+    /// (vision-only, direct, soft, hard) under the paper's `all` degradation set; writes
+    /// recordings/demo.rrd and recordings/demo.metrics.json and prints the comparison.
+    Demo {
+        /// Frames of the held-out drive.
+        #[arg(long, default_value_t = 800)]
+        frames: usize,
+    },
     /// Apply degradations to a sequence and report, per frame pair, what was applied (JSON
     /// lines), with counts per type; optionally a contact sheet of degraded frames.
     Degrade {
@@ -553,6 +584,40 @@ fn main() -> Result<()> {
                 selectfusion::data::kitti::write_atomically(&path, text.as_bytes())?;
             }
         }
+        Command::Run {
+            sequence,
+            models,
+            degrade,
+            seed,
+            save,
+            metrics,
+        } => {
+            run_and_record(
+                &sequence,
+                &models,
+                degrade.config()?,
+                seed,
+                &save,
+                metrics.as_deref(),
+            )?;
+        }
+        Command::Demo { frames } => {
+            let models: Vec<PathBuf> = ["vio-vision", "vio-direct", "vio-soft", "vio-hard"]
+                .iter()
+                .map(|m| PathBuf::from(format!("assets/models/{m}.safetensors")))
+                .collect();
+            let sequence =
+                format!("synthetic:driving?seed=101&frames={frames}&width=192&height=64&lidar=0");
+            let cfg = DegradeConfig::preset("all", 0)?;
+            run_and_record(
+                &sequence,
+                &models,
+                cfg,
+                0,
+                std::path::Path::new("recordings/demo.rrd"),
+                Some(std::path::Path::new("recordings/demo.metrics.json")),
+            )?;
+        }
         Command::Degrade {
             path,
             degrade,
@@ -570,6 +635,93 @@ fn main() -> Result<()> {
             run_degrade(seq.as_ref(), cfg, &report, &preview_frames, &preview)?;
         }
     }
+    Ok(())
+}
+
+fn run_and_record(
+    sequence: &str,
+    models: &[PathBuf],
+    degrade: DegradeConfig,
+    seed: u64,
+    save: &std::path::Path,
+    metrics_path: Option<&std::path::Path>,
+) -> Result<()> {
+    let seq = open_sequence(sequence, &OpenOptions::default())
+        .with_context(|| format!("opening {sequence}"))?;
+    let mut runners = models
+        .iter()
+        .map(|p| selectfusion::pipeline::ModelRunner::load(p, seed).with_context(|| format!("loading {} (train it with `selectfusion train --recipe assets/recipes/<name>.toml`)", p.display())))
+        .collect::<Result<Vec<_>>>()?;
+    let pb = bar(seq.frame_count() as u64, "running");
+    let start = std::time::Instant::now();
+    let results = selectfusion::pipeline::run(seq.as_ref(), &mut runners, degrade.clone(), |r| {
+        pb.set_position(r.pair.curr.index as u64 + 1)
+    })?;
+    pb.finish_and_clear();
+    let kitti = KittiConfig::default();
+    let metrics = selectfusion::analysis::model_metrics(&results, &runners, &kitti);
+    for dir in [save.parent(), metrics_path.and_then(|p| p.parent())]
+        .into_iter()
+        .flatten()
+        .filter(|d| !d.as_os_str().is_empty())
+    {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let log_start = std::time::Instant::now();
+    selectfusion::record::write_run(
+        save,
+        &seq.info().name,
+        &results,
+        &runners,
+        &degrade,
+        &metrics,
+    )?;
+    let log_secs = log_start.elapsed().as_secs_f64();
+    if let Some(path) = metrics_path {
+        let text = serde_json::to_string_pretty(&serde_json::json!({ "models": metrics }))?;
+        selectfusion::data::kitti::write_atomically(path, text.as_bytes())?;
+    }
+    let f = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
+    println!(
+        "{sequence}: {} frame pairs, degradation {}",
+        results.len(),
+        degrade
+            .specs
+            .iter()
+            .map(|s| format!("{}={}", s.kind.name(), s.probability))
+            .collect::<Vec<_>>()
+            .join(",")
+    );
+    println!(
+        "  {:<14}{:>8}{:>10}{:>16}{:>10}  selection rates",
+        "model", "fusion", "t_rel %", "r_rel deg/100m", "ATE m"
+    );
+    for m in &metrics {
+        let rates: Vec<String> = m
+            .selection_rate
+            .iter()
+            .map(|(k, v)| format!("{k} {v:.2}"))
+            .collect();
+        println!(
+            "  {:<14}{:>8}{:>10}{:>16}{:>10.2}  {}",
+            m.name,
+            m.fusion,
+            f(m.t_rel_percent),
+            f(m.r_rel_deg_per_100m),
+            m.ate_m,
+            rates.join(", ")
+        );
+    }
+    let bytes = std::fs::metadata(save).map(|m| m.len()).unwrap_or(0);
+    println!(
+        "recording {} ({:.1} MB, written in {log_secs:.1} s); metrics {}; {:.1} s in all",
+        save.display(),
+        bytes as f64 / 1e6,
+        metrics_path
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "-".into()),
+        start.elapsed().as_secs_f64()
+    );
     Ok(())
 }
 

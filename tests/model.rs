@@ -29,6 +29,7 @@ fn random_inputs(cfg: &ModelConfig, n: usize) -> ModelInputs {
         lidar: r(&[n, l.in_channels, l.height, l.width]),
         rgb: r(&[n, 3, cfg.rgb_resnet.height, cfg.rgb_resnet.width]),
         depth: r(&[n, 1, cfg.depth_resnet.height, cfg.depth_resnet.width]),
+        cached: Vec::new(),
     }
 }
 

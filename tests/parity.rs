@@ -94,6 +94,7 @@ fn parity_bilstm_output_at_last_step() {
         layers: 2,
         window: 11,
         dropout: 0.2,
+        input_scale: [1.0, 1.0],
     };
     let enc = ImuEncoder::new(&cfg, g.vb()).unwrap();
     let x = g.get("in.x");

@@ -20,6 +20,14 @@ pub struct ImuEncoderConfig {
     pub window: usize,
     /// Dropout between layers in training (the authors' `nn.LSTM(dropout=0.2)`).
     pub dropout: f64,
+    /// Input scaling `[accel, gyro]` applied when windows become tensors (1 = raw SI units,
+    /// the authors' code; the compact preset brings both to order one).
+    #[serde(default = "unit_scale")]
+    pub input_scale: [f64; 2],
+}
+
+fn unit_scale() -> [f64; 2] {
+    [1.0, 1.0]
 }
 
 impl ImuEncoderConfig {

@@ -47,9 +47,21 @@ pub fn imu_input(window: &[ImuSample], cfg: &ModelConfig, device: &Device) -> Re
             ),
         });
     }
+    let [sa, sg] = cfg.imu.input_scale;
     let v: Vec<f32> = window
         .iter()
-        .flat_map(|s| s.channels().map(|c| c as f32))
+        .flat_map(|s| {
+            let c = s.channels();
+            [
+                c[0] * sa,
+                c[1] * sa,
+                c[2] * sa,
+                c[3] * sg,
+                c[4] * sg,
+                c[5] * sg,
+            ]
+            .map(|x| x as f32)
+        })
         .collect();
     Ok(Tensor::from_vec(v, (1, window.len(), 6), device)?)
 }

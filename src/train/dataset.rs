@@ -19,6 +19,8 @@ pub struct Dataset {
     pub windows: Vec<usize>,
     /// Pairs.
     pub len: usize,
+    /// Modalities whose inputs were replaced by cached features.
+    pub cached: Vec<Modality>,
 }
 
 impl Dataset {
@@ -32,6 +34,10 @@ impl Dataset {
         let mut inputs = ModelInputs::default();
         for (m, x) in &self.inputs {
             let v = x.index_select(&idx, 0)?;
+            if self.cached.contains(m) {
+                inputs.cached.push((*m, v));
+                continue;
+            }
             match m {
                 Modality::Visual => inputs.visual = Some(v),
                 Modality::Inertial => inputs.inertial = Some(v),
@@ -50,15 +56,20 @@ impl Dataset {
                 *x = features.clone();
             }
         }
+        if !self.cached.contains(&m) {
+            self.cached.push(m);
+        }
     }
 }
 
-/// Reads every pair of `sequences` (degraded with `augment`), windowed by `t`.
+/// Reads every pair of `sequences` (degraded with `augment`), in windows of `t` pairs starting
+/// every `stride` pairs.
 pub fn build_dataset(
     sequences: &[String],
     cfg: &ModelConfig,
     augment: &DegradeConfig,
     t: usize,
+    stride: usize,
     device: &Device,
     mut progress: impl FnMut(usize),
 ) -> Result<Dataset> {
@@ -102,7 +113,11 @@ pub fn build_dataset(
             n += 1;
             progress(n);
         }
-        windows.extend((start..(n + 1).saturating_sub(t)).filter(|w| w + t <= n));
+        windows.extend(
+            (start..(n + 1).saturating_sub(t))
+                .step_by(stride.max(1))
+                .filter(|w| w + t <= n),
+        );
     }
     if n == 0 {
         return Err(TrainError::File {
@@ -121,5 +136,6 @@ pub fn build_dataset(
         targets: Tensor::from_vec(targets, (n, 6), device)?,
         windows,
         len: n,
+        cached: Vec::new(),
     })
 }

@@ -78,6 +78,9 @@ pub struct Recipe {
     pub batch: usize,
     /// Frame pairs per window (paper 5).
     pub sequence_length: usize,
+    /// Start a window every `window_stride` pairs (the authors: 1; larger is faster).
+    #[serde(default = "one")]
+    pub window_stride: usize,
     /// Adam learning rate (paper 1e-4; no weight decay).
     pub learning_rate: f64,
     /// Temperature schedule (hard fusion).
@@ -92,6 +95,10 @@ pub struct Recipe {
     pub freeze: Vec<crate::model::Modality>,
     /// Output folder.
     pub out_dir: PathBuf,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Recipe {

@@ -251,13 +251,20 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         s => DegradeConfig::parse_cli(s, recipe.seed)?,
     };
     let pb = bar(0, format!("{} data", recipe.name));
-    let mut train_set = build_dataset(&recipe.data.train, &cfg, &augment, t, &device, |n| {
-        pb.set_position(n as u64)
-    })?;
+    let mut train_set = build_dataset(
+        &recipe.data.train,
+        &cfg,
+        &augment,
+        t,
+        recipe.window_stride,
+        &device,
+        |n| pb.set_position(n as u64),
+    )?;
     let mut val_set = build_dataset(
         &recipe.data.validation,
         &cfg,
         &DegradeConfig::clean(recipe.seed),
+        t,
         t,
         &device,
         |n| pb.set_position(n as u64),

@@ -1,0 +1,67 @@
+//! The models shipped in assets/models load, run, and beat the trivial baselines (zero motion,
+//! constant velocity) on a short held-out drive (a town never seen in training). The full
+//! evaluation is `selectfusion evaluate` (see the README).
+
+use selectfusion::analysis::{baseline_metrics, model_metrics};
+use selectfusion::data::open_sequence;
+use selectfusion::degrade::DegradeConfig;
+use selectfusion::eval::KittiConfig;
+use selectfusion::pipeline::{ModelRunner, run};
+use std::path::PathBuf;
+
+const VIO_MODELS: [&str; 5] = [
+    "vio-vision",
+    "vio-imu",
+    "vio-direct",
+    "vio-soft",
+    "vio-hard",
+];
+
+#[test]
+fn shipped_vio_models_run_and_beat_trivial_baselines() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+    let mut runners: Vec<ModelRunner> = VIO_MODELS
+        .iter()
+        .map(|m| {
+            let p = dir.join(format!("{m}.safetensors"));
+            ModelRunner::load(&p, 0).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        })
+        .collect();
+    let seq = open_sequence(
+        "synthetic:driving?seed=101&frames=150&width=192&height=64&lidar=0",
+        &Default::default(),
+    )
+    .unwrap();
+    let results = run(seq.as_ref(), &mut runners, DegradeConfig::clean(0), |_| {}).unwrap();
+    assert_eq!(results.len(), 149);
+    let kitti = KittiConfig {
+        lengths_m: vec![25.0, 50.0, 75.0],
+        ..Default::default()
+    };
+    let metrics = model_metrics(&results, &runners, &kitti);
+    let baselines = baseline_metrics(&results, &kitti);
+    let worst_baseline_ate = baselines.iter().map(|b| b.3).fold(f64::INFINITY, f64::min);
+    for m in &metrics {
+        assert!(
+            m.ate_m.is_finite() && m.ate_m < worst_baseline_ate,
+            "{}: ATE {:.2} m vs best trivial baseline {:.2} m",
+            m.name,
+            m.ate_m,
+            worst_baseline_ate
+        );
+        let t = m.t_rel_percent.expect("segments fit");
+        let tb = baselines
+            .iter()
+            .filter_map(|b| b.1)
+            .fold(f64::INFINITY, f64::min);
+        assert!(t < tb, "{}: t_rel {t:.1}% vs baselines {tb:.1}%", m.name);
+        if m.fusion == "hard" || m.fusion == "soft" {
+            assert_eq!(
+                m.selection_rate.len(),
+                2,
+                "{} reports a rate per modality",
+                m.name
+            );
+        }
+    }
+}

@@ -1,0 +1,109 @@
+//! Training: the loss falls, runs are reproducible by seed, checkpoints resume, and frozen
+//! encoders stay untouched.
+
+use selectfusion::model::{Fusion, Modality, ModelKind, Preset, Task};
+use selectfusion::train::{DataSpec, Recipe, TemperatureSchedule, train};
+use std::sync::atomic::AtomicBool;
+
+fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
+    Recipe {
+        name: "t".into(),
+        task: Task::Vio,
+        kind,
+        preset: Preset::Compact,
+        data: DataSpec {
+            train: vec!["synthetic:driving?seed=31&frames=41&width=192&height=64&lidar=0".into()],
+            validation: vec![
+                "synthetic:driving?seed=32&frames=21&width=192&height=64&lidar=0".into(),
+            ],
+            augment: "missing-image=0.2".into(),
+        },
+        epochs,
+        batch: 4,
+        sequence_length: 5,
+        window_stride: 5,
+        learning_rate: 1e-3,
+        temperature: TemperatureSchedule::OverTraining {
+            start: 1.0,
+            end: 0.5,
+        },
+        seed: 3,
+        init_from: None,
+        freeze: Vec::new(),
+        out_dir: out.to_path_buf(),
+    }
+}
+
+#[test]
+fn imu_model_learns_reproducibly_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let stop = AtomicBool::new(false);
+    let r = recipe(ModelKind::Single(Modality::Inertial), dir.path(), 6);
+    let a = train(&r, false, &stop).unwrap();
+    let e = &a.log.epochs;
+    assert_eq!(e.len(), 6);
+    assert!(
+        e[5].train_loss < e[0].train_loss * 0.8,
+        "training loss falls: {:?}",
+        e.iter().map(|x| x.train_loss).collect::<Vec<_>>()
+    );
+    assert!(
+        dir.path().join("t.safetensors").is_file()
+            && dir.path().join("t.json").is_file()
+            && dir.path().join("t.log.json").is_file()
+    );
+    // Same seed, same weights.
+    let dir2 = tempfile::tempdir().unwrap();
+    let b = train(
+        &recipe(ModelKind::Single(Modality::Inertial), dir2.path(), 6),
+        false,
+        &stop,
+    )
+    .unwrap();
+    assert_eq!(
+        std::fs::read(&a.weights).unwrap(),
+        std::fs::read(&b.weights).unwrap()
+    );
+    // Resume: a 3-epoch run continued to 6 epochs logs 6 epochs.
+    let dir3 = tempfile::tempdir().unwrap();
+    let mut r3 = recipe(ModelKind::Single(Modality::Inertial), dir3.path(), 3);
+    train(&r3, false, &stop).unwrap();
+    r3.epochs = 6;
+    let c = train(&r3, true, &stop).unwrap();
+    assert_eq!(c.log.epochs.len(), 6);
+    assert_eq!(c.log.epochs[0].train_loss, e[0].train_loss);
+}
+
+#[test]
+fn interrupted_run_leaves_a_checkpoint_and_frozen_encoders_stay_put() {
+    let dir = tempfile::tempdir().unwrap();
+    let stop = AtomicBool::new(true); // as if Ctrl-C arrived during the first step
+    let r = recipe(ModelKind::Single(Modality::Inertial), dir.path(), 5);
+    let out = train(&r, false, &stop).unwrap();
+    assert!(out.log.interrupted);
+    assert_eq!(out.log.epochs.len(), 1);
+    assert!(dir.path().join("t.last.safetensors").is_file());
+    // A fused model initialised from a vision checkpoint with the visual encoder frozen keeps it.
+    let stop = AtomicBool::new(false);
+    let mut v = recipe(ModelKind::Single(Modality::Visual), dir.path(), 1);
+    v.name = "v".into();
+    let vision = train(&v, false, &stop).unwrap();
+    let mut h = recipe(ModelKind::Fused(Fusion::Hard), dir.path(), 2);
+    h.name = "h".into();
+    h.init_from = Some(vision.weights.clone());
+    h.freeze = vec![Modality::Visual];
+    let hard = train(&h, false, &stop).unwrap();
+    let a = candle_core::safetensors::load(&vision.weights, &candle_core::Device::Cpu).unwrap();
+    let b = candle_core::safetensors::load(&hard.weights, &candle_core::Device::Cpu).unwrap();
+    for name in ["flownet.conv1.0.weight", "fc_flownet.fc.0.weight"] {
+        let d = (&a[name] - &b[name])
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert_eq!(d, 0.0, "{name} is frozen");
+    }
+}
