@@ -1,0 +1,26 @@
+# Build, test, and upload the demo recording (.rrd) as an artifact.
+name: ci
+on: [push, pull_request]
+jobs:
+  test:
+    runs-on: ubuntu-latest
+    steps:
+      - uses: actions/checkout@v4
+      - uses: dtolnay/rust-toolchain@master
+        with:
+          toolchain: "1.95"
+          components: clippy, rustfmt
+      - uses: actions/setup-python@v5
+        with:
+          python-version: "3.11"
+      # The tests read real sample data from ../shared/data (see the README); check it out
+      # beside the repository before this step in your own setup.
+      - run: cargo fmt --check
+      - run: cargo clippy --all-targets --release -- -D warnings
+      - run: .ci/run
+      - uses: actions/upload-artifact@v4
+        with:
+          name: recordings
+          path: |
+            recordings/*.rrd
+            recordings/*.metrics.json
