@@ -2,7 +2,7 @@
 //! `mav0/state_groundtruth_estimate0`. The body frame is the IMU frame (`T_BS` of imu0 is the
 //! identity in EuRoC); camera `T_BS` is `body_from_camera`.
 
-use super::text::{check_strictly_increasing, read_text, rows};
+use super::text::{read_text, read_timed_rows};
 use super::{
     DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SourceFormat, load_image,
 };
@@ -115,46 +115,39 @@ impl Sequence for EurocSequence {
 }
 
 fn read_camera_index(csv: &Path, data_dir: &Path) -> Result<(Vec<i64>, Vec<PathBuf>)> {
-    let text = read_text(csv)?;
-    let mut times = Vec::new();
-    let mut paths = Vec::new();
-    let mut labels = Vec::new();
-    for row in rows(&text) {
-        row.expect_fields(csv, 2)?;
-        times.push(row.nanos(csv, 0)?);
-        let file = data_dir.join(row.field(csv, 1)?);
-        if !file.is_file() {
-            return Err(DataError::Missing {
-                path: file,
-                what: format!("the image listed at {}:{}", csv.display(), row.line),
-            });
-        }
-        paths.push(file);
-        labels.push(format!("line {}", row.line));
-    }
-    check_strictly_increasing(&csv.display().to_string(), &times, &labels)?;
-    Ok((times, paths))
+    let rows = read_timed_rows(
+        csv,
+        |row| {
+            row.expect_fields(csv, 2)?;
+            let file = data_dir.join(row.field(csv, 1)?);
+            if !file.is_file() {
+                return Err(DataError::Missing {
+                    path: file,
+                    what: format!("the image listed at {}:{}", csv.display(), row.line),
+                });
+            }
+            Ok((row.nanos(csv, 0)?, file))
+        },
+        |r| r.0,
+    )?;
+    Ok(rows.into_iter().unzip())
 }
 
 /// Reads an EuRoC IMU csv: `t_ns, wx, wy, wz, ax, ay, az`.
 pub fn read_imu_csv(csv: &Path) -> Result<Vec<ImuSample>> {
-    let text = read_text(csv)?;
-    let mut out = Vec::new();
-    let mut labels = Vec::new();
-    for row in rows(&text) {
-        row.expect_fields(csv, 7)?;
-        let t_ns = row.nanos(csv, 0)?;
-        let v: [f64; 6] = row.f64s(csv, 1)?;
-        out.push(ImuSample {
-            t_ns,
-            gyro_rad_per_s: Vector3::new(v[0], v[1], v[2]),
-            accel_m_per_s2: Vector3::new(v[3], v[4], v[5]),
-        });
-        labels.push(format!("line {}", row.line));
-    }
-    let times: Vec<i64> = out.iter().map(|s| s.t_ns).collect();
-    check_strictly_increasing(&csv.display().to_string(), &times, &labels)?;
-    Ok(out)
+    read_timed_rows(
+        csv,
+        |row| {
+            row.expect_fields(csv, 7)?;
+            let v: [f64; 6] = row.f64s(csv, 1)?;
+            Ok(ImuSample {
+                t_ns: row.nanos(csv, 0)?,
+                gyro_rad_per_s: Vector3::new(v[0], v[1], v[2]),
+                accel_m_per_s2: Vector3::new(v[3], v[4], v[5]),
+            })
+        },
+        |s| s.t_ns,
+    )
 }
 
 /// Ground truth from `state_groundtruth_estimate0`: the original `data.csv` when present, else a
@@ -190,25 +183,21 @@ fn read_ground_truth(dir: &Path) -> Result<Vec<PoseStamped>> {
 
 /// Reads EuRoC-style pose rows `t_ns, px, py, pz, qw, qx, qy, qz, ...`.
 pub fn read_euroc_pose_csv(csv: &Path) -> Result<Vec<PoseStamped>> {
-    let text = read_text(csv)?;
-    let mut out = Vec::new();
-    let mut labels = Vec::new();
-    for row in rows(&text) {
-        row.expect_fields(csv, 8)?;
-        let t_ns = row.nanos(csv, 0)?;
-        let v: [f64; 7] = row.f64s(csv, 1)?;
-        let pose =
-            pose_from_translation_quaternion_xyzw([v[0], v[1], v[2]], [v[4], v[5], v[6], v[3]])
-                .ok_or_else(|| DataError::parse(csv, row.line, "quaternion has zero norm"))?;
-        out.push(PoseStamped {
-            t_ns,
-            world_from_body: pose,
-        });
-        labels.push(format!("line {}", row.line));
-    }
-    let times: Vec<i64> = out.iter().map(|s| s.t_ns).collect();
-    check_strictly_increasing(&csv.display().to_string(), &times, &labels)?;
-    Ok(out)
+    read_timed_rows(
+        csv,
+        |row| {
+            row.expect_fields(csv, 8)?;
+            let v: [f64; 7] = row.f64s(csv, 1)?;
+            let pose =
+                pose_from_translation_quaternion_xyzw([v[0], v[1], v[2]], [v[4], v[5], v[6], v[3]])
+                    .ok_or_else(|| DataError::parse(csv, row.line, "quaternion has zero norm"))?;
+            Ok(PoseStamped {
+                t_ns: row.nanos(csv, 0)?,
+                world_from_body: pose,
+            })
+        },
+        |s| s.t_ns,
+    )
 }
 
 fn read_camera_yaml(yaml: &Path) -> Result<(CameraIntrinsics, Pose)> {

@@ -159,6 +159,25 @@ pub fn parse_seconds_to_nanos(s: &str) -> Option<i64> {
     Some(if neg { -total } else { total })
 }
 
+/// Parses every data row of `path` with `parse`, then checks that the timestamps (`time_of`)
+/// strictly increase, naming the lines at fault.
+pub fn read_timed_rows<T>(
+    path: &Path,
+    mut parse: impl FnMut(&Row) -> Result<T>,
+    time_of: impl Fn(&T) -> i64,
+) -> Result<Vec<T>> {
+    let text = read_text(path)?;
+    let mut out = Vec::new();
+    let mut labels = Vec::new();
+    for row in rows(&text) {
+        out.push(parse(&row)?);
+        labels.push(format!("line {}", row.line));
+    }
+    let times: Vec<i64> = out.iter().map(&time_of).collect();
+    check_strictly_increasing(&path.display().to_string(), &times, &labels)?;
+    Ok(out)
+}
+
 /// Checks that timestamps strictly increase; the error names the source and both entries.
 /// `labels[i]` says where entry `i` came from (e.g. `file:line`).
 pub fn check_strictly_increasing(

@@ -1,7 +1,7 @@
 //! TUM RGB-D folders (`rgb.txt`, `depth.txt`, `groundtruth.txt`, `accelerometer.txt`) and the
 //! TUM trajectory format `t tx ty tz qx qy qz qw` (seconds).
 
-use super::text::{check_strictly_increasing, read_text, rows};
+use super::text::read_timed_rows;
 use super::{
     DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SourceFormat,
     load_depth_png, load_image,
@@ -18,25 +18,21 @@ pub const TUM_ASSOCIATION_MAX_DIFF_NS: i64 = 20_000_000;
 
 /// Reads a TUM trajectory file (`t tx ty tz qx qy qz qw`, seconds) as `world_from_body`.
 pub fn read_tum_trajectory(path: &Path) -> Result<Vec<PoseStamped>> {
-    let text = read_text(path)?;
-    let mut out = Vec::new();
-    let mut labels = Vec::new();
-    for row in rows(&text) {
-        row.expect_fields(path, 8)?;
-        let t_ns = row.seconds_as_nanos(path, 0)?;
-        let v: [f64; 7] = row.f64s(path, 1)?;
-        let pose =
-            pose_from_translation_quaternion_xyzw([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])
-                .ok_or_else(|| DataError::parse(path, row.line, "quaternion has zero norm"))?;
-        out.push(PoseStamped {
-            t_ns,
-            world_from_body: pose,
-        });
-        labels.push(format!("line {}", row.line));
-    }
-    let times: Vec<i64> = out.iter().map(|s| s.t_ns).collect();
-    check_strictly_increasing(&path.display().to_string(), &times, &labels)?;
-    Ok(out)
+    read_timed_rows(
+        path,
+        |row| {
+            row.expect_fields(path, 8)?;
+            let v: [f64; 7] = row.f64s(path, 1)?;
+            let pose =
+                pose_from_translation_quaternion_xyzw([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])
+                    .ok_or_else(|| DataError::parse(path, row.line, "quaternion has zero norm"))?;
+            Ok(PoseStamped {
+                t_ns: row.seconds_as_nanos(path, 0)?,
+                world_from_body: pose,
+            })
+        },
+        |s| s.t_ns,
+    )
 }
 
 /// A TUM RGB-D sequence with RGB associated to the nearest depth image.
@@ -51,25 +47,21 @@ pub struct TumSequence {
 
 /// Reads a TUM file list `t filename` (seconds).
 fn read_file_list(path: &Path, dir: &Path) -> Result<Vec<(i64, PathBuf)>> {
-    let text = read_text(path)?;
-    let mut out = Vec::new();
-    let mut labels = Vec::new();
-    for row in rows(&text) {
-        row.expect_fields(path, 2)?;
-        let t = row.seconds_as_nanos(path, 0)?;
-        let file = dir.join(row.field(path, 1)?);
-        if !file.is_file() {
-            return Err(DataError::Missing {
-                path: file,
-                what: format!("the image listed at {}:{}", path.display(), row.line),
-            });
-        }
-        out.push((t, file));
-        labels.push(format!("line {}", row.line));
-    }
-    let times: Vec<i64> = out.iter().map(|s| s.0).collect();
-    check_strictly_increasing(&path.display().to_string(), &times, &labels)?;
-    Ok(out)
+    read_timed_rows(
+        path,
+        |row| {
+            row.expect_fields(path, 2)?;
+            let file = dir.join(row.field(path, 1)?);
+            if !file.is_file() {
+                return Err(DataError::Missing {
+                    path: file,
+                    what: format!("the image listed at {}:{}", path.display(), row.line),
+                });
+            }
+            Ok((row.seconds_as_nanos(path, 0)?, file))
+        },
+        |r| r.0,
+    )
 }
 
 impl TumSequence {
@@ -151,23 +143,19 @@ impl TumSequence {
 
 /// TUM accelerometer rows `t ax ay az` (m/s^2) as IMU samples with zero gyro.
 fn read_accelerometer(path: &Path) -> Result<Vec<ImuSample>> {
-    let text = read_text(path)?;
-    let mut out = Vec::new();
-    let mut labels = Vec::new();
-    for row in rows(&text) {
-        row.expect_fields(path, 4)?;
-        let t_ns = row.seconds_as_nanos(path, 0)?;
-        let a: [f64; 3] = row.f64s(path, 1)?;
-        out.push(ImuSample {
-            t_ns,
-            gyro_rad_per_s: Vector3::zeros(),
-            accel_m_per_s2: Vector3::new(a[0], a[1], a[2]),
-        });
-        labels.push(format!("line {}", row.line));
-    }
-    let times: Vec<i64> = out.iter().map(|s| s.t_ns).collect();
-    check_strictly_increasing(&path.display().to_string(), &times, &labels)?;
-    Ok(out)
+    read_timed_rows(
+        path,
+        |row| {
+            row.expect_fields(path, 4)?;
+            let a: [f64; 3] = row.f64s(path, 1)?;
+            Ok(ImuSample {
+                t_ns: row.seconds_as_nanos(path, 0)?,
+                gyro_rad_per_s: Vector3::zeros(),
+                accel_m_per_s2: Vector3::new(a[0], a[1], a[2]),
+            })
+        },
+        |s| s.t_ns,
+    )
 }
 
 /// One-to-one association of two sorted timestamp lists as the TUM `associate.py` does: all
