@@ -65,7 +65,10 @@ fn an_800_frame_drive_is_kitti_like() {
         }
     }
     assert!(turned > std::f64::consts::PI, "turned {turned:.2} rad");
-    let _ = stopped_frames;
+    assert!(
+        stopped_frames > 5,
+        "the car stops at least once ({stopped_frames} stopped frames)"
+    );
     // 100 Hz IMU with 11-sample windows between 10 Hz frames.
     assert_eq!(seq.imu().len(), 7991);
     let pairs = FramePairs::new(&seq, PairingConfig::default());

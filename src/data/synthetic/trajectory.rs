@@ -245,7 +245,6 @@ mod tests {
         let traj = generate_route(&mut rng_for(1, "route", 0), 80.0);
         let mut length = 0.0;
         let mut last = traj.world_from_body(0.0).translation.vector;
-        let mut stopped = 0;
         let mut yaw_change = 0.0f64;
         let mut last_yaw = 0.0;
         for k in 1..=800 {
@@ -253,9 +252,6 @@ mod tests {
             let p = traj.world_from_body(t);
             length += (p.translation.vector - last).norm();
             last = p.translation.vector;
-            if traj.speed_m_per_s(t) < 0.1 {
-                stopped += 1;
-            }
             let yaw = crate::geometry::euler_zyx_from_rotation(&p.rotation)[2];
             let mut d = yaw - last_yaw;
             if d > std::f64::consts::PI {
@@ -273,6 +269,5 @@ mod tests {
             yaw_change > 1.5,
             "the route turns: total yaw change {yaw_change}"
         );
-        let _ = stopped;
     }
 }
