@@ -106,6 +106,47 @@ pub fn write_run(
     std::fs::rename(&tmp, path).map_err(|e| err(&e))
 }
 
+/// The default layout: the 3D world and the camera image on the left; selection rates, errors,
+/// degradation lanes and the metrics document on the right.
+pub fn default_blueprint() -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{
+        Blueprint, Horizontal, Spatial2DView, Spatial3DView, TextDocumentView, TextLogView,
+        TimeSeriesView, Vertical,
+    };
+    Blueprint::new(Horizontal::new([
+        Vertical::new([
+            Spatial3DView::new("trajectories")
+                .with_origin("/world")
+                .into(),
+            Spatial2DView::new("degraded camera image")
+                .with_origin(format!("/{CAMERA_IMAGE}"))
+                .into(),
+        ])
+        .into(),
+        Vertical::new([
+            TimeSeriesView::new("selection rates")
+                .with_origin("/masks")
+                .into(),
+            TimeSeriesView::new("errors (m, deg)")
+                .with_origin("/errors")
+                .into(),
+            TimeSeriesView::new("degradations")
+                .with_origin("/degradations")
+                .into(),
+            Horizontal::new([
+                TextDocumentView::new("metrics")
+                    .with_origin(format!("/{ANALYSIS_METRICS}"))
+                    .into(),
+                TextLogView::new("events")
+                    .with_origin(format!("/{DEGRADATION_EVENTS}"))
+                    .into(),
+            ])
+            .into(),
+        ])
+        .into(),
+    ]))
+}
+
 fn log_run(
     rec: &rerun::RecordingStream,
     sequence_name: &str,
