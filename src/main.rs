@@ -575,7 +575,51 @@ fn main() -> Result<()> {
                 for (name, t, r, a) in &baselines {
                     println!("  {:<22}{:>10}{:>14}{:>10.2}", name, f(*t), f(*r), a);
                 }
-                all.push(serde_json::json!({"sequence": spec, "models": metrics, "baselines": baselines.iter().map(|(n, t, r, a)| serde_json::json!({"name": n, "t_rel_percent": t, "r_rel_deg_per_100m": r, "ate_m": a})).collect::<Vec<_>>()}));
+                let mut masks = Vec::new();
+                for (i, m) in runners.iter().enumerate() {
+                    let names: Vec<&str> =
+                        m.config().modalities().iter().map(|x| x.name()).collect();
+                    let Some(corr) =
+                        selectfusion::analysis::masks::motion_correlation(&results, i, &names)
+                    else {
+                        continue;
+                    };
+                    let by_deg = selectfusion::analysis::masks::rates_by_degradation(&results, i);
+                    let sp = |v: &[(Option<f64>, Option<f64>)]| {
+                        names
+                            .iter()
+                            .zip(v)
+                            .map(|(n, (_, s))| format!("{n} {}", f(*s)))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    };
+                    println!(
+                        "  {} masks: Spearman with rotation/frame: {}; with translation/frame: {}",
+                        m.name,
+                        sp(&corr.rotation),
+                        sp(&corr.translation)
+                    );
+                    let deg: Vec<String> = by_deg
+                        .iter()
+                        .map(|(k, (r, n))| {
+                            format!(
+                                "{k} [{}] ({n})",
+                                r.iter()
+                                    .map(|x| format!("{x:.2}"))
+                                    .collect::<Vec<_>>()
+                                    .join(" ")
+                            )
+                        })
+                        .collect();
+                    println!(
+                        "  {} rates by degradation ({}): {}",
+                        m.name,
+                        names.join(" "),
+                        deg.join("; ")
+                    );
+                    masks.push(serde_json::json!({"name": m.name, "motion": corr, "by_degradation": by_deg}));
+                }
+                all.push(serde_json::json!({"sequence": spec, "models": metrics, "masks": masks, "baselines": baselines.iter().map(|(n, t, r, a)| serde_json::json!({"name": n, "t_rel_percent": t, "r_rel_deg_per_100m": r, "ate_m": a})).collect::<Vec<_>>()}));
             }
             if let Some(path) = json {
                 let text = serde_json::to_string_pretty(

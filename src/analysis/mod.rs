@@ -1,6 +1,8 @@
 //! Analysis of pipeline results: per-model odometry metrics, selection rates, trivial
 //! baselines.
 
+pub mod masks;
+
 use crate::eval::{KittiConfig, ate, kitti_errors};
 use crate::geometry::Pose;
 use crate::pipeline::{FrameResult, ModelRunner};

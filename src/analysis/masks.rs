@@ -1,0 +1,224 @@
+//! Mask interpretation: selection rates against motion (rotation and translation per frame) and
+//! per degradation type, as the paper's interpretation figures.
+
+use crate::degrade::Degradation;
+use crate::geometry::rotation_angle_rad;
+use crate::pipeline::FrameResult;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Pearson correlation (`None` when either side is constant or fewer than 2 values).
+pub fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {
+    let n = x.len().min(y.len());
+    if n < 2 {
+        return None;
+    }
+    let (mx, my) = (
+        x[..n].iter().sum::<f64>() / n as f64,
+        y[..n].iter().sum::<f64>() / n as f64,
+    );
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for i in 0..n {
+        let (a, b) = (x[i] - mx, y[i] - my);
+        sxy += a * b;
+        sxx += a * a;
+        syy += b * b;
+    }
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
+/// Average ranks (ties share the mean rank), as scipy's `rankdata`.
+fn ranks(v: &[f64]) -> Vec<f64> {
+    let mut idx: Vec<usize> = (0..v.len()).collect();
+    idx.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
+    let mut r = vec![0.0; v.len()];
+    let mut i = 0;
+    while i < idx.len() {
+        let mut j = i;
+        while j + 1 < idx.len() && v[idx[j + 1]] == v[idx[i]] {
+            j += 1;
+        }
+        let rank = (i + j) as f64 / 2.0 + 1.0;
+        for k in i..=j {
+            r[idx[k]] = rank;
+        }
+        i = j + 1;
+    }
+    r
+}
+
+/// Spearman rank correlation (Pearson of average ranks).
+pub fn spearman(x: &[f64], y: &[f64]) -> Option<f64> {
+    let n = x.len().min(y.len());
+    pearson(&ranks(&x[..n]), &ranks(&y[..n]))
+}
+
+/// Mean selection rate per bin of a motion quantity.
+#[derive(Debug, Clone, Serialize)]
+pub struct BinnedCurve {
+    /// Bin lower edges.
+    pub bin_lo: Vec<f64>,
+    /// Mean rate per bin and modality (`rates[modality][bin]`, `None` for empty bins).
+    pub rates: Vec<Vec<Option<f64>>>,
+    /// Samples per bin.
+    pub counts: Vec<usize>,
+}
+
+/// Correlations and curves of one model's selection rates against motion.
+#[derive(Debug, Clone, Serialize)]
+pub struct MotionCorrelation {
+    /// Modality names in rate order.
+    pub modalities: Vec<String>,
+    /// Pearson and Spearman of each modality's rate with rotation per frame (deg).
+    pub rotation: Vec<(Option<f64>, Option<f64>)>,
+    /// Pearson and Spearman with translation per frame (m).
+    pub translation: Vec<(Option<f64>, Option<f64>)>,
+    /// Rates per bin of rotation per frame (deg).
+    pub by_rotation: BinnedCurve,
+    /// Rates per bin of translation per frame (m).
+    pub by_translation: BinnedCurve,
+}
+
+fn binned(motion: &[f64], rates: &[Vec<f64>], width: f64, bins: usize) -> BinnedCurve {
+    let m = rates.first().map(|r| r.len()).unwrap_or(0);
+    let mut sums = vec![vec![0.0; bins]; m];
+    let mut counts = vec![0usize; bins];
+    for (v, r) in motion.iter().zip(rates) {
+        let b = ((v / width).floor().max(0.0) as usize).min(bins - 1);
+        counts[b] += 1;
+        for k in 0..m {
+            sums[k][b] += r[k];
+        }
+    }
+    BinnedCurve {
+        bin_lo: (0..bins).map(|b| b as f64 * width).collect(),
+        rates: sums
+            .iter()
+            .map(|s| {
+                s.iter()
+                    .zip(&counts)
+                    .map(|(x, &c)| (c > 0).then(|| x / c as f64))
+                    .collect()
+            })
+            .collect(),
+        counts,
+    }
+}
+
+/// Selection rates of model `i` against the ground-truth motion of each pair.
+pub fn motion_correlation(
+    results: &[FrameResult],
+    i: usize,
+    modalities: &[&str],
+) -> Option<MotionCorrelation> {
+    let (mut rot, mut trans, mut rates) = (Vec::new(), Vec::new(), Vec::new());
+    for r in results {
+        let (Some(rel), Some(rate)) = (
+            r.pair.prev_from_curr(),
+            r.models.get(i)?.selection_rates.as_ref(),
+        ) else {
+            continue;
+        };
+        rot.push(rotation_angle_rad(&rel.rotation).to_degrees());
+        trans.push(rel.translation.vector.norm());
+        rates.push(rate.iter().map(|&x| x as f64).collect::<Vec<f64>>());
+    }
+    if rates.is_empty() {
+        return None;
+    }
+    let m = rates[0].len();
+    let col = |k: usize| rates.iter().map(|r| r[k]).collect::<Vec<f64>>();
+    Some(MotionCorrelation {
+        modalities: modalities.iter().map(|s| s.to_string()).collect(),
+        rotation: (0..m)
+            .map(|k| (pearson(&col(k), &rot), spearman(&col(k), &rot)))
+            .collect(),
+        translation: (0..m)
+            .map(|k| (pearson(&col(k), &trans), spearman(&col(k), &trans)))
+            .collect(),
+        // The paper's figure: rotation in 0.5-degree bins, translation in 0.25 m bins per frame.
+        by_rotation: binned(&rot, &rates, 0.5, 8),
+        by_translation: binned(&trans, &rates, 0.25, 8),
+    })
+}
+
+/// Mean selection rates of model `i` on pairs where each degradation type was active, and on
+/// pairs with no degradation at all: `type -> (rates per modality, pairs)`, `"clean"` included.
+pub fn rates_by_degradation(
+    results: &[FrameResult],
+    i: usize,
+) -> BTreeMap<String, (Vec<f64>, usize)> {
+    let mut acc: BTreeMap<String, (Vec<f64>, usize)> = BTreeMap::new();
+    for r in results {
+        let Some(rate) = r.models.get(i).and_then(|m| m.selection_rates.as_ref()) else {
+            continue;
+        };
+        let mut keys: Vec<String> = r
+            .applied
+            .iter()
+            .map(|a| a.kind.name().to_string())
+            .collect();
+        keys.dedup();
+        if keys.is_empty() {
+            keys.push("clean".into());
+        }
+        for k in keys {
+            let e = acc.entry(k).or_insert_with(|| (vec![0.0; rate.len()], 0));
+            for (s, x) in e.0.iter_mut().zip(rate) {
+                *s += *x as f64;
+            }
+            e.1 += 1;
+        }
+    }
+    for (sums, n) in acc.values_mut() {
+        for s in sums.iter_mut() {
+            *s /= (*n).max(1) as f64;
+        }
+    }
+    acc
+}
+
+/// Names of the degradation types in a result set, for reports.
+pub fn degradation_names(results: &[FrameResult]) -> Vec<&'static str> {
+    let set: std::collections::BTreeSet<Degradation> = results
+        .iter()
+        .flat_map(|r| r.applied.iter().map(|a| a.kind))
+        .collect();
+    set.into_iter().map(|d| d.name()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn correlations_match_scipy() {
+        // scipy.stats 1.x: pearsonr / spearmanr of these vectors.
+        let x = [0.1, 0.5, 0.2, 0.9, 0.4, 0.7, 0.3];
+        let y = [1.0, 2.1, 1.5, 3.9, 1.9, 3.0, 2.5];
+        assert!((pearson(&x, &y).unwrap() - 0.9339298772486185).abs() < 1e-12);
+        assert!((spearman(&x, &y).unwrap() - 0.8928571428571429).abs() < 1e-12);
+        // With ties (average ranks).
+        let a = [1.0, 2.0, 2.0, 3.0, 5.0];
+        let b = [2.0, 1.0, 4.0, 4.0, 9.0];
+        assert!((spearman(&a, &b).unwrap() - 0.7631578947368421).abs() < 1e-12);
+        assert!(pearson(&[1.0, 1.0], &[2.0, 3.0]).is_none());
+    }
+
+    #[test]
+    fn bins_average_rates() {
+        let c = binned(
+            &[0.1, 0.2, 0.6, 5.0],
+            &[
+                vec![1.0, 0.0],
+                vec![0.0, 1.0],
+                vec![0.5, 0.5],
+                vec![1.0, 1.0],
+            ],
+            0.5,
+            3,
+        );
+        assert_eq!(c.counts, vec![2, 1, 1]);
+        assert_eq!(c.rates[0], vec![Some(0.5), Some(0.5), Some(1.0)]);
+    }
+}
