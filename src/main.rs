@@ -576,6 +576,23 @@ fn main() -> Result<()> {
                     println!("  {:<22}{:>10}{:>14}{:>10.2}", name, f(*t), f(*r), a);
                 }
                 let mut masks = Vec::new();
+                let mut split = Vec::new();
+                for (i, m) in runners.iter().enumerate() {
+                    let e = selectfusion::analysis::masks::errors_inside_outside(&results, i);
+                    if e.degraded_pairs > 0 {
+                        println!(
+                            "  {} per-pair error degraded {:.3} m / {:.3} deg ({} pairs) vs clean {:.3} m / {:.3} deg ({} pairs)",
+                            m.name,
+                            e.degraded_translation_m,
+                            e.degraded_rotation_deg,
+                            e.degraded_pairs,
+                            e.clean_translation_m,
+                            e.clean_rotation_deg,
+                            e.clean_pairs
+                        );
+                    }
+                    split.push(serde_json::json!({"name": m.name, "errors": e}));
+                }
                 for (i, m) in runners.iter().enumerate() {
                     let names: Vec<&str> =
                         m.config().modalities().iter().map(|x| x.name()).collect();
@@ -619,7 +636,7 @@ fn main() -> Result<()> {
                     );
                     masks.push(serde_json::json!({"name": m.name, "motion": corr, "by_degradation": by_deg}));
                 }
-                all.push(serde_json::json!({"sequence": spec, "models": metrics, "masks": masks, "baselines": baselines.iter().map(|(n, t, r, a)| serde_json::json!({"name": n, "t_rel_percent": t, "r_rel_deg_per_100m": r, "ate_m": a})).collect::<Vec<_>>()}));
+                all.push(serde_json::json!({"sequence": spec, "models": metrics, "masks": masks, "errors_inside_outside_degradations": split, "baselines": baselines.iter().map(|(n, t, r, a)| serde_json::json!({"name": n, "t_rel_percent": t, "r_rel_deg_per_100m": r, "ate_m": a})).collect::<Vec<_>>()}));
             }
             if let Some(path) = json {
                 let text = serde_json::to_string_pretty(

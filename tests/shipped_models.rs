@@ -65,3 +65,29 @@ fn shipped_vio_models_run_and_beat_trivial_baselines() {
         }
     }
 }
+
+#[test]
+fn mask_analysis_on_a_degraded_run() {
+    use selectfusion::analysis::masks::{
+        errors_inside_outside, motion_correlation, rates_by_degradation,
+    };
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models/vio-hard.safetensors");
+    let mut runners = vec![ModelRunner::load(&p, 0).unwrap()];
+    let seq = open_sequence(
+        "synthetic:driving?seed=104&frames=81&width=192&height=64&lidar=0",
+        &Default::default(),
+    )
+    .unwrap();
+    let cfg = DegradeConfig::parse_cli("missing-image=1@20-39", 0).unwrap();
+    let results = run(seq.as_ref(), &mut runners, cfg, |_| {}).unwrap();
+    let split = errors_inside_outside(&results, 0);
+    assert_eq!(split.degraded_pairs, 20);
+    assert_eq!(split.clean_pairs, 60);
+    let by = rates_by_degradation(&results, 0);
+    assert_eq!(by["missing-image"].1, 20);
+    assert_eq!(by["clean"].1, 60);
+    assert!(by["clean"].0.iter().all(|r| (0.0..=1.0).contains(r)));
+    let corr = motion_correlation(&results, 0, &["visual", "inertial"]).unwrap();
+    assert_eq!(corr.rotation.len(), 2);
+    assert_eq!(corr.by_rotation.counts.iter().sum::<usize>(), 80);
+}

@@ -222,3 +222,49 @@ mod tests {
         assert_eq!(c.rates[0], vec![Some(0.5), Some(0.5), Some(1.0)]);
     }
 }
+
+/// Per-pair relative-pose errors of model `i` split by whether any degradation was active on the
+/// pair: `(degraded, clean)` mean translation error (m) and rotation error (deg), with counts.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct SplitErrors {
+    /// Mean translation error on degraded pairs, metres.
+    pub degraded_translation_m: f64,
+    /// Mean rotation error on degraded pairs, degrees.
+    pub degraded_rotation_deg: f64,
+    /// Degraded pairs.
+    pub degraded_pairs: usize,
+    /// Mean translation error on clean pairs, metres.
+    pub clean_translation_m: f64,
+    /// Mean rotation error on clean pairs, degrees.
+    pub clean_rotation_deg: f64,
+    /// Clean pairs.
+    pub clean_pairs: usize,
+}
+
+/// Relative errors inside and outside degradations for model `i`.
+pub fn errors_inside_outside(results: &[FrameResult], i: usize) -> SplitErrors {
+    let (mut d, mut c) = ((0.0, 0.0, 0usize), (0.0, 0.0, 0usize));
+    for r in results {
+        let (Some(gt), Some(m)) = (r.pair.prev_from_curr(), r.models.get(i)) else {
+            continue;
+        };
+        let e = gt.inverse() * m.prev_from_curr;
+        let (t, rot) = (
+            e.translation.vector.norm(),
+            rotation_angle_rad(&e.rotation).to_degrees(),
+        );
+        let acc = if r.applied.is_empty() { &mut c } else { &mut d };
+        acc.0 += t;
+        acc.1 += rot;
+        acc.2 += 1;
+    }
+    let mean = |s: f64, n: usize| if n == 0 { 0.0 } else { s / n as f64 };
+    SplitErrors {
+        degraded_translation_m: mean(d.0, d.2),
+        degraded_rotation_deg: mean(d.1, d.2),
+        degraded_pairs: d.2,
+        clean_translation_m: mean(c.0, c.2),
+        clean_rotation_deg: mean(c.1, c.2),
+        clean_pairs: c.2,
+    }
+}
