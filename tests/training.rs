@@ -29,6 +29,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         },
         seed: 3,
         init_from: None,
+        init_also: Vec::new(),
         freeze: Vec::new(),
         out_dir: out.to_path_buf(),
     }

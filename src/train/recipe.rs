@@ -90,6 +90,9 @@ pub struct Recipe {
     /// Initialise from this model (matching tensor names are copied).
     #[serde(default)]
     pub init_from: Option<PathBuf>,
+    /// Further models to copy matching tensors from, after `init_from` (e.g. a second encoder).
+    #[serde(default)]
+    pub init_also: Vec<PathBuf>,
     /// Modalities whose encoders are frozen (their features are computed once and cached).
     #[serde(default)]
     pub freeze: Vec<crate::model::Modality>,

@@ -224,7 +224,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
     let varmap = VarMap::new();
     let model = SelectFusion::new(&cfg, VarBuilder::from_varmap(&varmap, DType::F32, &device))?;
     seeded_init(&varmap, recipe.seed)?;
-    if let Some(init) = &recipe.init_from {
+    for init in recipe.init_from.iter().chain(&recipe.init_also) {
         let n = copy_matching(&varmap, init, &device)?;
         eprintln!("initialised {n} tensors from {}", init.display());
     }
