@@ -92,7 +92,13 @@ fn mask_analysis_on_a_degraded_run() {
     assert_eq!(corr.by_rotation.counts.iter().sum::<usize>(), 80);
 }
 
-const LVO_MODELS: [&str; 5] = ["lvo-vision", "lvo-lidar", "lvo-direct", "lvo-soft", "lvo-hard"];
+const LVO_MODELS: [&str; 5] = [
+    "lvo-vision",
+    "lvo-lidar",
+    "lvo-direct",
+    "lvo-soft",
+    "lvo-hard",
+];
 
 #[test]
 fn shipped_lvo_models_run_and_beat_trivial_baselines() {
@@ -104,14 +110,27 @@ fn shipped_lvo_models_run_and_beat_trivial_baselines() {
             ModelRunner::load(&p, 0).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
         })
         .collect();
-    let seq = open_sequence("synthetic:driving?seed=101&frames=150&width=192&height=64", &Default::default()).unwrap();
+    let seq = open_sequence(
+        "synthetic:driving?seed=101&frames=150&width=192&height=64",
+        &Default::default(),
+    )
+    .unwrap();
     let results = run(seq.as_ref(), &mut runners, DegradeConfig::clean(0), |_| {}).unwrap();
-    let kitti = KittiConfig { lengths_m: vec![25.0, 50.0, 75.0], ..Default::default() };
+    let kitti = KittiConfig {
+        lengths_m: vec![25.0, 50.0, 75.0],
+        ..Default::default()
+    };
     let metrics = model_metrics(&results, &runners, &kitti);
     let baselines = baseline_metrics(&results, &kitti);
     let best_baseline_ate = baselines.iter().map(|b| b.3).fold(f64::INFINITY, f64::min);
     for m in &metrics {
         assert_eq!(m.task, "lvo");
-        assert!(m.ate_m < best_baseline_ate, "{}: ATE {:.2} m vs best trivial baseline {:.2} m", m.name, m.ate_m, best_baseline_ate);
+        assert!(
+            m.ate_m < best_baseline_ate,
+            "{}: ATE {:.2} m vs best trivial baseline {:.2} m",
+            m.name,
+            m.ate_m,
+            best_baseline_ate
+        );
     }
 }
