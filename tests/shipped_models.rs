@@ -2,7 +2,7 @@
 //! constant velocity) on a short held-out drive (a town never seen in training). The full
 //! evaluation is `selectfusion evaluate` (see the README).
 
-use selectfusion::analysis::{baseline_metrics, model_metrics};
+use selectfusion::analysis::{ModelMetrics, baseline_metrics, model_metrics};
 use selectfusion::data::open_sequence;
 use selectfusion::degrade::DegradeConfig;
 use selectfusion::eval::KittiConfig;
@@ -17,29 +17,39 @@ const VIO_MODELS: [&str; 5] = [
     "vio-hard",
 ];
 
-#[test]
-fn shipped_vio_models_run_and_beat_trivial_baselines() {
+/// `(name, t_rel %, r_rel deg/100 m, ATE m)` of a trivial baseline.
+type Baseline = (String, Option<f64>, Option<f64>, f64);
+
+/// Loads shipped models and runs them on a 150-frame clean held-out drive: per-model metrics
+/// and the trivial baselines, over 25-75 m segments.
+fn run_shipped(names: &[&str], spec: &str) -> (Vec<ModelMetrics>, Vec<Baseline>) {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
-    let mut runners: Vec<ModelRunner> = VIO_MODELS
+    let mut runners: Vec<ModelRunner> = names
         .iter()
         .map(|m| {
             let p = dir.join(format!("{m}.safetensors"));
             ModelRunner::load(&p, 0).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
         })
         .collect();
-    let seq = open_sequence(
-        "synthetic:driving?seed=101&frames=150&width=192&height=64&lidar=0",
-        &Default::default(),
-    )
-    .unwrap();
+    let seq = open_sequence(spec, &Default::default()).unwrap();
     let results = run(seq.as_ref(), &mut runners, DegradeConfig::clean(0), |_| {}).unwrap();
     assert_eq!(results.len(), 149);
     let kitti = KittiConfig {
         lengths_m: vec![25.0, 50.0, 75.0],
         ..Default::default()
     };
-    let metrics = model_metrics(&results, &runners, &kitti);
-    let baselines = baseline_metrics(&results, &kitti);
+    (
+        model_metrics(&results, &runners, &kitti),
+        baseline_metrics(&results, &kitti),
+    )
+}
+
+#[test]
+fn shipped_vio_models_run_and_beat_trivial_baselines() {
+    let (metrics, baselines) = run_shipped(
+        &VIO_MODELS,
+        "synthetic:driving?seed=101&frames=150&width=192&height=64&lidar=0",
+    );
     let worst_baseline_ate = baselines.iter().map(|b| b.3).fold(f64::INFINITY, f64::min);
     for m in &metrics {
         assert!(
@@ -102,26 +112,10 @@ const LVO_MODELS: [&str; 5] = [
 
 #[test]
 fn shipped_lvo_models_run_and_beat_trivial_baselines() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
-    let mut runners: Vec<ModelRunner> = LVO_MODELS
-        .iter()
-        .map(|m| {
-            let p = dir.join(format!("{m}.safetensors"));
-            ModelRunner::load(&p, 0).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-        })
-        .collect();
-    let seq = open_sequence(
+    let (metrics, baselines) = run_shipped(
+        &LVO_MODELS,
         "synthetic:driving?seed=101&frames=150&width=192&height=64",
-        &Default::default(),
-    )
-    .unwrap();
-    let results = run(seq.as_ref(), &mut runners, DegradeConfig::clean(0), |_| {}).unwrap();
-    let kitti = KittiConfig {
-        lengths_m: vec![25.0, 50.0, 75.0],
-        ..Default::default()
-    };
-    let metrics = model_metrics(&results, &runners, &kitti);
-    let baselines = baseline_metrics(&results, &kitti);
+    );
     let best_baseline_ate = baselines.iter().map(|b| b.3).fold(f64::INFINITY, f64::min);
     for m in &metrics {
         assert_eq!(m.task, "lvo");
