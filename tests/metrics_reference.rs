@@ -23,14 +23,14 @@ fn round_eq(value: f64, printed: f64, decimals: i32) {
     );
 }
 
-fn kitti00(alignment: Alignment) -> selectfusion::eval::EvalReport {
-    let gt = read_trajectory(&data("kitti_poses/00.txt"), TrajectoryFormat::Kitti, None).unwrap();
-    let est = read_trajectory(
-        &data("trajectories/KITTI_00_ORB.txt"),
-        TrajectoryFormat::Kitti,
-        None,
-    )
-    .unwrap();
+fn report(
+    gt: &str,
+    est: &str,
+    format: TrajectoryFormat,
+    alignment: Alignment,
+) -> selectfusion::eval::EvalReport {
+    let gt = read_trajectory(&data(gt), format, None).unwrap();
+    let est = read_trajectory(&data(est), format, None).unwrap();
     evaluate(
         &gt,
         &est,
@@ -42,28 +42,22 @@ fn kitti00(alignment: Alignment) -> selectfusion::eval::EvalReport {
     .unwrap()
 }
 
+fn kitti00(alignment: Alignment) -> selectfusion::eval::EvalReport {
+    report(
+        "kitti_poses/00.txt",
+        "trajectories/KITTI_00_ORB.txt",
+        TrajectoryFormat::Kitti,
+        alignment,
+    )
+}
+
 fn tum(alignment: Alignment) -> selectfusion::eval::EvalReport {
-    let gt = read_trajectory(
-        &data("trajectories/freiburg1_xyz-groundtruth.txt"),
+    report(
+        "trajectories/freiburg1_xyz-groundtruth.txt",
+        "trajectories/freiburg1_xyz-rgbdslam_drift.txt",
         TrajectoryFormat::Tum,
-        None,
+        alignment,
     )
-    .unwrap();
-    let est = read_trajectory(
-        &data("trajectories/freiburg1_xyz-rgbdslam_drift.txt"),
-        TrajectoryFormat::Tum,
-        None,
-    )
-    .unwrap();
-    evaluate(
-        &gt,
-        &est,
-        &EvalConfig {
-            alignment,
-            ..Default::default()
-        },
-    )
-    .unwrap()
 }
 
 #[test]

@@ -5,7 +5,7 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use selectfusion::model::{
     ForwardContext, Fusion, HardInference, Modality, ModelConfig, ModelError, ModelInputs,
-    ModelKind, Preset, SelectFusion, Task, load_with_config, save_model,
+    ModelKind, Preset, SelectFusion, Task, load_with_config, max_abs_diff, save_model,
 };
 
 fn rng() -> rand_chacha::ChaCha8Rng {
@@ -120,14 +120,11 @@ fn windows_match_steps_in_deterministic_mode() {
             ..Default::default()
         };
         let out = model.step(&one, &state, &mut ctx).unwrap();
-        let d = (out.pose - win.pose.narrow(1, t, 1).unwrap().squeeze(1).unwrap())
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let d = max_abs_diff(
+            &out.pose,
+            &win.pose.narrow(1, t, 1).unwrap().squeeze(1).unwrap(),
+        )
+        .unwrap();
         assert!(d < 1e-5, "step {t}: {d}");
         state = out.state;
     }
@@ -280,14 +277,7 @@ fn pytorch_state_dict_of_the_same_architecture_loads_and_agrees() {
     let out = model
         .forward_window(&inputs, 1, 2, &model.zero_state(1).unwrap(), &mut ctx)
         .unwrap();
-    let d = (&out.pose - &io["out.pose"])
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
+    let d = max_abs_diff(&out.pose, &io["out.pose"]).unwrap();
     assert!(d < 1e-4, "pose differs from PyTorch by {d}");
     let masks = out.masks.unwrap();
     assert_eq!(

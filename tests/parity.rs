@@ -49,16 +49,7 @@ impl Golden {
 
 fn assert_close(a: &Tensor, b: &Tensor, what: &str) {
     assert_eq!(a.dims(), b.dims(), "{what}: shapes");
-    let d = (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
+    let d = selectfusion::model::max_abs_diff(a, b).unwrap();
     assert!(d < TOL, "{what}: max |diff| = {d}");
 }
 

@@ -97,14 +97,7 @@ fn interrupted_run_leaves_a_checkpoint_and_frozen_encoders_stay_put() {
     let a = candle_core::safetensors::load(&vision.weights, &candle_core::Device::Cpu).unwrap();
     let b = candle_core::safetensors::load(&hard.weights, &candle_core::Device::Cpu).unwrap();
     for name in ["flownet.conv1.0.weight", "fc_flownet.fc.0.weight"] {
-        let d = (&a[name] - &b[name])
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let d = selectfusion::model::max_abs_diff(&a[name], &b[name]).unwrap();
         assert_eq!(d, 0.0, "{name} is frozen");
     }
 }

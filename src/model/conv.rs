@@ -323,14 +323,7 @@ mod tests {
             let x = Tensor::randn(0f32, 1.0, (2, 3, h, w), &d).unwrap();
             let (ya, yb) = (a.forward(&x).unwrap(), b.forward(&x).unwrap());
             assert_eq!(ya.dims(), yb.dims());
-            let diff = (ya - yb)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
+            let diff = crate::model::max_abs_diff(&ya, &yb).unwrap();
             assert!(diff < 1e-4, "k{k} s{s}: {diff}");
         }
     }
@@ -374,14 +367,7 @@ mod tests {
             .backward()
             .unwrap();
         for t in [x.as_tensor(), &a.weight] {
-            let diff = (ga.get(t).unwrap() - gb.get(t).unwrap())
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
+            let diff = crate::model::max_abs_diff(ga.get(t).unwrap(), gb.get(t).unwrap()).unwrap();
             assert!(diff < 1e-3, "{diff}");
         }
     }

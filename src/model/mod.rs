@@ -91,5 +91,15 @@ pub fn dropout(
     x * mask
 }
 
+/// Largest element-wise `|a - b|` (tensor comparisons in tests and benchmarks).
+pub fn max_abs_diff(a: &candle_core::Tensor, b: &candle_core::Tensor) -> candle_core::Result<f32> {
+    (a - b)?
+        .abs()?
+        .flatten_all()?
+        .max(0)?
+        .to_dtype(candle_core::DType::F32)?
+        .to_scalar::<f32>()
+}
+
 /// Result alias of the model layer.
 pub type Result<T, E = ModelError> = std::result::Result<T, E>;
