@@ -14,4 +14,5 @@ pub mod pipeline;
 pub mod record;
 pub mod rng;
 pub mod sensors;
+pub mod study;
 pub mod train;

@@ -72,9 +72,9 @@ struct DegradeArgs {
     /// A TOML or JSON degradation config file (seed, blur, temporal, [[degradation]] entries).
     #[arg(long, conflicts_with_all = ["degrade", "degrade_preset"])]
     degrade_file: Option<PathBuf>,
-    /// Seed of the degradation schedules and draws.
-    #[arg(long, default_value_t = 0)]
-    degrade_seed: u64,
+    /// Seed of the degradation schedules and draws (default 0; `run` uses its `--seed`).
+    #[arg(long)]
+    degrade_seed: Option<u64>,
     /// Motion blur model: ego-motion (from the camera's motion) or the authors' box blur.
     #[arg(long, value_enum)]
     blur_model: Option<BlurArg>,
@@ -103,14 +103,21 @@ enum TemporalArg {
 
 impl DegradeArgs {
     fn config(&self) -> Result<DegradeConfig> {
+        self.config_seeded(0)
+    }
+
+    /// The config, seeded by `--degrade-seed` or else by `default_seed` (a config file keeps
+    /// its own seed).
+    fn config_seeded(&self, default_seed: u64) -> Result<DegradeConfig> {
+        let seed = self.degrade_seed.unwrap_or(default_seed);
         let mut cfg = if let Some(path) = &self.degrade_file {
             DegradeConfig::from_file(path)?
         } else if let Some(p) = &self.degrade_preset {
-            DegradeConfig::preset(p, self.degrade_seed)?
+            DegradeConfig::preset(p, seed)?
         } else if let Some(d) = &self.degrade {
-            DegradeConfig::parse_cli(d, self.degrade_seed)?
+            DegradeConfig::parse_cli(d, seed)?
         } else {
-            DegradeConfig::clean(self.degrade_seed)
+            DegradeConfig::clean(seed)
         };
         if let Some(b) = self.blur_model {
             cfg.blur = match b {
@@ -292,12 +299,20 @@ enum Command {
         models: Vec<PathBuf>,
         #[command(flatten)]
         degrade: DegradeArgs,
-        /// Seed of hard-mask noise at inference.
+        /// Seed of hard-mask noise at inference and (unless --degrade-seed) of the
+        /// degradations.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Recording to write.
-        #[arg(long, default_value = "recordings/run.rrd")]
-        save: PathBuf,
+        /// Recording to write (the default when neither --spawn nor --connect is given:
+        /// recordings/run.rrd).
+        #[arg(long, conflicts_with_all = ["spawn", "connect"])]
+        save: Option<PathBuf>,
+        /// Start a Rerun viewer (`rerun` on PATH, version 0.36) and stream the run to it.
+        #[arg(long, conflicts_with = "connect")]
+        spawn: bool,
+        /// Stream to a running viewer (default address rerun+http://127.0.0.1:9876/proxy).
+        #[arg(long, num_args = 0..=1, default_missing_value = selectfusion::record::RecordSink::DEFAULT_URL)]
+        connect: Option<String>,
         /// Metrics JSON to write.
         #[arg(long)]
         metrics: Option<PathBuf>,
@@ -309,6 +324,36 @@ enum Command {
         /// Frames of the held-out drive.
         #[arg(long, default_value_t = 800)]
         frames: usize,
+    },
+    /// The paper's study: models x held-out sequences x test sets (clean, vision, all, each
+    /// type at 30%, each type as one window for the mask response), written as Markdown, CSV
+    /// and JSON tables with every seed and model hash.
+    Study {
+        /// Shipped model set and default held-out sequences: vio (vision, imu, direct, soft,
+        /// hard on driving towns 101-102), lvo (vision, lidar, direct, soft, hard), reloc (rgb,
+        /// depth, direct, soft, hard on room 1, takes 5-6).
+        #[arg(long, value_enum, default_value_t = StudyTask::Vio)]
+        task: StudyTask,
+        /// Model weights instead of the shipped set, repeatable (all of one task).
+        #[arg(long = "model")]
+        models: Vec<PathBuf>,
+        /// Sequences instead of the defaults, repeatable.
+        #[arg(long = "sequence")]
+        sequences: Vec<String>,
+        /// Frames per default sequence.
+        #[arg(long, default_value_t = 800)]
+        frames: usize,
+        /// Seeds (degradation schedules and hard-mask noise), comma-separated; several give
+        /// means and spreads.
+        #[arg(long, value_delimiter = ',', default_value = "0")]
+        seeds: Vec<u64>,
+        /// Test sets instead of the task's full list, comma-separated (`clean`, `vision`,
+        /// `all`, a type name, or `<type>@window`).
+        #[arg(long, value_delimiter = ',')]
+        test_sets: Vec<String>,
+        /// Output folder for study.md, study.csv, study.json.
+        #[arg(long, default_value = "recordings/study")]
+        out_dir: PathBuf,
     },
     /// Apply degradations to a sequence and report, per frame pair, what was applied (JSON
     /// lines), with counts per type; optionally a contact sheet of degraded frames.
@@ -329,6 +374,57 @@ enum Command {
         #[command(flatten)]
         topics: TopicArgs,
     },
+}
+
+/// A task whose shipped models the study runs.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum StudyTask {
+    Vio,
+    Lvo,
+    Reloc,
+}
+
+impl StudyTask {
+    fn task(self) -> selectfusion::model::Task {
+        use selectfusion::model::Task;
+        match self {
+            Self::Vio => Task::Vio,
+            Self::Lvo => Task::Lvo,
+            Self::Reloc => Task::Reloc,
+        }
+    }
+}
+
+/// The shipped models of a task: single-modality baselines, then direct, soft, hard.
+fn shipped_models(task: selectfusion::model::Task) -> Vec<PathBuf> {
+    use selectfusion::model::Task;
+    let kinds: &[&str] = match task {
+        Task::Vio => &["vision", "imu", "direct", "soft", "hard"],
+        Task::Lvo => &["vision", "lidar", "direct", "soft", "hard"],
+        Task::Reloc => &["rgb", "depth", "direct", "soft", "hard"],
+    };
+    kinds
+        .iter()
+        .map(|k| PathBuf::from(format!("assets/models/{}-{k}.safetensors", task.name())))
+        .collect()
+}
+
+/// Held-out test sequences of a task (never used in training or validation).
+fn held_out_sequences(task: selectfusion::model::Task, frames: usize) -> Vec<String> {
+    use selectfusion::model::Task;
+    match task {
+        Task::Vio => [101, 102]
+            .map(|s| {
+                format!("synthetic:driving?seed={s}&frames={frames}&width=192&height=64&lidar=0")
+            })
+            .to_vec(),
+        Task::Lvo => [101, 102]
+            .map(|s| format!("synthetic:driving?seed={s}&frames={frames}&width=192&height=64"))
+            .to_vec(),
+        Task::Reloc => [5, 6]
+            .map(|t| format!("synthetic:room?seed=1&take={t}&frames={frames}&width=64&height=64"))
+            .to_vec(),
+    }
 }
 
 fn bar(len: u64, what: &str) -> ProgressBar {
@@ -552,26 +648,11 @@ fn main() -> Result<()> {
                 let metrics = selectfusion::analysis::model_metrics(&results, &runners, &kitti);
                 let baselines = selectfusion::analysis::baseline_metrics(&results, &kitti);
                 println!("{spec}");
-                println!(
-                    "  {:<22}{:>10}{:>14}{:>10}  selection rates",
-                    "model", "t_rel %", "r_rel deg/100m", "ATE m"
+                print!(
+                    "{}",
+                    selectfusion::analysis::metrics_table(&metrics).to_text(2)
                 );
                 let f = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
-                for m in &metrics {
-                    let rates: Vec<String> = m
-                        .selection_rate
-                        .iter()
-                        .map(|(k, v)| format!("{k} {v:.2}"))
-                        .collect();
-                    println!(
-                        "  {:<22}{:>10}{:>14}{:>10.2}  {}",
-                        m.name,
-                        f(m.t_rel_percent),
-                        f(m.r_rel_deg_per_100m),
-                        m.ate_m,
-                        rates.join(", ")
-                    );
-                }
                 for (name, t, r, a) in &baselines {
                     println!("  {:<22}{:>10}{:>14}{:>10.2}", name, f(*t), f(*r), a);
                 }
@@ -651,14 +732,23 @@ fn main() -> Result<()> {
             degrade,
             seed,
             save,
+            spawn,
+            connect,
             metrics,
         } => {
+            use selectfusion::record::RecordSink;
+            let sink = match (save, spawn, connect) {
+                (_, true, _) => RecordSink::Spawn,
+                (_, _, Some(url)) => RecordSink::Connect(url),
+                (Some(path), ..) => RecordSink::File(path),
+                (None, ..) => RecordSink::File(PathBuf::from("recordings/run.rrd")),
+            };
             run_and_record(
                 &sequence,
                 &models,
-                degrade.config()?,
+                degrade.config_seeded(seed)?,
                 seed,
-                &save,
+                &sink,
                 metrics.as_deref(),
             )?;
         }
@@ -675,9 +765,76 @@ fn main() -> Result<()> {
                 &models,
                 cfg,
                 0,
-                std::path::Path::new("recordings/demo.rrd"),
+                &selectfusion::record::RecordSink::File(PathBuf::from("recordings/demo.rrd")),
                 Some(std::path::Path::new("recordings/demo.metrics.json")),
             )?;
+        }
+        Command::Study {
+            task,
+            models,
+            sequences,
+            frames,
+            seeds,
+            test_sets,
+            out_dir,
+        } => {
+            use selectfusion::study::{StudyConfig, TestSet, run_study, task_test_sets};
+            let task = task.task();
+            let models = if models.is_empty() {
+                shipped_models(task)
+            } else {
+                models
+            };
+            let sequences = if sequences.is_empty() {
+                held_out_sequences(task, frames)
+            } else {
+                sequences
+            };
+            let test_sets = if test_sets.is_empty() {
+                task_test_sets(task)
+            } else {
+                test_sets
+                    .iter()
+                    .map(|t| match t.strip_suffix("@window") {
+                        Some(kind) => Ok(TestSet::Window(
+                            selectfusion::degrade::Degradation::from_name(kind)?,
+                        )),
+                        None => {
+                            DegradeConfig::preset(t, 0)?;
+                            Ok(TestSet::Preset(t.clone()))
+                        }
+                    })
+                    .collect::<Result<Vec<_>>>()?
+            };
+            let cfg = StudyConfig {
+                models,
+                sequences,
+                seeds,
+                test_sets,
+            };
+            let total = cfg.seeds.len() * cfg.sequences.len() * cfg.test_sets.len();
+            let pb = ProgressBar::new(total as u64);
+            pb.set_style(
+                ProgressStyle::with_template("study {bar:40} {pos}/{len} runs, ETA {eta} {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            let start = std::time::Instant::now();
+            let result = run_study(&cfg, |done, _, label| {
+                pb.set_position(done as u64);
+                pb.set_message(label.to_string());
+            })?;
+            pb.finish_and_clear();
+            let paths = result.write(&out_dir)?;
+            print!("{}", result.markdown());
+            println!(
+                "\nwrote {} in {:.0} s",
+                paths
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                start.elapsed().as_secs_f64()
+            );
         }
         Command::Degrade {
             path,
@@ -704,9 +861,14 @@ fn run_and_record(
     models: &[PathBuf],
     degrade: DegradeConfig,
     seed: u64,
-    save: &std::path::Path,
+    sink: &selectfusion::record::RecordSink,
     metrics_path: Option<&std::path::Path>,
 ) -> Result<()> {
+    use selectfusion::record::RecordSink;
+    let save = match sink {
+        RecordSink::File(p) => Some(p.as_path()),
+        _ => None,
+    };
     let seq = open_sequence(sequence, &OpenOptions::default())
         .with_context(|| format!("opening {sequence}"))?;
     let mut runners = models
@@ -721,28 +883,33 @@ fn run_and_record(
     pb.finish_and_clear();
     let kitti = KittiConfig::default();
     let metrics = selectfusion::analysis::model_metrics(&results, &runners, &kitti);
-    for dir in [save.parent(), metrics_path.and_then(|p| p.parent())]
-        .into_iter()
-        .flatten()
-        .filter(|d| !d.as_os_str().is_empty())
+    for dir in [
+        save.and_then(|p| p.parent()),
+        metrics_path.and_then(|p| p.parent()),
+    ]
+    .into_iter()
+    .flatten()
+    .filter(|d| !d.as_os_str().is_empty())
     {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let log_start = std::time::Instant::now();
     selectfusion::record::write_run(
-        save,
-        &seq.info().name,
+        sink,
+        &selectfusion::record::RunContext {
+            sequence_name: &seq.info().name,
+            calibration: &seq.info().calibration,
+            degrade: &degrade,
+            metrics: &metrics,
+        },
         &results,
         &runners,
-        &degrade,
-        &metrics,
     )?;
     let log_secs = log_start.elapsed().as_secs_f64();
     if let Some(path) = metrics_path {
         let text = serde_json::to_string_pretty(&serde_json::json!({ "models": metrics }))?;
         selectfusion::data::kitti::write_atomically(path, text.as_bytes())?;
     }
-    let f = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
     println!(
         "{sequence}: {} frame pairs, degradation {}",
         results.len(),
@@ -753,31 +920,22 @@ fn run_and_record(
             .collect::<Vec<_>>()
             .join(",")
     );
-    println!(
-        "  {:<14}{:>8}{:>10}{:>16}{:>10}  selection rates",
-        "model", "fusion", "t_rel %", "r_rel deg/100m", "ATE m"
+    print!(
+        "{}",
+        selectfusion::analysis::metrics_table(&metrics).to_text(2)
     );
-    for m in &metrics {
-        let rates: Vec<String> = m
-            .selection_rate
-            .iter()
-            .map(|(k, v)| format!("{k} {v:.2}"))
-            .collect();
-        println!(
-            "  {:<14}{:>8}{:>10}{:>16}{:>10.2}  {}",
-            m.name,
-            m.fusion,
-            f(m.t_rel_percent),
-            f(m.r_rel_deg_per_100m),
-            m.ate_m,
-            rates.join(", ")
-        );
-    }
-    let bytes = std::fs::metadata(save).map(|m| m.len()).unwrap_or(0);
+    let target = match sink {
+        RecordSink::File(p) => format!(
+            "recording {} ({:.1} MB",
+            p.display(),
+            std::fs::metadata(p).map(|m| m.len()).unwrap_or(0) as f64 / 1e6
+        ),
+        RecordSink::Spawn => "streamed to a spawned viewer (".to_string(),
+        RecordSink::Connect(url) => format!("streamed to {url} ("),
+    };
     println!(
-        "recording {} ({:.1} MB, written in {log_secs:.1} s); metrics {}; {:.1} s in all",
-        save.display(),
-        bytes as f64 / 1e6,
+        "{target}, logged in {log_secs:.1} s, {:.0} frames/s); metrics {}; {:.1} s in all",
+        results.len() as f64 / log_secs.max(1e-9),
         metrics_path
             .map(|p| p.display().to_string())
             .unwrap_or_else(|| "-".into()),

@@ -3,9 +3,9 @@
 
 use crate::data::{DataError, FramePair, ImuWindowConfig, PairingConfig, Sequence};
 use crate::degrade::{Applied, DegradeConfig, DegradedPairs};
-use crate::geometry::{Pose, pose_from_translation_euler};
-use crate::model::input::pair_inputs;
-use crate::model::{ForwardContext, ModelConfig, SelectFusion, TemporalState};
+use crate::geometry::Pose;
+use crate::model::input::{output_pose, pair_inputs};
+use crate::model::{ForwardContext, Modality, ModelConfig, SelectFusion, Task, TemporalState};
 use crate::rng::rng_for;
 use crate::sensors::RangeProjection;
 use candle_core::Device;
@@ -38,13 +38,17 @@ pub struct ModelRunner {
     pub model: SelectFusion,
     state: TemporalState,
     rng: rand_chacha::ChaCha8Rng,
+    /// Per modality, a fingerprint of its encoder (weights and input config): models with
+    /// equal fingerprints (fused models built on one frozen encoder) share its features.
+    encoder_keys: Vec<(Modality, u64)>,
     world_from_body: Option<Pose>,
 }
 
 impl ModelRunner {
     /// Loads `path` (config JSON beside it); `seed` drives inference-time Gumbel noise.
     pub fn load(path: &Path, seed: u64) -> Result<Self, PipelineError> {
-        let (model, _) = crate::model::load_model(path, &Device::Cpu)?;
+        let (model, varmap) = crate::model::load_model(path, &Device::Cpu)?;
+        let encoder_keys = encoder_fingerprints(model.config(), &varmap)?;
         let name = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
@@ -54,6 +58,7 @@ impl ModelRunner {
             state: model.zero_state(1)?,
             rng: rng_for(seed, &format!("inference/{name}"), 0),
             world_from_body: None,
+            encoder_keys,
             name,
             model,
         })
@@ -65,12 +70,53 @@ impl ModelRunner {
     }
 }
 
+/// FNV-1a 64 over the encoder config and every tensor of each modality's encoder, in name order.
+fn encoder_fingerprints(
+    cfg: &ModelConfig,
+    varmap: &candle_nn::VarMap,
+) -> Result<Vec<(Modality, u64)>, PipelineError> {
+    let fnv = |h: u64, bytes: &[u8]| {
+        bytes
+            .iter()
+            .fold(h, |h, b| (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3))
+    };
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| PipelineError::Incompatible("model variables lock poisoned".into()))?;
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    let mut out = Vec::new();
+    for m in cfg.modalities() {
+        let encoder_cfg = match m {
+            Modality::Visual => format!("{:?}", cfg.flownet),
+            Modality::Lidar => format!("{:?}", cfg.lidar_flownet),
+            Modality::Inertial => format!("{:?}", cfg.imu),
+            Modality::Rgb => format!("{:?}", cfg.rgb_resnet),
+            Modality::Depth => format!("{:?}", cfg.depth_resnet),
+        };
+        let mut h = fnv(0xcbf2_9ce4_8422_2325, encoder_cfg.as_bytes());
+        for name in names
+            .iter()
+            .filter(|n| m.encoder_prefixes().iter().any(|p| n.starts_with(p)))
+        {
+            h = fnv(h, name.as_bytes());
+            let values: Vec<f32> = data[*name].as_tensor().flatten_all()?.to_vec1()?;
+            for v in values {
+                h = fnv(h, &v.to_le_bytes());
+            }
+        }
+        out.push((m, h));
+    }
+    Ok(out)
+}
+
 /// What one model did on one frame pair.
 #[derive(Debug, Clone)]
 pub struct ModelFrame {
-    /// Predicted relative body motion.
+    /// Predicted relative body motion (relocalization: between consecutive estimates).
     pub prev_from_curr: Pose,
-    /// Integrated estimate at the later frame.
+    /// Estimate at the later frame (integrated for odometry, regressed for relocalization).
     pub world_from_body: Pose,
     /// Selection rate per modality (concatenation order), fused models only.
     pub selection_rates: Option<Vec<f32>>,
@@ -121,8 +167,30 @@ pub fn run(
     for dp in DegradedPairs::new(seq, degrade, pairing) {
         let dp = dp?;
         let mut frames = Vec::with_capacity(models.len());
+        // Encoder features of this pair, shared by models with the same encoder (inference is
+        // deterministic up to the fusion, so sharing changes no result).
+        let mut features: Vec<((Modality, u64), candle_core::Tensor)> = Vec::new();
         for m in models.iter_mut() {
-            let inputs = pair_inputs(&dp.pair, m.model.config(), &proj, &device)?;
+            let mut inputs = pair_inputs(&dp.pair, m.model.config(), &proj, &device)?;
+            for key in &m.encoder_keys {
+                let f = match features.iter().find(|(k, _)| k == key) {
+                    Some((_, f)) => f.clone(),
+                    None => {
+                        let Some(x) = inputs.get(key.0) else {
+                            continue;
+                        };
+                        let mut ctx = ForwardContext {
+                            train: false,
+                            temperature: 1.0,
+                            rng: &mut m.rng,
+                        };
+                        let f = m.model.encode_modality(key.0, x, &mut ctx)?.detach();
+                        features.push((*key, f.clone()));
+                        f
+                    }
+                };
+                inputs.cached.push((key.0, f));
+            }
             let temperature = m.model.config().temperature;
             let mut ctx = ForwardContext {
                 train: false,
@@ -132,16 +200,17 @@ pub fn run(
             let step = m.model.step(&inputs, &m.state, &mut ctx)?;
             m.state = step.state;
             let v: Vec<f32> = step.pose.flatten_all()?.to_vec1()?;
-            let rel = if v.len() >= 6 {
-                pose_from_translation_euler(&[v[0], v[1], v[2], v[3], v[4], v[5]].map(|x| x as f64))
-            } else {
-                Pose::identity()
-            };
             let start = m
                 .world_from_body
                 .or(dp.pair.world_from_prev)
                 .unwrap_or_else(Pose::identity);
-            let world_from_body = start * rel;
+            let task = m.model.config().task;
+            let out = output_pose(&v, task).unwrap_or_else(Pose::identity);
+            // Odometry integrates the relative motion; relocalization regresses the pose itself.
+            let (rel, world_from_body) = match task {
+                Task::Reloc => (start.inverse() * out, out),
+                _ => (out, start * out),
+            };
             m.world_from_body = Some(world_from_body);
             let (selection_rates, mask) = match &step.masks {
                 Some(masks) => (

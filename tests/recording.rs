@@ -50,24 +50,24 @@ fn recording_verifies_and_holds_what_the_pipeline_computed() {
     );
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.rrd");
-    record::write_run(&path, "test", &results, &runners, &cfg, &metrics).unwrap();
+    record::write_run(
+        &record::RecordSink::File(path.clone()),
+        &record::RunContext {
+            sequence_name: "test",
+            calibration: &seq.info().calibration,
+            degrade: &cfg,
+            metrics: &metrics,
+        },
+        &results,
+        &runners,
+    )
+    .unwrap();
     assert!(!dir.path().join("run.rrd.tmp").exists());
     let p = path.to_str().unwrap();
     assert!(rerun_cli(&["rrd", "verify", p]).contains("verified without error"));
     // Rows per entity from `rerun rrd print` ("Chunk(..) with N rows (..) - /entity - data columns: [..]").
     let printed = rerun_cli(&["rrd", "print", p]);
-    let mut rows: BTreeMap<String, usize> = BTreeMap::new();
-    for line in printed.lines().filter(|l| l.starts_with("Chunk(")) {
-        let n: usize = line
-            .split(" with ")
-            .nth(1)
-            .and_then(|r| r.split(' ').next())
-            .and_then(|n| n.parse().ok())
-            .unwrap_or(0);
-        if let Some(entity) = line.split(" - ").nth(1) {
-            *rows.entry(entity.trim().to_string()).or_default() += n;
-        }
-    }
+    let rows = rows_per_entity(&printed);
     let expect = |entity: &str| {
         *rows
             .get(entity)
@@ -110,4 +110,131 @@ fn recording_verifies_and_holds_what_the_pipeline_computed() {
         "frames 10-12"
     );
     assert_eq!(expect(&format!("/{}", record::ANALYSIS_METRICS)), 1);
+    // The camera frustum: a static pinhole plus one pose per frame.
+    assert_eq!(expect(&format!("/{}", record::WORLD_CAMERA)), 31);
+    assert_eq!(expect(&format!("/{}", record::mask_heatmap("vio-hard"))), 1);
+    assert!(!rows.contains_key(&format!("/{}", record::mask_heatmap("vio-vision"))));
+    for motion in ["rotation", "translation"] {
+        for md in ["visual", "inertial"] {
+            assert_eq!(
+                expect(&format!(
+                    "/{}",
+                    record::correlation_scatter("vio-hard", motion, md)
+                )),
+                1
+            );
+            assert_eq!(
+                expect(&format!(
+                    "/{}",
+                    record::correlation_binned("vio-hard", motion, md)
+                )),
+                1
+            );
+        }
+    }
+    assert!(
+        rows.contains_key("/viewport"),
+        "the default blueprint is stored"
+    );
+
+    // Values: the logged series are the pipeline's numbers.
+    let full = rerun_cli(&["rrd", "print", "-vvv", p]);
+    let hard = 1;
+    let terr = scalar_series(&full, &record::error_series("vio-hard", "translation"));
+    let inertial = scalar_series(&full, &record::mask_rate("vio-hard", "inertial"));
+    let lane = scalar_series(&full, &record::degradation_lane("missing-image"));
+    assert_eq!((terr.len(), inertial.len(), lane.len()), (30, 30, 30));
+    for (k, r) in results.iter().enumerate() {
+        let frame = r.pair.curr.index as i64;
+        let e = r.pair.world_from_curr.unwrap().inverse() * r.models[hard].world_from_body;
+        assert_eq!(terr[k].0, frame);
+        assert!(
+            (terr[k].1 - e.translation.vector.norm()).abs() < 1e-9,
+            "frame {frame}"
+        );
+        let rate = r.models[hard].selection_rates.as_ref().unwrap()[1] as f64;
+        assert!((inertial[k].1 - rate).abs() < 1e-6, "frame {frame}");
+        let degraded = (10..=12).contains(&frame);
+        assert_eq!(lane[k].1, degraded as u8 as f64, "frame {frame}");
+    }
+}
+
+#[test]
+fn lidar_runs_record_point_clouds_every_other_frame() {
+    let models = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+    let mut runners = vec![ModelRunner::load(&models.join("lvo-hard.safetensors"), 0).unwrap()];
+    let seq = open_sequence(
+        "synthetic:driving?seed=103&frames=11&width=192&height=64",
+        &Default::default(),
+    )
+    .unwrap();
+    let cfg = DegradeConfig::clean(0);
+    let results = run(seq.as_ref(), &mut runners, cfg.clone(), |_| {}).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("lvo.rrd");
+    record::write_run(
+        &record::RecordSink::File(path.clone()),
+        &record::RunContext {
+            sequence_name: "lvo",
+            calibration: &seq.info().calibration,
+            degrade: &cfg,
+            metrics: &[],
+        },
+        &results,
+        &runners,
+    )
+    .unwrap();
+    let p = path.to_str().unwrap();
+    assert!(rerun_cli(&["rrd", "verify", p]).contains("verified without error"));
+    let rows = rows_per_entity(&rerun_cli(&["rrd", "print", p]));
+    // Frames 1..=10 logged; LIDAR on the even ones.
+    assert_eq!(
+        rows.get(&format!("/{}", record::WORLD_LIDAR_POINTS)),
+        Some(&5)
+    );
+    assert_eq!(rows.get(&format!("/{}", record::WORLD_LIDAR)), Some(&5));
+}
+
+/// Rows per entity from `rerun rrd print` ("Chunk(..) with N rows (..) - /entity - data
+/// columns: [..]").
+fn rows_per_entity(printed: &str) -> BTreeMap<String, usize> {
+    let mut rows: BTreeMap<String, usize> = BTreeMap::new();
+    for line in printed.lines().filter(|l| l.starts_with("Chunk(")) {
+        let n: usize = line
+            .split(" with ")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or(0);
+        if let Some(entity) = line.split(" - ").nth(1) {
+            *rows.entry(entity.trim().to_string()).or_default() += n;
+        }
+    }
+    rows
+}
+
+/// `(frame, value)` rows of a scalar series from `rerun rrd print -vvv` (table rows
+/// `│ │ row_.. ┆ <frame> ┆ [<value>] │ │` under the entity's chunk header).
+fn scalar_series(printed: &str, entity: &str) -> Vec<(i64, f64)> {
+    let header = format!(" - /{entity} - ");
+    let mut out = Vec::new();
+    let mut inside = false;
+    for line in printed.lines() {
+        if line.starts_with("Chunk(") {
+            inside = line.contains(&header);
+            continue;
+        }
+        if !inside || !line.contains("row_") {
+            continue;
+        }
+        let cells: Vec<&str> = line
+            .split('┆')
+            .map(|c| c.trim_matches(|ch: char| ch.is_whitespace() || ch == '│'))
+            .collect();
+        if let [_, frame, value] = cells.as_slice() {
+            let v = value.trim_start_matches('[').trim_end_matches(']');
+            out.push((frame.parse().unwrap(), v.parse().unwrap()));
+        }
+    }
+    out
 }

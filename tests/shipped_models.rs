@@ -53,13 +53,14 @@ fn shipped_vio_models_run_and_beat_trivial_baselines() {
     let worst_baseline_ate = baselines.iter().map(|b| b.3).fold(f64::INFINITY, f64::min);
     for m in &metrics {
         assert!(
-            m.ate_m.is_finite() && m.ate_m < worst_baseline_ate,
-            "{}: ATE {:.2} m vs best trivial baseline {:.2} m",
+            m.ate_m()
+                .is_some_and(|a| a.is_finite() && a < worst_baseline_ate),
+            "{}: ATE {:?} m vs best trivial baseline {:.2} m",
             m.name,
-            m.ate_m,
+            m.ate_m(),
             worst_baseline_ate
         );
-        let t = m.t_rel_percent.expect("segments fit");
+        let t = m.t_rel_percent().expect("segments fit");
         let tb = baselines
             .iter()
             .filter_map(|b| b.1)
@@ -120,10 +121,10 @@ fn shipped_lvo_models_run_and_beat_trivial_baselines() {
     for m in &metrics {
         assert_eq!(m.task, "lvo");
         assert!(
-            m.ate_m < best_baseline_ate,
-            "{}: ATE {:.2} m vs best trivial baseline {:.2} m",
+            m.ate_m().is_some_and(|a| a < best_baseline_ate),
+            "{}: ATE {:?} m vs best trivial baseline {:.2} m",
             m.name,
-            m.ate_m,
+            m.ate_m(),
             best_baseline_ate
         );
     }

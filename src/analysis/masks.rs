@@ -205,6 +205,73 @@ mod tests {
         assert!(pearson(&[1.0, 1.0], &[2.0, 3.0]).is_none());
     }
 
+    fn result(index: usize, degraded: bool, rates: [f32; 2]) -> FrameResult {
+        use crate::data::{Frame, FramePair};
+        use crate::geometry::Pose;
+        let frame = |i| {
+            std::sync::Arc::new(Frame {
+                index: i,
+                t_ns: i as i64,
+                image: None,
+                depth: None,
+                lidar: None,
+            })
+        };
+        FrameResult {
+            pair: FramePair {
+                index,
+                prev: frame(index),
+                curr: frame(index + 1),
+                imu_window: Vec::new(),
+                world_from_prev: None,
+                world_from_curr: None,
+            },
+            applied: if degraded {
+                vec![crate::degrade::Applied {
+                    kind: Degradation::MissingImage,
+                    severity: 3,
+                    frame: index + 1,
+                    detail: crate::degrade::Detail::None,
+                }]
+            } else {
+                Vec::new()
+            },
+            models: vec![crate::pipeline::ModelFrame {
+                prev_from_curr: Pose::identity(),
+                world_from_body: Pose::identity(),
+                selection_rates: Some(rates.to_vec()),
+                mask: None,
+            }],
+        }
+    }
+
+    #[test]
+    fn mask_response_counts_pairs_to_shift_and_back() {
+        // Clean pairs 0..40 at (0.6, 0.4); missing images on pairs 40..60; the inertial rate
+        // jumps to 0.9 two pairs after onset and returns one pair after the window.
+        let mut results = Vec::new();
+        for k in 0..80 {
+            let degraded = (40..60).contains(&k);
+            let inertial = if (42..61).contains(&k) { 0.9 } else { 0.4 };
+            results.push(result(k, degraded, [0.6, inertial]));
+        }
+        let r = mask_response(
+            &results,
+            0,
+            Degradation::MissingImage,
+            &["visual", "inertial"],
+        );
+        assert_eq!(r.len(), 1);
+        let r = &r[0];
+        assert_eq!(r.window, [40, 59]);
+        assert_eq!(r.onset_pairs, vec![None, Some(2)]);
+        assert_eq!(r.offset_pairs, vec![Some(0), Some(1)]);
+        assert!((r.before[1] - 0.4).abs() < 1e-6);
+        assert!((r.inside[1] - (0.4 * 2.0 + 0.9 * 18.0) / 20.0).abs() < 1e-6);
+        // Another type has no window.
+        assert!(mask_response(&results, 0, Degradation::Blur, &["v", "i"]).is_empty());
+    }
+
     #[test]
     fn bins_average_rates() {
         let c = binned(
@@ -267,4 +334,127 @@ pub fn errors_inside_outside(results: &[FrameResult], i: usize) -> SplitErrors {
         clean_rotation_deg: mean(c.1, c.2),
         clean_pairs: c.2,
     }
+}
+
+/// How quickly a model's selection rates follow one degradation window.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct MaskResponse {
+    /// Degradation type.
+    pub degradation: String,
+    /// First and last degraded pair index of the window (pair order in the run).
+    pub window: [usize; 2],
+    /// Modality names in rate order.
+    pub modalities: Vec<String>,
+    /// Mean rate per modality over the clean pairs before the window (the reference level).
+    pub before: Vec<f64>,
+    /// Mean rate per modality inside the window.
+    pub inside: Vec<f64>,
+    /// Pairs from the window's first pair until the rate has left the reference band for
+    /// `RESPONSE_HOLD` pairs in a row (`None`: it never shifted inside the window).
+    pub onset_pairs: Vec<Option<usize>>,
+    /// Pairs from the first pair after the window until the rate is back in the band for
+    /// `RESPONSE_HOLD` pairs in a row (`None`: it did not return before the run ended or the
+    /// next degradation).
+    pub offset_pairs: Vec<Option<usize>>,
+}
+
+/// Consecutive pairs a shift (or return) must last to count.
+pub const RESPONSE_HOLD: usize = 3;
+/// Clean pairs before a window that set the reference level.
+pub const RESPONSE_REFERENCE_PAIRS: usize = 30;
+/// Smallest half-width of the reference band (selection-rate units).
+pub const RESPONSE_MIN_BAND: f64 = 0.02;
+
+/// First index `k` in `0..values.len()` from which `pred` holds for `hold` values in a row.
+fn first_run(values: &[f64], hold: usize, pred: impl Fn(f64) -> bool) -> Option<usize> {
+    let mut run = 0;
+    for (k, &v) in values.iter().enumerate() {
+        run = if pred(v) { run + 1 } else { 0 };
+        if run >= hold {
+            return Some(k + 1 - hold);
+        }
+    }
+    None
+}
+
+/// Mask response of model `i` to every window (maximal run of consecutive pairs) of
+/// `degradation`: the reference band is the mean of the preceding clean pairs plus or minus
+/// `max(3 std, RESPONSE_MIN_BAND)`.
+pub fn mask_response(
+    results: &[FrameResult],
+    i: usize,
+    degradation: Degradation,
+    modalities: &[&str],
+) -> Vec<MaskResponse> {
+    let rates: Vec<Option<&Vec<f32>>> = results
+        .iter()
+        .map(|r| r.models.get(i).and_then(|m| m.selection_rates.as_ref()))
+        .collect();
+    let active: Vec<bool> = results
+        .iter()
+        .map(|r| r.applied.iter().any(|a| a.kind == degradation))
+        .collect();
+    let clean: Vec<bool> = results.iter().map(|r| r.applied.is_empty()).collect();
+    let mut out = Vec::new();
+    let mut start = 0;
+    while start < results.len() {
+        if !active[start] {
+            start += 1;
+            continue;
+        }
+        let mut end = start;
+        while end + 1 < results.len() && active[end + 1] {
+            end += 1;
+        }
+        let reference: Vec<usize> = (0..start)
+            .rev()
+            .take_while(|&k| clean[k])
+            .take(RESPONSE_REFERENCE_PAIRS)
+            .collect();
+        if reference.len() >= RESPONSE_HOLD && rates[start].is_some() {
+            let n = modalities.len();
+            let series = |m: usize, range: std::ops::Range<usize>| -> Vec<f64> {
+                range
+                    .filter_map(|k| rates[k].map(|r| r[m] as f64))
+                    .collect()
+            };
+            let (mut before, mut inside, mut onset, mut offset) =
+                (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            // After the window: until the run ends or another degradation starts.
+            let after_end = (end + 1..results.len())
+                .find(|&k| !clean[k])
+                .unwrap_or(results.len());
+            for m in 0..n {
+                let refv: Vec<f64> = reference
+                    .iter()
+                    .filter_map(|&k| rates[k].map(|r| r[m] as f64))
+                    .collect();
+                let mean = refv.iter().sum::<f64>() / refv.len().max(1) as f64;
+                let var =
+                    refv.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / refv.len().max(1) as f64;
+                let band = (3.0 * var.sqrt()).max(RESPONSE_MIN_BAND);
+                let within = |v: f64| (v - mean).abs() <= band;
+                let win = series(m, start..end + 1);
+                before.push(mean);
+                inside.push(win.iter().sum::<f64>() / win.len().max(1) as f64);
+                onset.push(first_run(&win, RESPONSE_HOLD, |v| !within(v)));
+                offset.push(first_run(
+                    &series(m, end + 1..after_end),
+                    RESPONSE_HOLD,
+                    within,
+                ));
+            }
+            out.push(MaskResponse {
+                degradation: degradation.name().to_string(),
+                window: [start, end],
+                modalities: modalities.iter().map(|s| s.to_string()).collect(),
+                before,
+                inside,
+                onset_pairs: onset,
+                offset_pairs: offset,
+            });
+        }
+        start = end + 1;
+    }
+    out
 }

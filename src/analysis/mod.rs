@@ -2,12 +2,36 @@
 //! baselines.
 
 pub mod masks;
+pub mod report;
 
 use crate::eval::{KittiConfig, ate, kitti_errors};
 use crate::geometry::Pose;
 use crate::pipeline::{FrameResult, ModelRunner};
 use serde::Serialize;
 use std::collections::BTreeMap;
+
+/// The errors of one model: odometry drift or relocalization accuracy.
+#[derive(Debug, Clone, Copy, Serialize)]
+#[serde(untagged)]
+pub enum TaskErrors {
+    /// Odometry (VIO, LVO).
+    Odometry {
+        /// KITTI t_rel, percent (segments that fit the sequence).
+        t_rel_percent: Option<f64>,
+        /// KITTI r_rel, degrees per 100 m.
+        r_rel_deg_per_100m: Option<f64>,
+        /// ATE translation RMSE, metres (the estimate starts at the ground-truth pose; no
+        /// alignment).
+        ate_m: f64,
+    },
+    /// Relocalization: median errors of the regressed poses.
+    Reloc {
+        /// Median position error, metres.
+        median_position_m: f64,
+        /// Median orientation error, degrees.
+        median_orientation_deg: f64,
+    },
+}
 
 /// Metrics of one model on one run (the shape of `run --metrics`).
 #[derive(Debug, Clone, Serialize)]
@@ -18,16 +42,86 @@ pub struct ModelMetrics {
     pub task: String,
     /// `direct`, `soft`, `hard` or the single modality (`vision`, `imu`, `lidar`, `rgb`).
     pub fusion: String,
-    /// KITTI t_rel, percent (segments that fit the sequence).
-    pub t_rel_percent: Option<f64>,
-    /// KITTI r_rel, degrees per 100 m.
-    pub r_rel_deg_per_100m: Option<f64>,
-    /// ATE translation RMSE, metres (the estimate starts at the ground-truth pose; no alignment).
-    pub ate_m: f64,
+    /// Errors (their keys sit at the top level of the JSON object).
+    #[serde(flatten)]
+    pub errors: TaskErrors,
     /// Mean selection rate per modality (fused models).
     pub selection_rate: BTreeMap<String, f64>,
     /// Weights hash.
     pub hash: String,
+}
+
+impl ModelMetrics {
+    /// t_rel, percent (odometry with segments that fit).
+    pub fn t_rel_percent(&self) -> Option<f64> {
+        match self.errors {
+            TaskErrors::Odometry { t_rel_percent, .. } => t_rel_percent,
+            TaskErrors::Reloc { .. } => None,
+        }
+    }
+
+    /// r_rel, degrees per 100 m.
+    pub fn r_rel_deg_per_100m(&self) -> Option<f64> {
+        match self.errors {
+            TaskErrors::Odometry {
+                r_rel_deg_per_100m, ..
+            } => r_rel_deg_per_100m,
+            TaskErrors::Reloc { .. } => None,
+        }
+    }
+
+    /// ATE translation RMSE, metres (odometry).
+    pub fn ate_m(&self) -> Option<f64> {
+        match self.errors {
+            TaskErrors::Odometry { ate_m, .. } => Some(ate_m),
+            TaskErrors::Reloc { .. } => None,
+        }
+    }
+
+    /// Median position and orientation errors (relocalization).
+    pub fn reloc_medians(&self) -> Option<(f64, f64)> {
+        match self.errors {
+            TaskErrors::Reloc {
+                median_position_m,
+                median_orientation_deg,
+            } => Some((median_position_m, median_orientation_deg)),
+            TaskErrors::Odometry { .. } => None,
+        }
+    }
+}
+
+/// A metrics table (one row per model) for the terminal and for Markdown documents.
+pub fn metrics_table(metrics: &[ModelMetrics]) -> report::Table {
+    let f = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
+    let mut t = report::Table::new(&[
+        "model",
+        "fusion",
+        "t_rel %",
+        "r_rel deg/100m",
+        "ATE m",
+        "median pos m",
+        "median rot deg",
+        "selection rates",
+    ]);
+    for m in metrics {
+        let rates: Vec<String> = m
+            .selection_rate
+            .iter()
+            .map(|(k, v)| format!("{k} {v:.2}"))
+            .collect();
+        let reloc = m.reloc_medians();
+        t.push(vec![
+            m.name.clone(),
+            m.fusion.clone(),
+            f(m.t_rel_percent()),
+            f(m.r_rel_deg_per_100m()),
+            f(m.ate_m()),
+            f(reloc.map(|r| r.0)),
+            f(reloc.map(|r| r.1)),
+            rates.join(", "),
+        ]);
+    }
+    t
 }
 
 /// Ground-truth poses of the later frame of each pair, with the first pair's earlier frame
@@ -70,7 +164,23 @@ pub fn model_metrics(
         .map(|(i, m)| {
             let mut est = vec![reference[0]];
             est.extend(results.iter().map(|r| r.models[i].world_from_body));
-            let (t, r, a) = trajectory_metrics(&reference, &est, kitti);
+            let errors = match m.config().task {
+                crate::model::Task::Reloc => {
+                    let e = crate::eval::relocalization_errors(&reference[1..], &est[1..]);
+                    TaskErrors::Reloc {
+                        median_position_m: e.median_position_m,
+                        median_orientation_deg: e.median_orientation_deg,
+                    }
+                }
+                _ => {
+                    let (t, r, a) = trajectory_metrics(&reference, &est, kitti);
+                    TaskErrors::Odometry {
+                        t_rel_percent: t,
+                        r_rel_deg_per_100m: r,
+                        ate_m: a,
+                    }
+                }
+            };
             let mut selection_rate = BTreeMap::new();
             let modalities = m.config().modalities();
             let rates: Vec<&Vec<f32>> = results
@@ -87,9 +197,7 @@ pub fn model_metrics(
                 name: m.name.clone(),
                 task: m.config().task.name().to_string(),
                 fusion: m.config().kind.name().to_string(),
-                t_rel_percent: t,
-                r_rel_deg_per_100m: r,
-                ate_m: a,
+                errors,
                 selection_rate,
                 hash: m.hash.clone(),
             }

@@ -46,6 +46,17 @@ impl Modality {
             Self::Depth => "depth",
         }
     }
+
+    /// Tensor-name prefixes of this modality's encoder (the authors' module names).
+    pub fn encoder_prefixes(self) -> &'static [&'static str] {
+        match self {
+            Self::Visual => &["flownet.", "fc_flownet."],
+            Self::Lidar => &["lidar_flownet.", "fc_lidar_flownet."],
+            Self::Inertial => &["rec_imu."],
+            Self::Rgb => &["rgb_resnet."],
+            Self::Depth => &["depth_resnet."],
+        }
+    }
 }
 
 impl Task {

@@ -178,3 +178,46 @@ pub fn relative_target(pair: &crate::data::FramePair) -> Option<[f32; 6]> {
     let v = crate::geometry::pose_to_translation_euler(&pair.prev_from_curr()?);
     Some(v.map(|x| x as f32))
 }
+
+/// The relocalization target of a pair: the later frame's `world_from_body` as
+/// `[px, py, pz, qw, qx, qy, qz]`, the quaternion on the `qw >= 0` hemisphere (q and -q are the
+/// same rotation; one sign keeps the L1 loss well defined).
+pub fn absolute_target(pair: &crate::data::FramePair) -> Option<[f32; 7]> {
+    let pose = pair.world_from_curr?;
+    let t = pose.translation.vector;
+    let q = pose.rotation.quaternion();
+    let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+    Some([t.x, t.y, t.z, s * q.w, s * q.i, s * q.j, s * q.k].map(|x| x as f32))
+}
+
+/// The training target of a pair for `cfg`'s task: relative `[t, r]` (odometry, 6 values) or
+/// absolute `[p, q]` (relocalization, 7 values).
+pub fn task_target(pair: &crate::data::FramePair, cfg: &ModelConfig) -> Option<Vec<f32>> {
+    match cfg.task {
+        super::Task::Reloc => absolute_target(pair).map(|v| v.to_vec()),
+        _ => relative_target(pair).map(|v| v.to_vec()),
+    }
+}
+
+/// The pose a network output stands for: an absolute `[p, q]` (relocalization, quaternion
+/// normalised) or a relative `[t, Euler r]`.
+pub fn output_pose(v: &[f32], task: super::Task) -> Option<crate::geometry::Pose> {
+    use nalgebra::{Quaternion, Translation3, UnitQuaternion};
+    match task {
+        super::Task::Reloc if v.len() >= 7 => {
+            let q = Quaternion::new(v[3] as f64, v[4] as f64, v[5] as f64, v[6] as f64);
+            if q.norm() < 1e-12 || !q.norm().is_finite() {
+                return None;
+            }
+            Some(crate::geometry::Pose::from_parts(
+                Translation3::new(v[0] as f64, v[1] as f64, v[2] as f64),
+                UnitQuaternion::from_quaternion(q),
+            ))
+        }
+        super::Task::Reloc => None,
+        _ if v.len() >= 6 => Some(crate::geometry::pose_from_translation_euler(
+            &[v[0], v[1], v[2], v[3], v[4], v[5]].map(|x| x as f64),
+        )),
+        _ => None,
+    }
+}

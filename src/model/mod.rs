@@ -10,6 +10,7 @@ pub mod heads;
 pub mod imu_lstm;
 pub mod input;
 mod network;
+pub mod pool;
 pub mod resnet;
 pub mod temporal;
 mod weights;

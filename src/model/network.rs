@@ -32,7 +32,8 @@ pub struct ModelInputs {
 }
 
 impl ModelInputs {
-    fn get(&self, m: Modality) -> Option<&Tensor> {
+    /// The raw input of a modality.
+    pub fn get(&self, m: Modality) -> Option<&Tensor> {
         match m {
             Modality::Visual => self.visual.as_ref(),
             Modality::Inertial => self.inertial.as_ref(),

@@ -177,10 +177,12 @@ impl ResNetEncoder {
     /// `(B, C, H, W) -> (B, d)`.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> candle_core::Result<Tensor> {
         let mut y = self.bn1.forward_t(&self.conv1.forward(x)?, train)?.relu()?;
-        y = y
-            .pad_with_same(2, 1, 1)?
-            .pad_with_same(3, 1, 1)?
-            .max_pool2d_with_stride(3, 2)?;
+        y = super::pool::MaxPool2d {
+            kernel: 3,
+            stride: 2,
+            padding: 1,
+        }
+        .forward(&y)?;
         for stage in &self.stages {
             for block in stage {
                 y = block.forward_t(&y, train)?;

@@ -5,7 +5,7 @@ use crate::analysis::ModelMetrics;
 use crate::degrade::DegradeConfig;
 use crate::geometry::{Pose, quaternion_xyzw};
 use crate::pipeline::{FrameResult, ModelRunner};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Timeline of frame indices.
 pub const TIMELINE_FRAME: &str = "frame";
@@ -19,6 +19,16 @@ pub const WORLD_GROUND_TRUTH: &str = "world/ground_truth";
 pub const WORLD_GROUND_TRUTH_POSE: &str = "world/ground_truth/pose";
 /// The (degraded) camera image.
 pub const CAMERA_IMAGE: &str = "world/camera/image";
+/// Camera pose (the frustum: a pinhole with the image under it).
+pub const WORLD_CAMERA: &str = "world/camera";
+/// LIDAR pose.
+pub const WORLD_LIDAR: &str = "world/lidar";
+/// The (degraded) LIDAR points, in the LIDAR frame (every `LIDAR_FRAME_STRIDE`-th frame).
+pub const WORLD_LIDAR_POINTS: &str = "world/lidar/points";
+/// LIDAR scans are logged every this many frames, every `LIDAR_POINT_STRIDE`-th point.
+pub const LIDAR_FRAME_STRIDE: usize = 2;
+/// See [`LIDAR_FRAME_STRIDE`].
+pub const LIDAR_POINT_STRIDE: usize = 4;
 /// Degradation events.
 pub const DEGRADATION_EVENTS: &str = "degradations/events";
 /// Metrics document.
@@ -39,6 +49,19 @@ pub fn mask_rate(name: &str, modality: &str) -> String {
 /// `errors/<strategy>/translation` or `/rotation`.
 pub fn error_series(name: &str, kind: &str) -> String {
     format!("errors/{name}/{kind}")
+}
+/// `analysis/<strategy>/mask_heatmap` (features x frames, white = kept / weight 1).
+pub fn mask_heatmap(name: &str) -> String {
+    format!("analysis/{name}/mask_heatmap")
+}
+/// `correlation/<strategy>/<motion>/scatter/<modality>`: selection rate against rotation
+/// (`rotation`, degrees per frame) or translation (`translation`, metres per frame).
+pub fn correlation_scatter(name: &str, motion: &str, modality: &str) -> String {
+    format!("correlation/{name}/{motion}/scatter/{modality}")
+}
+/// `correlation/<strategy>/<motion>/binned/<modality>`: mean rate per motion bin (bar chart).
+pub fn correlation_binned(name: &str, motion: &str, modality: &str) -> String {
+    format!("correlation/{name}/{motion}/binned/{modality}")
 }
 /// `degradations/<type>` (0/1 lane per frame).
 pub fn degradation_lane(kind: &str) -> String {
@@ -81,38 +104,123 @@ fn transform(p: &Pose) -> rerun::Transform3D {
     )
 }
 
-/// Writes a whole run (results of [`crate::pipeline::run`]) to `path` as an `.rrd`, through a
-/// temporary file renamed when complete.
-pub fn write_run(
-    path: &Path,
-    sequence_name: &str,
-    results: &[FrameResult],
-    models: &[ModelRunner],
-    degrade: &DegradeConfig,
-    metrics: &[ModelMetrics],
-) -> Result<(), RecordError> {
-    let tmp = path.with_extension("rrd.tmp");
-    let err = |e: &dyn std::fmt::Display| RecordError::Rerun {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    };
-    {
-        let rec = rerun::RecordingStreamBuilder::new("selectfusion")
-            .save(&tmp)
-            .map_err(|e| err(&e))?;
-        log_run(&rec, sequence_name, results, models, degrade, metrics).map_err(|e| err(&e))?;
-        rec.flush_blocking().map_err(|e| err(&e))?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| err(&e))
+/// Where a recording goes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RecordSink {
+    /// An `.rrd` file (written to `<path>.tmp`, renamed when complete).
+    File(PathBuf),
+    /// A new Rerun viewer started from `rerun` on PATH.
+    Spawn,
+    /// A running viewer's gRPC proxy (`rerun+http://127.0.0.1:9876/proxy`).
+    Connect(String),
 }
 
-/// The default layout: the 3D world and the camera image on the left; selection rates, errors,
-/// degradation lanes and the metrics document on the right.
-pub fn default_blueprint() -> rerun::blueprint::Blueprint {
-    use rerun::blueprint::{
-        Blueprint, Horizontal, Spatial2DView, Spatial3DView, TextDocumentView, TextLogView,
-        TimeSeriesView, Vertical,
+impl RecordSink {
+    /// The default viewer address.
+    pub const DEFAULT_URL: &'static str = "rerun+http://127.0.0.1:9876/proxy";
+
+    fn describe(&self) -> PathBuf {
+        match self {
+            Self::File(p) => p.clone(),
+            Self::Spawn => "spawned viewer".into(),
+            Self::Connect(url) => url.into(),
+        }
+    }
+}
+
+/// What a run recording shows besides the results: the sequence's name and calibration, the
+/// degradations and the metrics.
+pub struct RunContext<'a> {
+    /// Sequence name.
+    pub sequence_name: &'a str,
+    /// Calibration (camera intrinsics and mounting for the frustum, LIDAR mounting).
+    pub calibration: &'a crate::sensors::Calibration,
+    /// Degradation config.
+    pub degrade: &'a DegradeConfig,
+    /// Metrics per model.
+    pub metrics: &'a [ModelMetrics],
+}
+
+/// Writes a whole run (results of [`crate::pipeline::run`]) to `sink`: a file goes through a
+/// temporary file renamed when complete.
+pub fn write_run(
+    sink: &RecordSink,
+    ctx: &RunContext,
+    results: &[FrameResult],
+    models: &[ModelRunner],
+) -> Result<(), RecordError> {
+    let err = |e: &dyn std::fmt::Display| RecordError::Rerun {
+        path: sink.describe(),
+        message: e.to_string(),
     };
+    let masked: Vec<String> = models
+        .iter()
+        .filter(|m| matches!(m.config().kind, crate::model::ModelKind::Fused(f) if f != crate::model::Fusion::Direct))
+        .map(|m| m.name.clone())
+        .collect();
+    let builder = rerun::RecordingStreamBuilder::new("selectfusion")
+        .with_default_blueprint(default_blueprint(&masked));
+    match sink {
+        RecordSink::File(path) => {
+            let tmp = path.with_extension("rrd.tmp");
+            {
+                let rec = builder.save(&tmp).map_err(|e| err(&e))?;
+                log_run(&rec, ctx, results, models).map_err(|e| err(&e))?;
+                rec.flush_blocking().map_err(|e| err(&e))?;
+            }
+            std::fs::rename(&tmp, path).map_err(|e| err(&e))
+        }
+        RecordSink::Spawn | RecordSink::Connect(_) => {
+            let rec = match sink {
+                RecordSink::Spawn => builder.spawn(),
+                RecordSink::Connect(url) => builder.connect_grpc_opts(url.clone()),
+                RecordSink::File(_) => unreachable!("handled above"),
+            }
+            .map_err(|e| err(&format!("{e} (is a Rerun 0.36 viewer installed / running? `pip install rerun-sdk==0.36.3`)")))?;
+            log_run(&rec, ctx, results, models).map_err(|e| err(&e))?;
+            rec.flush_blocking().map_err(|e| err(&e))
+        }
+    }
+}
+
+/// The default layout: the 3D world (trajectories, poses, camera frustum with the degraded
+/// image, LIDAR points) and the camera image on the left; selection rates, errors and
+/// degradation lanes (time series on the frame timeline, so their x axes are linked) on the
+/// right, above tabs with the metrics, the events, and per masked model its mask heatmap and
+/// correlation plots.
+pub fn default_blueprint(masked_models: &[String]) -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{
+        BarChartView, Blueprint, Horizontal, Spatial2DView, Spatial3DView, Tabs, TextDocumentView,
+        TextLogView, TimeSeriesView, Vertical,
+    };
+    let mut tabs: Vec<rerun::blueprint::ContainerLike> = vec![
+        TextDocumentView::new("metrics")
+            .with_origin(format!("/{ANALYSIS_METRICS}"))
+            .into(),
+        TextLogView::new("events")
+            .with_origin(format!("/{DEGRADATION_EVENTS}"))
+            .into(),
+    ];
+    for name in masked_models {
+        tabs.push(
+            Spatial2DView::new(format!("{name} mask (features x frames)"))
+                .with_origin(format!("/{}", mask_heatmap(name)))
+                .into(),
+        );
+        for motion in ["rotation", "translation"] {
+            tabs.push(
+                Horizontal::new([
+                    Spatial2DView::new(format!("{name} rate vs {motion}"))
+                        .with_origin(format!("/correlation/{name}/{motion}/scatter"))
+                        .into(),
+                    BarChartView::new(format!("{name} rate per {motion} bin"))
+                        .with_origin(format!("/correlation/{name}/{motion}/binned"))
+                        .into(),
+                ])
+                .into(),
+            );
+        }
+    }
     Blueprint::new(Horizontal::new([
         Vertical::new([
             Spatial3DView::new("trajectories")
@@ -133,15 +241,7 @@ pub fn default_blueprint() -> rerun::blueprint::Blueprint {
             TimeSeriesView::new("degradations")
                 .with_origin("/degradations")
                 .into(),
-            Horizontal::new([
-                TextDocumentView::new("metrics")
-                    .with_origin(format!("/{ANALYSIS_METRICS}"))
-                    .into(),
-                TextLogView::new("events")
-                    .with_origin(format!("/{DEGRADATION_EVENTS}"))
-                    .into(),
-            ])
-            .into(),
+            Tabs::new(tabs).into(),
         ])
         .into(),
     ]))
@@ -149,12 +249,11 @@ pub fn default_blueprint() -> rerun::blueprint::Blueprint {
 
 fn log_run(
     rec: &rerun::RecordingStream,
-    sequence_name: &str,
+    ctx: &RunContext,
     results: &[FrameResult],
     models: &[ModelRunner],
-    degrade: &DegradeConfig,
-    metrics: &[ModelMetrics],
 ) -> Result<(), Box<dyn std::error::Error>> {
+    let (sequence_name, degrade, metrics) = (ctx.sequence_name, ctx.degrade, ctx.metrics);
     rec.send_recording_name(format!("selectfusion: {sequence_name}"))?;
     let props = serde_json::json!({
         "tool_version": env!("CARGO_PKG_VERSION"),
@@ -173,6 +272,28 @@ fn log_run(
         return Ok(());
     };
     let t0 = first.pair.prev.t_ns;
+    let calib = ctx.calibration;
+    if let Some(k) = &calib.camera {
+        // Frustum: the image's pinhole, sized to the logged image (resolution may differ from
+        // the calibration's when frames were rendered or resized to another size).
+        let (w, h) = first
+            .pair
+            .curr
+            .image
+            .as_ref()
+            .map(|i| (i.width as f32, i.height as f32))
+            .unwrap_or((k.width as f32, k.height as f32));
+        let (sx, sy) = (w / k.width as f32, h / k.height as f32);
+        rec.log_static(
+            WORLD_CAMERA,
+            &rerun::Pinhole::from_focal_length_and_resolution(
+                [k.fx as f32 * sx, k.fy as f32 * sy],
+                [w, h],
+            )
+            .with_principal_point([k.cx as f32 * sx, k.cy as f32 * sy])
+            .with_image_plane_distance(2.0),
+        )?;
+    }
     // Per-frame data: image, current poses, degradation events.
     let mut distance_cm = 0i64;
     let mut last_gt: Option<Pose> = first.pair.world_from_prev;
@@ -194,6 +315,16 @@ fn log_run(
         }
         if let Some(gt) = &r.pair.world_from_curr {
             rec.log(WORLD_GROUND_TRUTH_POSE, &transform(gt))?;
+            if calib.camera.is_some() {
+                rec.log(WORLD_CAMERA, &transform(&(gt * calib.body_from_camera)))?;
+            }
+            if let (Some(scan), Some(body_from_lidar)) = (&r.pair.curr.lidar, calib.body_from_lidar)
+            {
+                if r.pair.curr.index % LIDAR_FRAME_STRIDE == 0 {
+                    rec.log(WORLD_LIDAR, &transform(&(gt * body_from_lidar)))?;
+                    rec.log(WORLD_LIDAR_POINTS, &lidar_points(scan))?;
+                }
+            }
         }
         for (m, mf) in models.iter().zip(&r.models) {
             rec.log(strategy_pose(&m.name), &transform(&mf.world_from_body))?;
@@ -272,6 +403,7 @@ fn log_run(
             }
         }
     }
+    log_masks(rec, results, models)?;
     let kinds: std::collections::BTreeSet<_> = results
         .iter()
         .flat_map(|r| r.applied.iter().map(|a| a.kind))
@@ -290,29 +422,111 @@ fn log_run(
             rerun::Scalars::new(lane).columns_of_unit_batches()?,
         )?;
     }
-    let mut doc = String::from(
-        "| model | fusion | t_rel % | r_rel deg/100m | ATE m | selection rates |\n|---|---|---|---|---|---|\n",
-    );
-    for m in metrics {
-        let f = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
-        let rates: Vec<String> = m
-            .selection_rate
-            .iter()
-            .map(|(k, v)| format!("{k} {v:.2}"))
-            .collect();
-        doc.push_str(&format!(
-            "| {} | {} | {} | {} | {:.2} | {} |\n",
-            m.name,
-            m.fusion,
-            f(m.t_rel_percent),
-            f(m.r_rel_deg_per_100m),
-            m.ate_m,
-            rates.join(", ")
-        ));
-    }
+    let doc = crate::analysis::metrics_table(metrics).to_markdown();
     rec.log_static(
         ANALYSIS_METRICS,
         &rerun::TextDocument::new(doc).with_media_type(rerun::MediaType::markdown()),
     )?;
+    Ok(())
+}
+
+/// Points coloured by range (near: yellow, far: blue), every `LIDAR_POINT_STRIDE`-th point.
+fn lidar_points(scan: &crate::sensors::LidarScan) -> rerun::Points3D {
+    let pts: Vec<[f32; 3]> = scan
+        .points_in_lidar
+        .iter()
+        .step_by(LIDAR_POINT_STRIDE)
+        .copied()
+        .collect();
+    let colours: Vec<rerun::Color> = pts
+        .iter()
+        .map(|p| {
+            let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+            let f = (r / 40.0).clamp(0.0, 1.0);
+            rerun::Color::from_rgb(
+                (250.0 * (1.0 - f)) as u8,
+                (220.0 * (1.0 - f) + 80.0 * f) as u8,
+                (40.0 + 200.0 * f) as u8,
+            )
+        })
+        .collect();
+    rerun::Points3D::new(pts)
+        .with_colors(colours)
+        .with_radii([0.05f32])
+}
+
+/// Per masked model: the mask as a features x frames heatmap, and the selection rates against
+/// rotation and translation per frame as scatter plots (x: motion, y: rate, drawn upwards) and
+/// binned bar charts (the paper's correlation figure).
+fn log_masks(
+    rec: &rerun::RecordingStream,
+    results: &[FrameResult],
+    models: &[ModelRunner],
+) -> Result<(), Box<dyn std::error::Error>> {
+    for (i, m) in models.iter().enumerate() {
+        let masks: Vec<&Vec<f32>> = results
+            .iter()
+            .filter_map(|r| r.models[i].mask.as_ref())
+            .collect();
+        if masks.len() != results.len() || masks.is_empty() {
+            continue;
+        }
+        let (frames, features) = (masks.len(), masks[0].len());
+        let mut pixels = vec![0u8; frames * features];
+        for (x, mask) in masks.iter().enumerate() {
+            for (y, v) in mask.iter().enumerate().take(features) {
+                pixels[y * frames + x] = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+            }
+        }
+        rec.log_static(
+            mask_heatmap(&m.name),
+            &rerun::Image::from_l8(pixels, [frames as u32, features as u32]),
+        )?;
+        let names: Vec<&str> = m.config().modalities().iter().map(|x| x.name()).collect();
+        let Some(corr) = crate::analysis::masks::motion_correlation(results, i, &names) else {
+            continue;
+        };
+        let motion: Vec<(f64, f64, &Vec<f32>)> = results
+            .iter()
+            .filter_map(|r| {
+                let rel = r.pair.prev_from_curr()?;
+                Some((
+                    crate::geometry::rotation_angle_rad(&rel.rotation).to_degrees(),
+                    rel.translation.vector.norm(),
+                    r.models[i].selection_rates.as_ref()?,
+                ))
+            })
+            .collect();
+        for (k, md) in names.iter().enumerate() {
+            let c = COLOURS[k % COLOURS.len()];
+            for (kind, scale, curve) in [
+                ("rotation", 100.0 / 5.0, &corr.by_rotation),
+                ("translation", 100.0 / 2.0, &corr.by_translation),
+            ] {
+                // 2D views draw y downwards: a rate r sits at y = 100 (1 - r), so higher rates
+                // are higher on screen; x is 20 units per degree or 50 per metre.
+                let pts: Vec<[f32; 2]> = motion
+                    .iter()
+                    .map(|(rot, trans, rates)| {
+                        let x = if kind == "rotation" { *rot } else { *trans };
+                        [(x * scale) as f32, 100.0 * (1.0 - rates[k])]
+                    })
+                    .collect();
+                rec.log_static(
+                    correlation_scatter(&m.name, kind, md),
+                    &rerun::Points2D::new(pts)
+                        .with_colors([rerun::Color::from_rgb(c[0], c[1], c[2])])
+                        .with_radii([0.8f32]),
+                )?;
+                let bars: Vec<f64> = curve.rates[k].iter().map(|v| v.unwrap_or(0.0)).collect();
+                rec.log_static(
+                    correlation_binned(&m.name, kind, md),
+                    &rerun::BarChart::new(bars)
+                        .with_abscissa(curve.bin_lo.clone())
+                        .with_color(rerun::Color::from_rgb(c[0], c[1], c[2])),
+                )?;
+            }
+        }
+    }
     Ok(())
 }

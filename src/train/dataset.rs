@@ -4,7 +4,7 @@
 use super::{Result, TrainError};
 use crate::data::{OpenOptions, PairingConfig, open_sequence};
 use crate::degrade::{DegradeConfig, DegradedPairs};
-use crate::model::input::{pair_inputs, relative_target};
+use crate::model::input::{pair_inputs, task_target};
 use crate::model::{Modality, ModelConfig, ModelInputs};
 use crate::sensors::RangeProjection;
 use candle_core::{Device, Tensor};
@@ -13,7 +13,7 @@ use candle_core::{Device, Tensor};
 pub struct Dataset {
     /// Per-modality inputs `(N, ..)`, concatenation order of the config.
     pub inputs: Vec<(Modality, Tensor)>,
-    /// Targets `(N, 6)`.
+    /// Targets `(N, 6)` (odometry) or `(N, 7)` (relocalization).
     pub targets: Tensor,
     /// Start index of every window of `sequence_length` consecutive pairs.
     pub windows: Vec<usize>,
@@ -92,7 +92,7 @@ pub fn build_dataset(
         let start = n;
         for pair in DegradedPairs::new(seq.as_ref(), aug, pairing) {
             let p = pair?.pair;
-            let Some(target) = relative_target(&p) else {
+            let Some(target) = task_target(&p, cfg) else {
                 continue;
             };
             let inputs = pair_inputs(&p, cfg, &proj, device)?;
@@ -125,6 +125,11 @@ pub fn build_dataset(
             message: "no frame pairs with ground truth".into(),
         });
     }
+    let width = if cfg.task == crate::model::Task::Reloc {
+        7
+    } else {
+        6
+    };
     let inputs = cfg
         .modalities()
         .into_iter()
@@ -133,7 +138,7 @@ pub fn build_dataset(
         .collect::<Result<Vec<_>>>()?;
     Ok(Dataset {
         inputs,
-        targets: Tensor::from_vec(targets, (n, 6), device)?,
+        targets: Tensor::from_vec(targets, (n, width), device)?,
         windows,
         len: n,
         cached: Vec::new(),

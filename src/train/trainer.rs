@@ -56,17 +56,6 @@ pub struct TrainOutcome {
     pub log: TrainLog,
 }
 
-/// Tensor-name prefixes of a modality's encoder.
-fn encoder_prefixes(m: Modality) -> &'static [&'static str] {
-    match m {
-        Modality::Visual => &["flownet.", "fc_flownet."],
-        Modality::Lidar => &["lidar_flownet.", "fc_lidar_flownet."],
-        Modality::Inertial => &["rec_imu."],
-        Modality::Rgb => &["rgb_resnet."],
-        Modality::Depth => &["depth_resnet."],
-    }
-}
-
 /// Seeded initialisation of every variable (candle's own initialisers draw from an unseedable
 /// generator): Xavier-uniform convolution and linear weights with zero biases (the authors'
 /// `init_weights`), PyTorch's `U(-1/sqrt(h), 1/sqrt(h))` for LSTMs, identity BatchNorm.
@@ -278,7 +267,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
     let frozen: Vec<&str> = recipe
         .freeze
         .iter()
-        .flat_map(|m| encoder_prefixes(*m).iter().copied())
+        .flat_map(|m| m.encoder_prefixes().iter().copied())
         .collect();
     let vars: Vec<candle_core::Var> = {
         let data = varmap

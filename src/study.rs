@@ -1,0 +1,707 @@
+//! The paper's study: a set of models over held-out sequences under the paper's test sets
+//! (clean, `vision`, `all`, each single type), written as the paper's tables in our numbers.
+//!
+//! Every (seed, sequence, test set) is one run of the shared run loop with all models in
+//! lock-step on the same degraded stream. Values are averaged over the sequences of a seed (the
+//! paper averages its test sequences); with several seeds, tables show the mean and the sample
+//! standard deviation over seeds. Single-type test sets come twice: at the per-type preset
+//! (30% of frames, for errors and selection rates) and as one contiguous window
+//! (`<type>@window`, frames 40%..60%, for the mask response timing).
+
+use crate::analysis::masks::{
+    MaskResponse, MotionCorrelation, mask_response, motion_correlation, rates_by_degradation,
+};
+use crate::analysis::report::Table;
+use crate::analysis::{ModelMetrics, model_metrics};
+use crate::data::{OpenOptions, open_sequence};
+use crate::degrade::{Degradation, DegradationSpec, DegradeConfig, SeverityMode};
+use crate::model::{ModelKind, Task};
+use crate::pipeline::{ModelRunner, PipelineError, run};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// A study error.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    /// A run failed.
+    #[error("{context}: {source}")]
+    Run {
+        /// Which run.
+        context: String,
+        /// Why.
+        #[source]
+        source: PipelineError,
+    },
+    /// Bad study settings.
+    #[error("{0}")]
+    Config(String),
+    /// A degradation preset failed.
+    #[error(transparent)]
+    Degrade(#[from] crate::degrade::DegradeError),
+    /// Writing an output failed.
+    #[error("writing {path}: {message}")]
+    Write {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+}
+
+/// One test condition.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub enum TestSet {
+    /// A degradation preset (`clean`, `vision`, `all` or a type name at 30%).
+    Preset(String),
+    /// One type on every pair of one contiguous window (frames 40%..60%), for mask response.
+    Window(Degradation),
+}
+
+impl TestSet {
+    /// Name in tables (`clean`, `blur`, `blur@window`).
+    pub fn name(&self) -> String {
+        match self {
+            Self::Preset(p) => p.clone(),
+            Self::Window(d) => format!("{}@window", d.name()),
+        }
+    }
+
+    /// The degradation config of this set for a sequence of `frames` frames.
+    pub fn config(&self, seed: u64, frames: usize) -> Result<DegradeConfig, StudyError> {
+        match self {
+            Self::Preset(p) => Ok(DegradeConfig::preset(p, seed)?),
+            Self::Window(kind) => {
+                let mut cfg = DegradeConfig::clean(seed);
+                cfg.specs.push(DegradationSpec {
+                    kind: *kind,
+                    probability: 1.0,
+                    severity: crate::degrade::PAPER_SEVERITY,
+                    frames: Some([frames * 2 / 5, frames * 3 / 5]),
+                    severity_mode: SeverityMode::Static,
+                });
+                Ok(cfg)
+            }
+        }
+    }
+}
+
+/// The single degradation types a task's study tests (the others leave its sensors alone).
+pub fn task_degradations(task: Task) -> Vec<Degradation> {
+    use Degradation::*;
+    match task {
+        Task::Vio => Degradation::PAPER.to_vec(),
+        Task::Lvo => vec![
+            Occlusion,
+            Blur,
+            MissingImage,
+            LidarPointDropout,
+            LidarBeamDropout,
+            LidarNoise,
+        ],
+        Task::Reloc => vec![Occlusion, Blur, MissingImage, DepthHoles, DepthNoise],
+    }
+}
+
+/// The paper's test sets for a task: clean, `vision`, `all` (odometry), each type at 30%, and
+/// each type as a window.
+pub fn task_test_sets(task: Task) -> Vec<TestSet> {
+    let mut sets: Vec<TestSet> = ["clean", "vision"]
+        .into_iter()
+        .map(|s| TestSet::Preset(s.into()))
+        .collect();
+    if task != Task::Reloc {
+        sets.push(TestSet::Preset("all".into()));
+    }
+    let types = task_degradations(task);
+    sets.extend(types.iter().map(|d| TestSet::Preset(d.name().into())));
+    sets.extend(types.into_iter().map(TestSet::Window));
+    sets
+}
+
+/// What to run.
+#[derive(Debug, Clone, Serialize)]
+pub struct StudyConfig {
+    /// Model weights files (config JSON beside each).
+    pub models: Vec<PathBuf>,
+    /// Held-out sequences (paths or synthetic specs).
+    pub sequences: Vec<String>,
+    /// Seeds of degradations and hard-mask noise; one run set per seed.
+    pub seeds: Vec<u64>,
+    /// Test conditions.
+    pub test_sets: Vec<TestSet>,
+}
+
+/// One model on one run.
+#[derive(Debug, Clone, Serialize)]
+pub struct ModelRun {
+    /// Metrics (errors and mean selection rates).
+    pub metrics: ModelMetrics,
+    /// Mean selection rates on pairs where each type was active, and on clean pairs.
+    pub rates_by_degradation: BTreeMap<String, (Vec<f64>, usize)>,
+    /// Rates against motion (fused models, clean set only).
+    pub motion: Option<MotionCorrelation>,
+    /// Mask response per window (window sets only).
+    pub response: Vec<MaskResponse>,
+}
+
+/// One (seed, sequence, test set) run.
+#[derive(Debug, Clone, Serialize)]
+pub struct StudyRun {
+    /// Seed.
+    pub seed: u64,
+    /// Sequence.
+    pub sequence: String,
+    /// Test set name.
+    pub test_set: String,
+    /// Degradation config used.
+    pub degradation: DegradeConfig,
+    /// Frame pairs.
+    pub pairs: usize,
+    /// Per model, in the study's order.
+    pub models: Vec<ModelRun>,
+}
+
+/// A model of the study, as recorded.
+#[derive(Debug, Clone, Serialize)]
+pub struct StudyModel {
+    /// Name.
+    pub name: String,
+    /// File.
+    pub path: PathBuf,
+    /// Weights hash.
+    pub hash: String,
+    /// Task.
+    pub task: String,
+    /// `direct`/`soft`/`hard` or the single modality.
+    pub fusion: String,
+    /// Modalities in rate order.
+    pub modalities: Vec<String>,
+}
+
+/// Everything a study produced.
+#[derive(Debug, Clone, Serialize)]
+pub struct StudyResult {
+    /// Settings.
+    pub config: StudyConfig,
+    /// The task (all models share it).
+    pub task: String,
+    /// The models.
+    pub models: Vec<StudyModel>,
+    /// Every run.
+    pub runs: Vec<StudyRun>,
+    /// Tool version.
+    pub tool_version: String,
+}
+
+/// Runs the study; `progress(done, total, label)` after each run.
+pub fn run_study(
+    cfg: &StudyConfig,
+    mut progress: impl FnMut(usize, usize, &str),
+) -> Result<StudyResult, StudyError> {
+    if cfg.models.is_empty() || cfg.sequences.is_empty() || cfg.seeds.is_empty() {
+        return Err(StudyError::Config(
+            "a study needs at least one model, one sequence and one seed".into(),
+        ));
+    }
+    let load = |seed: u64| -> Result<Vec<ModelRunner>, StudyError> {
+        cfg.models
+            .iter()
+            .map(|p| {
+                ModelRunner::load(p, seed).map_err(|e| StudyError::Run {
+                    context: format!("loading {}", p.display()),
+                    source: e,
+                })
+            })
+            .collect()
+    };
+    let first = load(cfg.seeds[0])?;
+    let task = first[0].config().task;
+    if let Some(m) = first.iter().find(|m| m.config().task != task) {
+        return Err(StudyError::Config(format!(
+            "{} is a {} model, {} is {}: a study compares models of one task",
+            m.name,
+            m.config().task.name(),
+            first[0].name,
+            task.name()
+        )));
+    }
+    let models: Vec<StudyModel> = first
+        .iter()
+        .zip(&cfg.models)
+        .map(|(m, p)| StudyModel {
+            name: m.name.clone(),
+            path: p.clone(),
+            hash: m.hash.clone(),
+            task: task.name().into(),
+            fusion: m.config().kind.name().into(),
+            modalities: m
+                .config()
+                .modalities()
+                .iter()
+                .map(|x| x.name().into())
+                .collect(),
+        })
+        .collect();
+    let total = cfg.seeds.len() * cfg.sequences.len() * cfg.test_sets.len();
+    let kitti = crate::eval::KittiConfig::default();
+    let mut runs = Vec::with_capacity(total);
+    for &seed in &cfg.seeds {
+        for spec in &cfg.sequences {
+            let seq =
+                open_sequence(spec, &OpenOptions::default()).map_err(|e| StudyError::Run {
+                    context: format!("opening {spec}"),
+                    source: e.into(),
+                })?;
+            for set in &cfg.test_sets {
+                let label = format!("seed {seed}, {spec}, {}", set.name());
+                let degradation = set.config(seed, seq.frame_count())?;
+                let mut runners = load(seed)?;
+                let results = run(seq.as_ref(), &mut runners, degradation.clone(), |_| {})
+                    .map_err(|e| StudyError::Run {
+                        context: label.clone(),
+                        source: e,
+                    })?;
+                let metrics = model_metrics(&results, &runners, &kitti);
+                let per_model = runners
+                    .iter()
+                    .zip(metrics)
+                    .enumerate()
+                    .map(|(i, (r, metrics))| {
+                        let names: Vec<&str> =
+                            r.config().modalities().iter().map(|m| m.name()).collect();
+                        let fused = matches!(r.config().kind, ModelKind::Fused(_));
+                        ModelRun {
+                            metrics,
+                            rates_by_degradation: if fused {
+                                rates_by_degradation(&results, i)
+                            } else {
+                                BTreeMap::new()
+                            },
+                            motion: (fused && set == &TestSet::Preset("clean".into()))
+                                .then(|| motion_correlation(&results, i, &names))
+                                .flatten(),
+                            response: match set {
+                                TestSet::Window(kind) if fused => {
+                                    mask_response(&results, i, *kind, &names)
+                                }
+                                _ => Vec::new(),
+                            },
+                        }
+                    })
+                    .collect();
+                runs.push(StudyRun {
+                    seed,
+                    sequence: spec.clone(),
+                    test_set: set.name(),
+                    degradation,
+                    pairs: results.len(),
+                    models: per_model,
+                });
+                progress(runs.len(), total, &label);
+            }
+        }
+    }
+    Ok(StudyResult {
+        config: cfg.clone(),
+        task: task.name().into(),
+        models,
+        runs,
+        tool_version: env!("CARGO_PKG_VERSION").into(),
+    })
+}
+
+/// Mean and sample standard deviation (`None` for fewer than two values).
+pub fn mean_std(values: &[f64]) -> Option<(f64, Option<f64>)> {
+    if values.is_empty() {
+        return None;
+    }
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let std = (values.len() > 1)
+        .then(|| (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt());
+    Some((mean, std))
+}
+
+impl StudyResult {
+    /// Per seed, the mean over sequences of `value(run, model)` on `test_set`; then mean and
+    /// spread over seeds.
+    fn aggregate(
+        &self,
+        test_set: &str,
+        model: usize,
+        value: impl Fn(&StudyRun, &ModelRun) -> Option<f64>,
+    ) -> Option<(f64, Option<f64>)> {
+        let per_seed: Vec<f64> = self
+            .config
+            .seeds
+            .iter()
+            .filter_map(|&seed| {
+                let v: Vec<f64> = self
+                    .runs
+                    .iter()
+                    .filter(|r| r.seed == seed && r.test_set == test_set)
+                    .filter_map(|r| value(r, r.models.get(model)?))
+                    .collect();
+                mean_std(&v).map(|m| m.0)
+            })
+            .collect();
+        mean_std(&per_seed)
+    }
+
+    fn test_set_names(&self) -> Vec<String> {
+        self.config.test_sets.iter().map(|t| t.name()).collect()
+    }
+
+    /// Errors per test set (rows) and model (columns): `t_rel / r_rel` for odometry, median
+    /// `position m / orientation deg` for relocalization.
+    pub fn error_table(&self) -> Table {
+        let mut header = vec!["test set".to_string()];
+        header.extend(self.models.iter().map(|m| m.name.clone()));
+        let mut t = Table::new(&header.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+        let reloc = self.task == "reloc";
+        for set in self
+            .test_set_names()
+            .iter()
+            .filter(|s| !s.ends_with("@window"))
+        {
+            let mut row = vec![set.clone()];
+            for i in 0..self.models.len() {
+                let (a, b) = if reloc {
+                    (
+                        self.aggregate(set, i, |_, m| m.metrics.reloc_medians().map(|r| r.0)),
+                        self.aggregate(set, i, |_, m| m.metrics.reloc_medians().map(|r| r.1)),
+                    )
+                } else {
+                    (
+                        self.aggregate(set, i, |_, m| m.metrics.t_rel_percent()),
+                        self.aggregate(set, i, |_, m| m.metrics.r_rel_deg_per_100m()),
+                    )
+                };
+                row.push(format!("{} / {}", fmt(a, 2), fmt(b, 2)));
+            }
+            t.push(row);
+        }
+        t
+    }
+
+    /// ATE RMSE (m) per test set and model (odometry).
+    pub fn ate_table(&self) -> Table {
+        let mut header = vec!["test set".to_string()];
+        header.extend(self.models.iter().map(|m| m.name.clone()));
+        let mut t = Table::new(&header.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+        for set in self
+            .test_set_names()
+            .iter()
+            .filter(|s| !s.ends_with("@window"))
+        {
+            let mut row = vec![set.clone()];
+            for i in 0..self.models.len() {
+                row.push(fmt(self.aggregate(set, i, |_, m| m.metrics.ate_m()), 2));
+            }
+            t.push(row);
+        }
+        t
+    }
+
+    /// Models with masks (soft and hard).
+    fn masked(&self) -> Vec<usize> {
+        (0..self.models.len())
+            .filter(|&i| matches!(self.models[i].fusion.as_str(), "soft" | "hard"))
+            .collect()
+    }
+
+    /// Mean selection rate per modality on the degraded pairs of each single-type test set (and
+    /// on the clean set), for the soft and hard models: the paper's selection-rate figure.
+    pub fn selection_table(&self) -> Table {
+        let mut t = Table::new(&[
+            "degradation",
+            "model",
+            "rates on degraded pairs",
+            "clean set",
+        ]);
+        for i in self.masked() {
+            let mods = &self.models[i].modalities;
+            let clean: Vec<String> = (0..mods.len())
+                .map(|k| {
+                    let v = self.aggregate("clean", i, |_, m| {
+                        m.rates_by_degradation.get("clean").map(|r| r.0[k])
+                    });
+                    format!("{} {}", mods[k], fmt(v, 2))
+                })
+                .collect();
+            for set in self.test_set_names() {
+                if set.ends_with("@window") || set == "clean" {
+                    continue;
+                }
+                if Degradation::from_name(&set).is_err() {
+                    continue;
+                }
+                let rates: Vec<String> = (0..mods.len())
+                    .map(|k| {
+                        let v = self.aggregate(&set, i, |_, m| {
+                            m.rates_by_degradation.get(&set).map(|r| r.0[k])
+                        });
+                        format!("{} {}", mods[k], fmt(v, 2))
+                    })
+                    .collect();
+                t.push(vec![
+                    set.clone(),
+                    self.models[i].name.clone(),
+                    rates.join(", "),
+                    clean.join(", "),
+                ]);
+            }
+        }
+        t
+    }
+
+    /// Pearson / Spearman of each modality's selection rate with rotation and translation per
+    /// frame (clean set), and the mean rate in the lowest and highest populated bins.
+    pub fn motion_table(&self) -> Table {
+        let mut t = Table::new(&[
+            "model",
+            "modality",
+            "rotation Pearson / Spearman",
+            "translation Pearson / Spearman",
+        ]);
+        for i in self.masked() {
+            for (k, md) in self.models[i].modalities.iter().enumerate() {
+                let get = |rot: bool, spear: bool| {
+                    self.aggregate("clean", i, |_, m| {
+                        let c = m.motion.as_ref()?;
+                        let v = if rot { &c.rotation } else { &c.translation };
+                        let (p, s) = v.get(k)?;
+                        if spear { *s } else { *p }
+                    })
+                };
+                t.push(vec![
+                    self.models[i].name.clone(),
+                    md.clone(),
+                    format!("{} / {}", fmt(get(true, false), 2), fmt(get(true, true), 2)),
+                    format!(
+                        "{} / {}",
+                        fmt(get(false, false), 2),
+                        fmt(get(false, true), 2)
+                    ),
+                ]);
+            }
+        }
+        t
+    }
+
+    /// Mask response to each windowed type: rate before and inside the window, pairs until the
+    /// mask shifts and until it returns (means over windows; `-` where it never shifted).
+    pub fn response_table(&self) -> Table {
+        let mut t = Table::new(&[
+            "degradation",
+            "model",
+            "modality",
+            "rate before",
+            "rate inside",
+            "onset pairs",
+            "offset pairs",
+            "shifted runs",
+        ]);
+        for set in self.config.test_sets.iter() {
+            let TestSet::Window(kind) = set else {
+                continue;
+            };
+            let name = set.name();
+            for i in self.masked() {
+                for (k, md) in self.models[i].modalities.iter().enumerate() {
+                    let all: Vec<&MaskResponse> = self
+                        .runs
+                        .iter()
+                        .filter(|r| r.test_set == name)
+                        .filter_map(|r| r.models.get(i))
+                        .flat_map(|m| m.response.iter())
+                        .collect();
+                    let pick = |f: &dyn Fn(&MaskResponse) -> Option<f64>| {
+                        mean_std(&all.iter().filter_map(|r| f(r)).collect::<Vec<_>>())
+                    };
+                    let shifted = all.iter().filter(|r| r.onset_pairs[k].is_some()).count();
+                    t.push(vec![
+                        kind.name().into(),
+                        self.models[i].name.clone(),
+                        md.clone(),
+                        fmt(pick(&|r| Some(r.before[k])), 2),
+                        fmt(pick(&|r| Some(r.inside[k])), 2),
+                        fmt(pick(&|r| r.onset_pairs[k].map(|x| x as f64)), 1),
+                        fmt(pick(&|r| r.offset_pairs[k].map(|x| x as f64)), 1),
+                        format!("{shifted}/{}", all.len()),
+                    ]);
+                }
+            }
+        }
+        t
+    }
+
+    /// Every value of every run, one row per (seed, sequence, test set, model, metric): CSV.
+    pub fn long_table(&self) -> Table {
+        let mut t = Table::new(&["seed", "sequence", "test_set", "model", "metric", "value"]);
+        for r in &self.runs {
+            for (i, m) in r.models.iter().enumerate() {
+                let mut push = |metric: String, v: Option<f64>| {
+                    if let Some(v) = v {
+                        t.push(vec![
+                            r.seed.to_string(),
+                            r.sequence.clone(),
+                            r.test_set.clone(),
+                            self.models[i].name.clone(),
+                            metric,
+                            format!("{v}"),
+                        ]);
+                    }
+                };
+                push("t_rel_percent".into(), m.metrics.t_rel_percent());
+                push("r_rel_deg_per_100m".into(), m.metrics.r_rel_deg_per_100m());
+                push("ate_m".into(), m.metrics.ate_m());
+                if let Some((p, o)) = m.metrics.reloc_medians() {
+                    push("median_position_m".into(), Some(p));
+                    push("median_orientation_deg".into(), Some(o));
+                }
+                for (k, v) in &m.metrics.selection_rate {
+                    push(format!("selection_rate.{k}"), Some(*v));
+                }
+                for resp in &m.response {
+                    for (k, md) in resp.modalities.iter().enumerate() {
+                        push(
+                            format!("onset_pairs.{md}"),
+                            resp.onset_pairs[k].map(|x| x as f64),
+                        );
+                        push(
+                            format!("offset_pairs.{md}"),
+                            resp.offset_pairs[k].map(|x| x as f64),
+                        );
+                    }
+                }
+            }
+        }
+        t
+    }
+
+    /// The Markdown report: every table, then the models (with hashes), sequences and seeds.
+    pub fn markdown(&self) -> String {
+        let spread = if self.config.seeds.len() > 1 {
+            format!(
+                "mean ± standard deviation over {} seeds",
+                self.config.seeds.len()
+            )
+        } else {
+            "one seed".into()
+        };
+        let mut s = format!(
+            "# SelectFusion study: {} ({spread}; values averaged over {} held-out sequence(s))\n\n",
+            self.task,
+            self.config.sequences.len()
+        );
+        if self.task == "reloc" {
+            s.push_str("## Median position (m) / orientation (deg) error\n\n");
+            s.push_str(&self.error_table().to_markdown());
+        } else {
+            s.push_str("## t_rel (%) / r_rel (deg/100 m), KITTI devkit metric\n\n");
+            s.push_str(&self.error_table().to_markdown());
+            s.push_str("\n## ATE RMSE (m), no alignment, estimate started at the true pose\n\n");
+            s.push_str(&self.ate_table().to_markdown());
+        }
+        s.push_str("\n## Selection rate per degradation (soft: mean mask weight; hard: share of kept features)\n\n");
+        s.push_str(&self.selection_table().to_markdown());
+        s.push_str("\n## Selection rate against motion per frame (clean set)\n\n");
+        s.push_str(&self.motion_table().to_markdown());
+        s.push_str(&format!(
+            "\n## Mask response (degradation on every pair of frames 40%..60%; shift: {} pairs in a row outside the pre-window band of mean ± max(3 std, {}))\n\n",
+            crate::analysis::masks::RESPONSE_HOLD,
+            crate::analysis::masks::RESPONSE_MIN_BAND
+        ));
+        s.push_str(&self.response_table().to_markdown());
+        s.push_str("\n## Runs\n\n");
+        let mut models = Table::new(&["model", "fusion", "hash", "file"]);
+        for m in &self.models {
+            models.push(vec![
+                m.name.clone(),
+                m.fusion.clone(),
+                m.hash.clone(),
+                m.path.display().to_string(),
+            ]);
+        }
+        s.push_str(&models.to_markdown());
+        s.push_str(&format!(
+            "\nSequences: {}. Seeds: {}. selectfusion {}.\n",
+            self.config
+                .sequences
+                .iter()
+                .map(|q| format!("`{q}`"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            self.config
+                .seeds
+                .iter()
+                .map(|x| x.to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            self.tool_version
+        ));
+        s
+    }
+
+    /// Writes `study.md`, `study.csv` (long format) and `study.json` into `dir` (each via a
+    /// temporary file).
+    pub fn write(&self, dir: &Path) -> Result<[PathBuf; 3], StudyError> {
+        let err = |path: &Path, e: &dyn std::fmt::Display| StudyError::Write {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        };
+        std::fs::create_dir_all(dir).map_err(|e| err(dir, &e))?;
+        let paths = [
+            dir.join("study.md"),
+            dir.join("study.csv"),
+            dir.join("study.json"),
+        ];
+        let json = serde_json::to_string_pretty(self).map_err(|e| err(&paths[2], &e))?;
+        for (p, text) in paths
+            .iter()
+            .zip([self.markdown(), self.long_table().to_csv(), json])
+        {
+            crate::data::kitti::write_atomically(p, text.as_bytes()).map_err(|e| err(p, &e))?;
+        }
+        Ok(paths)
+    }
+}
+
+fn fmt(v: Option<(f64, Option<f64>)>, digits: usize) -> String {
+    match v {
+        None => "-".into(),
+        Some((m, None)) => format!("{m:.digits$}"),
+        Some((m, Some(s))) => format!("{m:.digits$} ± {s:.digits$}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spreads_are_sample_standard_deviations() {
+        assert_eq!(mean_std(&[]), None);
+        assert_eq!(mean_std(&[2.0]), Some((2.0, None)));
+        let (m, s) = mean_std(&[1.0, 2.0, 3.0, 4.0]).unwrap();
+        assert_eq!(m, 2.5);
+        // numpy.std([1, 2, 3, 4], ddof=1)
+        assert!((s.unwrap() - 1.2909944487358056).abs() < 1e-12);
+        assert_eq!(fmt(Some((0.5, Some(0.25))), 2), "0.50 ± 0.25");
+    }
+
+    #[test]
+    fn test_sets_follow_the_paper_and_windows_sit_mid_sequence() {
+        let sets = task_test_sets(Task::Vio);
+        let names: Vec<String> = sets.iter().map(|s| s.name()).collect();
+        assert_eq!(&names[..4], &["clean", "vision", "all", "occlusion"]);
+        assert_eq!(names.len(), 3 + 7 + 7);
+        assert!(names.contains(&"temporal-misalignment@window".to_string()));
+        let cfg = TestSet::Window(Degradation::Blur).config(3, 100).unwrap();
+        assert_eq!(cfg.specs[0].frames, Some([40, 60]));
+        assert_eq!(cfg.seed, 3);
+        assert!(!task_test_sets(Task::Reloc).contains(&TestSet::Preset("all".into())));
+    }
+}
