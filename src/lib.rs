@@ -5,6 +5,7 @@
 //! model -> analysis -> sinks. See `README.md` for which parts exist today.
 
 pub mod analysis;
+pub mod app;
 pub mod data;
 pub mod degrade;
 pub mod eval;

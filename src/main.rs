@@ -325,13 +325,28 @@ enum Command {
         #[arg(long, default_value_t = 800)]
         frames: usize,
     },
+    /// The live panel: models side by side on one degraded stream, degradations toggled
+    /// live, trajectories, selection rates, errors, correlation and masks plotted. With no
+    /// arguments it opens the embedded default (a held-out drive, the shipped VIO models) or
+    /// the settings saved at the last launch.
+    App {
+        /// Sequence (path or synthetic spec) instead of the saved one.
+        #[arg(long)]
+        sequence: Option<String>,
+        /// Models instead of the saved ones, repeatable.
+        #[arg(long = "model")]
+        models: Vec<PathBuf>,
+        /// Settings file (default: $XDG_CONFIG_HOME/selectfusion/panel.json).
+        #[arg(long)]
+        settings: Option<PathBuf>,
+    },
     /// The paper's study: models x held-out sequences x test sets (clean, vision, all, each
     /// type at 30%, each type as one window for the mask response), written as Markdown, CSV
     /// and JSON tables with every seed and model hash.
     Study {
         /// Shipped model set and default held-out sequences: vio (vision, imu, direct, soft,
         /// hard on driving towns 101-102), lvo (vision, lidar, direct, soft, hard), reloc (rgb,
-        /// depth, direct, soft, hard on room 1, takes 5-6).
+        /// depth, direct, soft, hard on room 1, takes 100-101).
         #[arg(long, value_enum, default_value_t = StudyTask::Vio)]
         task: StudyTask,
         /// Model weights instead of the shipped set, repeatable (all of one task).
@@ -421,7 +436,7 @@ fn held_out_sequences(task: selectfusion::model::Task, frames: usize) -> Vec<Str
         Task::Lvo => [101, 102]
             .map(|s| format!("synthetic:driving?seed={s}&frames={frames}&width=192&height=64"))
             .to_vec(),
-        Task::Reloc => [5, 6]
+        Task::Reloc => [100, 101]
             .map(|t| format!("synthetic:room?seed=1&take={t}&frames={frames}&width=64&height=64"))
             .to_vec(),
     }
@@ -653,9 +668,46 @@ fn main() -> Result<()> {
                     selectfusion::analysis::metrics_table(&metrics).to_text(2)
                 );
                 let f = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
-                for (name, t, r, a) in &baselines {
-                    println!("  {:<22}{:>10}{:>14}{:>10.2}", name, f(*t), f(*r), a);
+                let reloc = runners
+                    .iter()
+                    .any(|r| r.config().task == selectfusion::model::Task::Reloc);
+                let reloc_baselines = if reloc {
+                    selectfusion::analysis::reloc_baselines(&results)
+                } else {
+                    Vec::new()
+                };
+                let mut table = selectfusion::analysis::report::Table::new(&[
+                    "baseline",
+                    "t_rel %",
+                    "r_rel deg/100m",
+                    "ATE m",
+                    "median pos m",
+                    "median rot deg",
+                ]);
+                if reloc {
+                    for (name, p, o) in &reloc_baselines {
+                        table.push(vec![
+                            name.clone(),
+                            "-".into(),
+                            "-".into(),
+                            "-".into(),
+                            format!("{p:.2}"),
+                            format!("{o:.2}"),
+                        ]);
+                    }
+                } else {
+                    for (name, t, r, a) in &baselines {
+                        table.push(vec![
+                            name.clone(),
+                            f(*t),
+                            f(*r),
+                            format!("{a:.2}"),
+                            "-".into(),
+                            "-".into(),
+                        ]);
+                    }
                 }
+                print!("{}", table.to_text(2));
                 let mut masks = Vec::new();
                 let mut split = Vec::new();
                 for (i, m) in runners.iter().enumerate() {
@@ -717,7 +769,7 @@ fn main() -> Result<()> {
                     );
                     masks.push(serde_json::json!({"name": m.name, "motion": corr, "by_degradation": by_deg}));
                 }
-                all.push(serde_json::json!({"sequence": spec, "models": metrics, "masks": masks, "errors_inside_outside_degradations": split, "baselines": baselines.iter().map(|(n, t, r, a)| serde_json::json!({"name": n, "t_rel_percent": t, "r_rel_deg_per_100m": r, "ate_m": a})).collect::<Vec<_>>()}));
+                all.push(serde_json::json!({"sequence": spec, "models": metrics, "masks": masks, "errors_inside_outside_degradations": split, "baselines": baselines.iter().map(|(n, t, r, a)| serde_json::json!({"name": n, "t_rel_percent": t, "r_rel_deg_per_100m": r, "ate_m": a})).collect::<Vec<_>>(), "reloc_baselines": reloc_baselines.iter().map(|(n, p, o)| serde_json::json!({"name": n, "median_position_m": p, "median_orientation_deg": o})).collect::<Vec<_>>()}));
             }
             if let Some(path) = json {
                 let text = serde_json::to_string_pretty(
@@ -768,6 +820,22 @@ fn main() -> Result<()> {
                 &selectfusion::record::RecordSink::File(PathBuf::from("recordings/demo.rrd")),
                 Some(std::path::Path::new("recordings/demo.metrics.json")),
             )?;
+        }
+        Command::App {
+            sequence,
+            models,
+            settings,
+        } => {
+            use selectfusion::app::PanelSettings;
+            let path = settings.unwrap_or_else(PanelSettings::default_path);
+            let mut s = PanelSettings::load(&path).map_err(anyhow::Error::msg)?;
+            if let Some(seq) = sequence {
+                s.sequence = seq;
+            }
+            if !models.is_empty() {
+                s.models = models;
+            }
+            selectfusion::app::run_app(s, Some(path)).map_err(anyhow::Error::msg)?;
         }
         Command::Study {
             task,

@@ -68,6 +68,39 @@ impl ModelRunner {
     pub fn config(&self) -> &ModelConfig {
         self.model.config()
     }
+
+    /// The streaming state (temporal state, noise generator, current estimate), to resume
+    /// from later.
+    pub fn snapshot(&self) -> RunnerSnapshot {
+        RunnerSnapshot {
+            state: self.state.clone(),
+            rng: self.rng.clone(),
+            world_from_body: self.world_from_body,
+        }
+    }
+
+    /// Resumes from a snapshot.
+    pub fn restore(&mut self, s: &RunnerSnapshot) {
+        self.state = s.state.clone();
+        self.rng = s.rng.clone();
+        self.world_from_body = s.world_from_body;
+    }
+
+    /// Back to the start (zero state, fresh noise, no estimate).
+    pub fn reset(&mut self, seed: u64) -> Result<(), PipelineError> {
+        self.state = self.model.zero_state(1)?;
+        self.rng = rng_for(seed, &format!("inference/{}", self.name), 0);
+        self.world_from_body = None;
+        Ok(())
+    }
+}
+
+/// A model's streaming state at one point of a run.
+#[derive(Debug, Clone)]
+pub struct RunnerSnapshot {
+    state: TemporalState,
+    rng: rand_chacha::ChaCha8Rng,
+    world_from_body: Option<Pose>,
 }
 
 /// FNV-1a 64 over the encoder config and every tensor of each modality's encoder, in name order.
@@ -153,6 +186,57 @@ pub fn pairing_for(models: &[ModelRunner]) -> Result<PairingConfig, PipelineErro
     })
 }
 
+/// One frame pair at a time through the models: the run loop that `run` (CLI, study) and the
+/// panel's worker share. The degradation config can be changed between pairs.
+pub struct Stepper<'a> {
+    pairs: DegradedPairs<'a>,
+    proj: RangeProjection,
+    device: Device,
+}
+
+impl<'a> Stepper<'a> {
+    /// Starts at the first pair of `seq`.
+    pub fn new(
+        seq: &'a dyn Sequence,
+        models: &[ModelRunner],
+        degrade: DegradeConfig,
+    ) -> Result<Self, PipelineError> {
+        Self::starting_at(seq, models, degrade, 0)
+    }
+
+    /// Starts at the pair whose earlier frame is `first_frame`.
+    pub fn starting_at(
+        seq: &'a dyn Sequence,
+        models: &[ModelRunner],
+        degrade: DegradeConfig,
+        first_frame: usize,
+    ) -> Result<Self, PipelineError> {
+        let pairing = pairing_for(models)?;
+        Ok(Self {
+            pairs: DegradedPairs::starting_at(seq, degrade, pairing, first_frame),
+            proj: RangeProjection::HDL32,
+            device: Device::Cpu,
+        })
+    }
+
+    /// Replaces the degradation config; the next pair uses it.
+    pub fn set_degradation(&mut self, cfg: DegradeConfig) {
+        self.pairs.set_config(cfg);
+    }
+
+    /// The next pair through every model (`None` at the end of the sequence).
+    pub fn step(
+        &mut self,
+        models: &mut [ModelRunner],
+    ) -> Option<Result<FrameResult, PipelineError>> {
+        let dp = match self.pairs.next()? {
+            Ok(dp) => dp,
+            Err(e) => return Some(Err(e.into())),
+        };
+        Some(step_models(dp, models, &self.proj, &self.device))
+    }
+}
+
 /// Runs `models` over `seq` degraded by `degrade`, calling `on_frame` for each pair.
 pub fn run(
     seq: &dyn Sequence,
@@ -160,18 +244,29 @@ pub fn run(
     degrade: DegradeConfig,
     mut on_frame: impl FnMut(&FrameResult),
 ) -> Result<Vec<FrameResult>, PipelineError> {
-    let pairing = pairing_for(models)?;
-    let proj = RangeProjection::HDL32;
-    let device = Device::Cpu;
+    let mut stepper = Stepper::new(seq, models, degrade)?;
     let mut out = Vec::new();
-    for dp in DegradedPairs::new(seq, degrade, pairing) {
-        let dp = dp?;
+    while let Some(r) = stepper.step(models) {
+        let r = r?;
+        on_frame(&r);
+        out.push(r);
+    }
+    Ok(out)
+}
+
+fn step_models(
+    dp: crate::degrade::DegradedPair,
+    models: &mut [ModelRunner],
+    proj: &RangeProjection,
+    device: &Device,
+) -> Result<FrameResult, PipelineError> {
+    {
         let mut frames = Vec::with_capacity(models.len());
         // Encoder features of this pair, shared by models with the same encoder (inference is
         // deterministic up to the fusion, so sharing changes no result).
         let mut features: Vec<((Modality, u64), candle_core::Tensor)> = Vec::new();
         for m in models.iter_mut() {
-            let mut inputs = pair_inputs(&dp.pair, m.model.config(), &proj, &device)?;
+            let mut inputs = pair_inputs(&dp.pair, m.model.config(), proj, device)?;
             for key in &m.encoder_keys {
                 let f = match features.iter().find(|(k, _)| k == key) {
                     Some((_, f)) => f.clone(),
@@ -226,13 +321,10 @@ pub fn run(
                 mask,
             });
         }
-        let r = FrameResult {
+        Ok(FrameResult {
             pair: dp.pair,
             applied: dp.applied,
             models: frames,
-        };
-        on_frame(&r);
-        out.push(r);
+        })
     }
-    Ok(out)
 }

@@ -229,3 +229,46 @@ pub fn baseline_metrics(
     }
     out
 }
+
+/// Trivial relocalization baselines on a run, as `(name, median position m, median orientation
+/// deg)`: `first-pose` (the first ground-truth pose for every frame) and `mean-pose` (an oracle
+/// that knows the test trajectory: its mean position and mean orientation for every frame). A
+/// model that learned from the images beats both.
+pub fn reloc_baselines(results: &[FrameResult]) -> Vec<(String, f64, f64)> {
+    let Some(reference) = reference_poses(results) else {
+        return Vec::new();
+    };
+    let reference = &reference[1..];
+    let n = reference.len() as f64;
+    let mean_p = reference
+        .iter()
+        .fold(nalgebra::Vector3::zeros(), |s, p| s + p.translation.vector)
+        / n;
+    // Chordal mean of unit quaternions (signs aligned to the first).
+    let q0 = reference[0].rotation.into_inner();
+    let sum = reference.iter().fold(nalgebra::Vector4::zeros(), |s, p| {
+        let q = p.rotation.into_inner();
+        let v = q.coords;
+        if v.dot(&q0.coords) < 0.0 {
+            s - v
+        } else {
+            s + v
+        }
+    });
+    let mean_q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::from(sum));
+    let mean = Pose::from_parts(mean_p.into(), mean_q);
+    [
+        ("first-pose", vec![reference[0]; reference.len()]),
+        ("mean-pose", vec![mean; reference.len()]),
+    ]
+    .into_iter()
+    .map(|(name, est)| {
+        let e = crate::eval::relocalization_errors(reference, &est);
+        (
+            name.to_string(),
+            e.median_position_m,
+            e.median_orientation_deg,
+        )
+    })
+    .collect()
+}

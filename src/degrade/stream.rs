@@ -551,6 +551,26 @@ impl<'a> DegradedPairs<'a> {
         }
     }
 
+    /// Degrades the pairs of `seq` whose earlier frame is `first_frame` or later (pair indices
+    /// continue as if the stream had started at frame 0; with a frame stride, `first_frame`
+    /// should be a multiple of it).
+    pub fn starting_at(
+        seq: &'a dyn Sequence,
+        cfg: DegradeConfig,
+        pairing: PairingConfig,
+        first_frame: usize,
+    ) -> Self {
+        let stride = pairing.frame_stride.max(1);
+        Self {
+            degrader: Degrader::new(seq, cfg),
+            frames: Box::new(seq.frames_from(first_frame).step_by(stride)),
+            pairing,
+            prev: None,
+            pending_drop: Vec::new(),
+            next_index: first_frame / stride,
+        }
+    }
+
     /// The degrader (schedule queries, current config).
     pub fn degrader(&self) -> &Degrader<'a> {
         &self.degrader

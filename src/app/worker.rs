@@ -1,0 +1,405 @@
+//! The panel's background worker: the shared run loop ([`crate::pipeline::Stepper`]) on a
+//! named thread. The UI sends commands; the worker sends light per-frame views through a
+//! bounded channel and asks for a repaint, so the UI never waits on a model.
+
+use crate::analysis::model_metrics;
+use crate::data::{OpenOptions, Sequence, open_sequence};
+use crate::degrade::DegradeConfig;
+use crate::eval::KittiConfig;
+use crate::geometry::{Pose, rotation_angle_rad};
+use crate::pipeline::{FrameResult, ModelRunner, Stepper};
+use crate::record::{RecordSink, RunContext, write_run};
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, Sender, SyncSender, TryRecvError, channel, sync_channel};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// Frame views buffered between the worker and the UI.
+pub const CHANNEL_CAPACITY: usize = 16;
+
+/// What the UI asks for.
+#[derive(Debug, Clone)]
+pub enum Command {
+    /// Run continuously.
+    Play,
+    /// Stop after the current pair.
+    Pause,
+    /// Process one pair.
+    Step,
+    /// Pairs per second (0: as fast as possible).
+    SetSpeed(f32),
+    /// New degradations for the next pair.
+    SetDegradation(DegradeConfig),
+    /// From the next pair on, also run every model on the clean stream from the current state.
+    CompareCleanFromHere,
+    /// Write everything processed so far as an `.rrd`.
+    Save(PathBuf),
+    /// Send everything processed so far to a viewer.
+    Stream(String),
+}
+
+/// One model on one pair, as the panel draws it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelView {
+    /// Estimated position (world x, y, z).
+    pub position: [f64; 3],
+    /// Selection rate per modality (masked models).
+    pub rates: Option<Vec<f32>>,
+    /// The whole mask (masked models).
+    pub mask: Option<Vec<f32>>,
+    /// Position error against ground truth, metres.
+    pub translation_error_m: f64,
+    /// Orientation error, degrees.
+    pub rotation_error_deg: f64,
+}
+
+/// One pair, as the panel draws it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameView {
+    /// Later frame's index.
+    pub frame: usize,
+    /// Seconds since the first frame.
+    pub t_s: f64,
+    /// Ground-truth position.
+    pub ground_truth: Option<[f64; 3]>,
+    /// Ground-truth rotation over the pair, degrees.
+    pub rotation_deg: f64,
+    /// Ground-truth translation over the pair, metres.
+    pub translation_m: f64,
+    /// Degradations applied.
+    pub applied: Vec<&'static str>,
+    /// The degraded image `(width, height, rgb bytes)`.
+    pub image: Option<(u32, u32, Vec<u8>)>,
+    /// Per model, in the panel's order.
+    pub models: Vec<ModelView>,
+}
+
+/// A model as loaded.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelInfo {
+    /// Name.
+    pub name: String,
+    /// Modality names in rate order.
+    pub modalities: Vec<String>,
+    /// `direct`, `soft`, `hard` or the single modality.
+    pub fusion: String,
+}
+
+/// What the worker reports.
+#[derive(Debug, Clone)]
+pub enum Update {
+    /// Loaded: the models and the number of frames.
+    Loaded {
+        /// Models.
+        models: Vec<ModelInfo>,
+        /// Frames of the sequence.
+        frames: usize,
+    },
+    /// A pair of the live (degraded) run.
+    Frame(Box<FrameView>),
+    /// The same pair on the clean stream (after [`Command::CompareCleanFromHere`]).
+    Clean(Box<FrameView>),
+    /// The sequence ended.
+    Ended,
+    /// A message for the status line (saved, streamed).
+    Info(String),
+    /// Something failed.
+    Error(String),
+}
+
+/// The UI's end of a worker.
+pub struct WorkerHandle {
+    commands: Sender<Command>,
+    /// Updates, in order.
+    pub updates: Receiver<Update>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl WorkerHandle {
+    /// Sends a command (ignored when the worker has stopped).
+    pub fn send(&self, c: Command) {
+        let _ = self.commands.send(c);
+    }
+}
+
+impl Drop for WorkerHandle {
+    fn drop(&mut self) {
+        // Closing the command channel ends the worker's loop; a worker blocked on a full
+        // update channel is released by dropping the receiver first.
+        let (tx, _) = channel();
+        self.commands = tx;
+        let (_, rx) = channel();
+        self.updates = rx;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Starts a worker for `sequence` and `models` under `degrade`; `repaint` is called after
+/// every update (the UI's `request_repaint`).
+pub fn spawn(
+    sequence: String,
+    models: Vec<PathBuf>,
+    degrade: DegradeConfig,
+    seed: u64,
+    repaint: impl Fn() + Send + 'static,
+) -> WorkerHandle {
+    let (ctx, crx) = channel();
+    let (utx, urx) = sync_channel(CHANNEL_CAPACITY);
+    let thread = std::thread::Builder::new()
+        .name("selectfusion-worker".into())
+        .spawn(move || {
+            if let Err(e) = work(&sequence, &models, degrade, seed, crx, &utx, &repaint) {
+                let _ = utx.send(Update::Error(e));
+                repaint();
+            }
+        })
+        .ok();
+    WorkerHandle {
+        commands: ctx,
+        updates: urx,
+        thread,
+    }
+}
+
+fn load(models: &[PathBuf], seed: u64) -> Result<Vec<ModelRunner>, String> {
+    models
+        .iter()
+        .map(|p| ModelRunner::load(p, seed).map_err(|e| format!("{}: {e}", p.display())))
+        .collect()
+}
+
+fn view(r: &FrameResult, t0_ns: i64) -> FrameView {
+    let p = |pose: &Pose| {
+        let t = pose.translation.vector;
+        [t.x, t.y, t.z]
+    };
+    let rel = r.pair.prev_from_curr();
+    FrameView {
+        frame: r.pair.curr.index,
+        t_s: (r.pair.curr.t_ns - t0_ns) as f64 * 1e-9,
+        ground_truth: r.pair.world_from_curr.as_ref().map(p),
+        rotation_deg: rel
+            .map(|m| rotation_angle_rad(&m.rotation).to_degrees())
+            .unwrap_or(0.0),
+        translation_m: rel.map(|m| m.translation.vector.norm()).unwrap_or(0.0),
+        applied: r.applied.iter().map(|a| a.kind.name()).collect(),
+        image: r.pair.curr.image.as_ref().map(|i| {
+            let rgb = i.to_rgb();
+            (rgb.width, rgb.height, rgb.data)
+        }),
+        models: r
+            .models
+            .iter()
+            .map(|m| {
+                let e = r
+                    .pair
+                    .world_from_curr
+                    .map(|g| g.inverse() * m.world_from_body)
+                    .unwrap_or_else(Pose::identity);
+                ModelView {
+                    position: p(&m.world_from_body),
+                    rates: m.selection_rates.clone(),
+                    mask: m.mask.clone(),
+                    translation_error_m: e.translation.vector.norm(),
+                    rotation_error_deg: rotation_angle_rad(&e.rotation).to_degrees(),
+                }
+            })
+            .collect(),
+    }
+}
+
+/// The clean comparison run: its own models (restored from the live ones' state) on its own
+/// clean stream; it steps whenever the live run steps.
+struct CleanBranch<'a> {
+    stepper: Stepper<'a>,
+    runners: Vec<ModelRunner>,
+}
+
+fn work(
+    sequence: &str,
+    model_paths: &[PathBuf],
+    degrade: DegradeConfig,
+    seed: u64,
+    commands: Receiver<Command>,
+    updates: &SyncSender<Update>,
+    repaint: &dyn Fn(),
+) -> Result<(), String> {
+    let seq: Box<dyn Sequence> =
+        open_sequence(sequence, &OpenOptions::default()).map_err(|e| format!("{sequence}: {e}"))?;
+    let mut runners = load(model_paths, seed)?;
+    let infos = runners
+        .iter()
+        .map(|r| ModelInfo {
+            name: r.name.clone(),
+            modalities: r
+                .config()
+                .modalities()
+                .iter()
+                .map(|m| m.name().to_string())
+                .collect(),
+            fusion: r.config().kind.name().to_string(),
+        })
+        .collect();
+    let send = |u: Update| -> bool {
+        let ok = updates.send(u).is_ok();
+        repaint();
+        ok
+    };
+    if !send(Update::Loaded {
+        models: infos,
+        frames: seq.frame_count(),
+    }) {
+        return Ok(());
+    }
+    let t0_ns = seq.frame_times_ns().first().copied().unwrap_or(0);
+    let mut current = degrade.clone();
+    let mut stepper = Stepper::new(seq.as_ref(), &runners, degrade).map_err(|e| e.to_string())?;
+    let mut results: Vec<FrameResult> = Vec::new();
+    let mut clean: Option<CleanBranch> = None;
+    let (mut playing, mut pending_steps, mut speed) = (false, 0usize, 10.0f32);
+    let mut ended = false;
+    let mut last_step = Instant::now();
+    loop {
+        // Block for a command when there is nothing to do; otherwise take what has arrived.
+        let idle = ended || (!playing && pending_steps == 0);
+        let cmd = if idle {
+            match commands.recv() {
+                Ok(c) => Some(c),
+                Err(_) => return Ok(()),
+            }
+        } else {
+            match commands.try_recv() {
+                Ok(c) => Some(c),
+                Err(TryRecvError::Empty) => None,
+                Err(TryRecvError::Disconnected) => return Ok(()),
+            }
+        };
+        if let Some(cmd) = cmd {
+            match cmd {
+                Command::Play => playing = true,
+                Command::Pause => playing = false,
+                Command::Step => pending_steps += 1,
+                Command::SetSpeed(s) => speed = s.max(0.0),
+                Command::SetDegradation(cfg) => {
+                    stepper.set_degradation(cfg.clone());
+                    current = cfg;
+                }
+                Command::CompareCleanFromHere => {
+                    let mut branch = load(model_paths, seed)?;
+                    for (b, live) in branch.iter_mut().zip(&runners) {
+                        b.restore(&live.snapshot());
+                    }
+                    let next_frame = results.last().map(|r| r.pair.curr.index).unwrap_or(0);
+                    clean = Some(CleanBranch {
+                        stepper: Stepper::starting_at(
+                            seq.as_ref(),
+                            &branch,
+                            DegradeConfig::clean(seed),
+                            next_frame,
+                        )
+                        .map_err(|e| e.to_string())?,
+                        runners: branch,
+                    });
+                }
+                Command::Save(path) => {
+                    let msg = record(
+                        seq.as_ref(),
+                        &results,
+                        &runners,
+                        &current,
+                        RecordSink::File(path),
+                    );
+                    send(msg);
+                }
+                Command::Stream(url) => {
+                    let msg = record(
+                        seq.as_ref(),
+                        &results,
+                        &runners,
+                        &current,
+                        RecordSink::Connect(url),
+                    );
+                    send(msg);
+                }
+            }
+            continue;
+        }
+        if playing && pending_steps == 0 && speed > 0.0 {
+            let wait = Duration::from_secs_f32(1.0 / speed).saturating_sub(last_step.elapsed());
+            if !wait.is_zero() {
+                // Sleep in short slices so commands stay responsive.
+                std::thread::sleep(wait.min(Duration::from_millis(20)));
+                continue;
+            }
+        }
+        last_step = Instant::now();
+        pending_steps = pending_steps.saturating_sub(1);
+        match stepper.step(&mut runners) {
+            None => {
+                ended = true;
+                playing = false;
+                if !send(Update::Ended) {
+                    return Ok(());
+                }
+            }
+            Some(r) => {
+                let r = r.map_err(|e| e.to_string())?;
+                if !send(Update::Frame(Box::new(view(&r, t0_ns)))) {
+                    return Ok(());
+                }
+                results.push(r);
+                if let Some(b) = clean.as_mut() {
+                    match b.stepper.step(&mut b.runners) {
+                        Some(c) => {
+                            let c = c.map_err(|e| e.to_string())?;
+                            if !send(Update::Clean(Box::new(view(&c, t0_ns)))) {
+                                return Ok(());
+                            }
+                        }
+                        None => clean = None,
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn record(
+    seq: &dyn Sequence,
+    results: &[FrameResult],
+    runners: &[ModelRunner],
+    degrade: &DegradeConfig,
+    sink: RecordSink,
+) -> Update {
+    if results.is_empty() {
+        return Update::Error("nothing processed yet: play or step first".into());
+    }
+    let metrics = model_metrics(results, runners, &KittiConfig::default());
+    let target = match &sink {
+        RecordSink::File(p) => p.display().to_string(),
+        RecordSink::Connect(u) => u.clone(),
+        RecordSink::Spawn => "a new viewer".into(),
+    };
+    if let RecordSink::File(p) = &sink
+        && let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty())
+        && let Err(e) = std::fs::create_dir_all(dir)
+    {
+        return Update::Error(format!("{}: {e}", dir.display()));
+    }
+    match write_run(
+        &sink,
+        &RunContext {
+            sequence_name: &seq.info().name,
+            calibration: &seq.info().calibration,
+            degrade,
+            metrics: &metrics,
+        },
+        results,
+        runners,
+    ) {
+        Ok(()) => Update::Info(format!("{} frame pairs written to {target}", results.len())),
+        Err(e) => Update::Error(e.to_string()),
+    }
+}

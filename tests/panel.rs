@@ -1,0 +1,95 @@
+//! The live panel driven headless with egui_kittest: the worker loads, steps, reacts to a
+//! degradation toggled in the UI, runs the clean comparison, and the main view matches its
+//! image snapshot (`UPDATE_SNAPSHOTS=1 cargo test --release --test panel` rewrites it).
+
+use eframe::egui;
+use egui_kittest::Harness;
+use egui_kittest::kittest::Queryable;
+use selectfusion::app::{COMPARE, PanelApp, PanelSettings, STEP};
+use selectfusion::degrade::Degradation;
+use std::path::PathBuf;
+use std::time::Duration;
+
+const WAIT: Duration = Duration::from_secs(60);
+
+fn harness() -> Harness<'static, PanelApp> {
+    let models = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+    let settings = PanelSettings {
+        sequence: "synthetic:driving?seed=104&frames=40&width=192&height=64&lidar=0".into(),
+        models: ["vio-vision", "vio-direct", "vio-soft", "vio-hard"]
+            .iter()
+            .map(|m| models.join(format!("{m}.safetensors")))
+            .collect(),
+        ..PanelSettings::default()
+    };
+    let mut h = Harness::builder()
+        .with_size(egui::vec2(1400.0, 900.0))
+        .wgpu()
+        .build_eframe(move |cc| PanelApp::new(settings, None, &cc.egui_ctx));
+    h.state_mut().show_timing = false;
+    assert!(h.state_mut().wait_until(WAIT, |a| a.models.len() == 4));
+    h.step();
+    h
+}
+
+fn step_frames(h: &mut Harness<'static, PanelApp>, n: usize) {
+    let want = h.state().frames.len() + n;
+    for _ in 0..n {
+        h.get_by_label(STEP).click();
+        h.step();
+    }
+    assert!(h.state_mut().wait_until(WAIT, |a| a.frames.len() >= want));
+    h.step();
+    assert_eq!(h.state().frames.len(), want);
+}
+
+#[test]
+fn panel_steps_toggles_a_degradation_and_compares_with_the_clean_stream() {
+    let mut h = harness();
+    assert_eq!(h.state().status, "4 models on 40 frames");
+    step_frames(&mut h, 3);
+    assert!(h.state().frames.iter().all(|f| f.applied.is_empty()));
+    assert!(h.state().degraded_windows().is_empty());
+
+    // Toggle missing images in the left panel; make it certain, then step.
+    h.get_by_label("missing-image").click();
+    h.step();
+    let k = Degradation::ALL
+        .iter()
+        .position(|d| *d == Degradation::MissingImage)
+        .unwrap();
+    assert!(h.state().settings.degradations[k].enabled);
+    h.state_mut().settings.degradations[k].probability = 1.0;
+    h.state_mut().degradations_changed();
+    // The clean comparison starts from the current state.
+    h.get_by_label(COMPARE).click();
+    h.step();
+    step_frames(&mut h, 4);
+    assert!(h.state_mut().wait_until(WAIT, |a| a.clean.len() == 4));
+    h.step();
+    let app = h.state();
+    for f in &app.frames[3..] {
+        assert_eq!(f.applied, vec!["missing-image"], "frame {}", f.frame);
+        let (_, _, rgb) = f.image.as_ref().unwrap();
+        assert!(rgb.iter().all(|&v| v == 0), "the image is missing");
+    }
+    assert_eq!(app.degraded_windows(), vec![(4.0, 7.0)]);
+    // The clean run covers the same frames, undegraded, and its estimates differ.
+    assert_eq!(app.clean.len(), 4);
+    for (c, f) in app.clean.iter().zip(&app.frames[3..]) {
+        assert_eq!(c.frame, f.frame);
+        assert!(c.applied.is_empty());
+        assert_eq!(c.ground_truth, f.ground_truth);
+    }
+    let vision = 0;
+    assert_ne!(
+        app.clean[3].models[vision].position, app.frames[6].models[vision].position,
+        "the vision-only model sees the images only on the clean stream"
+    );
+    // Masked models report rates in [0, 1] for both modalities.
+    let hard = 3;
+    let rates = app.frames[6].models[hard].rates.as_ref().unwrap();
+    assert_eq!(rates.len(), 2);
+    assert!(rates.iter().all(|r| (0.0..=1.0).contains(r)));
+    h.snapshot("panel_main");
+}
