@@ -91,5 +91,9 @@ fn panel_steps_toggles_a_degradation_and_compares_with_the_clean_stream() {
     let rates = app.frames[6].models[hard].rates.as_ref().unwrap();
     assert_eq!(rates.len(), 2);
     assert!(rates.iter().all(|r| (0.0..=1.0).contains(r)));
-    h.snapshot("panel_main");
+    // A few hundred pixels may differ between Mesa versions (anti-aliased text edges).
+    h.snapshot_options(
+        "panel_main",
+        &egui_kittest::SnapshotOptions::new().max_failed_pixels(400),
+    );
 }

@@ -17,6 +17,7 @@ jobs:
       # beside the repository before this step in your own setup.
       - run: cargo fmt --check
       - run: cargo clippy --all-targets --release -- -D warnings
+      - run: sudo apt-get install -y mesa-vulkan-drivers libvulkan1 libegl1 libxkbcommon-x11-0
       - run: .ci/run
       - uses: actions/upload-artifact@v4
         with:

@@ -268,28 +268,32 @@ impl PanelApp {
 
     fn controls(&mut self, ui: &mut egui::Ui) {
         ui.heading("selectfusion");
-        let label = ui.label("Sequence (path or synthetic spec)");
-        ui.text_edit_singleline(&mut self.settings.sequence)
-            .labelled_by(label.id);
-        ui.label("Models");
-        for m in self.available_models.clone() {
-            let mut on = self.settings.models.contains(&m);
-            let name = m
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            if ui.checkbox(&mut on, name).changed() {
-                if on {
-                    self.settings.models.push(m.clone());
-                } else {
-                    self.settings.models.retain(|x| x != &m);
+        egui::CollapsingHeader::new("Sequence and models")
+            .default_open(false)
+            .show(ui, |ui| {
+                let label = ui.label("Sequence (path or synthetic spec)");
+                ui.text_edit_singleline(&mut self.settings.sequence)
+                    .labelled_by(label.id);
+                ui.label("Models");
+                for m in self.available_models.clone() {
+                    let mut on = self.settings.models.contains(&m);
+                    let name = m
+                        .file_stem()
+                        .map(|s| s.to_string_lossy().into_owned())
+                        .unwrap_or_default();
+                    if ui.checkbox(&mut on, name).changed() {
+                        if on {
+                            self.settings.models.push(m.clone());
+                        } else {
+                            self.settings.models.retain(|x| x != &m);
+                        }
+                    }
                 }
-            }
-        }
-        if ui.button(APPLY).clicked() {
-            let ctx = ui.ctx().clone();
-            self.restart(&ctx);
-        }
+                if ui.button(APPLY).clicked() {
+                    let ctx = ui.ctx().clone();
+                    self.restart(&ctx);
+                }
+            });
         ui.separator();
         ui.horizontal(|ui| {
             let label = if self.playing { PAUSE } else { PLAY };
