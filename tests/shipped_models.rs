@@ -129,3 +129,42 @@ fn shipped_lvo_models_run_and_beat_trivial_baselines() {
         );
     }
 }
+
+const RELOC_MODELS: [&str; 5] = [
+    "reloc-rgb",
+    "reloc-depth",
+    "reloc-direct",
+    "reloc-soft",
+    "reloc-hard",
+];
+
+/// The relocalization models load and run on a held-out take and regress valid poses with
+/// per-modality masks. They do not beat the trivial baselines yet (README, "Shipped models"),
+/// so this test does not claim it.
+#[test]
+fn shipped_reloc_models_run_and_regress_poses() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+    let mut runners: Vec<ModelRunner> = RELOC_MODELS
+        .iter()
+        .map(|m| ModelRunner::load(&dir.join(format!("{m}.safetensors")), 0).unwrap())
+        .collect();
+    let seq = open_sequence(
+        "synthetic:room?seed=1&take=100&frames=40&width=64&height=64",
+        &Default::default(),
+    )
+    .unwrap();
+    let results = run(seq.as_ref(), &mut runners, DegradeConfig::clean(0), |_| {}).unwrap();
+    assert_eq!(results.len(), 39);
+    let metrics = model_metrics(&results, &runners, &KittiConfig::default());
+    for (i, m) in metrics.iter().enumerate() {
+        assert_eq!(m.task, "reloc");
+        let (p, o) = m.reloc_medians().expect("relocalization errors");
+        assert!(p.is_finite() && (0.0..=180.0).contains(&o), "{}: {p} m, {o} deg", m.name);
+        // Regressed poses differ frame to frame (the network reads the images).
+        let first = results[0].models[i].world_from_body.translation.vector;
+        let last = results[38].models[i].world_from_body.translation.vector;
+        assert!((first - last).norm() > 1e-4, "{}", m.name);
+        let masked = matches!(m.fusion.as_str(), "soft" | "hard");
+        assert_eq!(m.selection_rate.len(), if masked { 2 } else { 0 }, "{}", m.name);
+    }
+}

@@ -319,11 +319,10 @@ fn log_run(
                 rec.log(WORLD_CAMERA, &transform(&(gt * calib.body_from_camera)))?;
             }
             if let (Some(scan), Some(body_from_lidar)) = (&r.pair.curr.lidar, calib.body_from_lidar)
+                && r.pair.curr.index % LIDAR_FRAME_STRIDE == 0
             {
-                if r.pair.curr.index % LIDAR_FRAME_STRIDE == 0 {
-                    rec.log(WORLD_LIDAR, &transform(&(gt * body_from_lidar)))?;
-                    rec.log(WORLD_LIDAR_POINTS, &lidar_points(scan))?;
-                }
+                rec.log(WORLD_LIDAR, &transform(&(gt * body_from_lidar)))?;
+                rec.log(WORLD_LIDAR_POINTS, &lidar_points(scan))?;
             }
         }
         for (m, mf) in models.iter().zip(&r.models) {
