@@ -144,6 +144,10 @@ fn recording_verifies_and_holds_what_the_pipeline_computed() {
     let inertial = scalar_series(&full, &record::mask_rate("vio-hard", "inertial"));
     let lane = scalar_series(&full, &record::degradation_lane("missing-image"));
     assert_eq!((terr.len(), inertial.len(), lane.len()), (30, 30, 30));
+    // Series carry all three timelines (frame, sensor time, travelled distance).
+    for tl in [record::TIMELINE_TIME, record::TIMELINE_DISTANCE] {
+        assert!(full.contains(&format!("index_name: {tl}")), "timeline {tl}");
+    }
     for (k, r) in results.iter().enumerate() {
         let frame = r.pair.curr.index as i64;
         let e = r.pair.world_from_curr.unwrap().inverse() * r.models[hard].world_from_body;
@@ -213,27 +217,39 @@ fn rows_per_entity(printed: &str) -> BTreeMap<String, usize> {
     rows
 }
 
-/// `(frame, value)` rows of a scalar series from `rerun rrd print -vvv` (table rows
-/// `│ │ row_.. ┆ <frame> ┆ [<value>] │ │` under the entity's chunk header).
+/// `(frame, value)` rows of a scalar series from `rerun rrd print -vvv`: under the entity's
+/// chunk header, the column header row names the columns (`RowId ┆ distance_cm ┆ frame ┆ time ┆
+/// Scalars:scalars`), data rows start with `row_`.
 fn scalar_series(printed: &str, entity: &str) -> Vec<(i64, f64)> {
     let header = format!(" - /{entity} - ");
+    let cells = |line: &str| -> Vec<String> {
+        line.split('┆')
+            .map(|c| {
+                c.trim_matches(|ch: char| ch.is_whitespace() || ch == '│')
+                    .to_string()
+            })
+            .collect()
+    };
     let mut out = Vec::new();
-    let mut inside = false;
+    let (mut inside, mut frame_col, mut value_col) = (false, None, None);
     for line in printed.lines() {
         if line.starts_with("Chunk(") {
             inside = line.contains(&header);
+            (frame_col, value_col) = (None, None);
             continue;
         }
-        if !inside || !line.contains("row_") {
+        if !inside {
             continue;
         }
-        let cells: Vec<&str> = line
-            .split('┆')
-            .map(|c| c.trim_matches(|ch: char| ch.is_whitespace() || ch == '│'))
-            .collect();
-        if let [_, frame, value] = cells.as_slice() {
-            let v = value.trim_start_matches('[').trim_end_matches(']');
-            out.push((frame.parse().unwrap(), v.parse().unwrap()));
+        let c = cells(line);
+        if c.first().is_some_and(|x| x == "RowId") {
+            frame_col = c.iter().position(|x| x == "frame");
+            value_col = c.iter().position(|x| x == "Scalars:scalars");
+        } else if c.first().is_some_and(|x| x.starts_with("row_"))
+            && let (Some(f), Some(v)) = (frame_col, value_col)
+        {
+            let v = c[v].trim_start_matches('[').trim_end_matches(']');
+            out.push((c[f].parse().unwrap(), v.parse().unwrap()));
         }
     }
     out

@@ -159,12 +159,21 @@ fn shipped_reloc_models_run_and_regress_poses() {
     for (i, m) in metrics.iter().enumerate() {
         assert_eq!(m.task, "reloc");
         let (p, o) = m.reloc_medians().expect("relocalization errors");
-        assert!(p.is_finite() && (0.0..=180.0).contains(&o), "{}: {p} m, {o} deg", m.name);
+        assert!(
+            p.is_finite() && (0.0..=180.0).contains(&o),
+            "{}: {p} m, {o} deg",
+            m.name
+        );
         // Regressed poses differ frame to frame (the network reads the images).
         let first = results[0].models[i].world_from_body.translation.vector;
         let last = results[38].models[i].world_from_body.translation.vector;
         assert!((first - last).norm() > 1e-4, "{}", m.name);
         let masked = matches!(m.fusion.as_str(), "soft" | "hard");
-        assert_eq!(m.selection_rate.len(), if masked { 2 } else { 0 }, "{}", m.name);
+        assert_eq!(
+            m.selection_rate.len(),
+            if masked { 2 } else { 0 },
+            "{}",
+            m.name
+        );
     }
 }

@@ -297,6 +297,8 @@ fn log_run(
     // Per-frame data: image, current poses, degradation events.
     let mut distance_cm = 0i64;
     let mut last_gt: Option<Pose> = first.pair.world_from_prev;
+    // The three timelines per frame, for the columnar series below.
+    let (mut seconds, mut distances) = (Vec::new(), Vec::new());
     for r in results {
         let k = r.pair.curr.index as i64;
         if let (Some(a), Some(b)) = (last_gt, r.pair.world_from_curr) {
@@ -306,6 +308,8 @@ fn log_run(
         rec.set_time_sequence(TIMELINE_FRAME, k);
         rec.set_duration_secs(TIMELINE_TIME, (r.pair.curr.t_ns - t0) as f64 * 1e-9);
         rec.set_time_sequence(TIMELINE_DISTANCE, distance_cm);
+        seconds.push((r.pair.curr.t_ns - t0) as f64 * 1e-9);
+        distances.push(distance_cm);
         if let Some(img) = &r.pair.curr.image {
             let rgb = img.to_rgb();
             rec.log(
@@ -363,12 +367,7 @@ fn log_run(
                 .with_colors([rerun::Color::from_rgb(c[0], c[1], c[2])]),
         )?;
         // Series through the columnar API.
-        let times = || {
-            [rerun::TimeColumn::new_sequence(
-                TIMELINE_FRAME,
-                frames.clone(),
-            )]
-        };
+        let times = || timelines(&frames, &seconds, &distances);
         let (mut terr, mut rerr) = (Vec::new(), Vec::new());
         for r in results {
             let e = match r.pair.world_from_curr {
@@ -414,10 +413,7 @@ fn log_run(
             .collect();
         rec.send_columns(
             degradation_lane(kind.name()),
-            [rerun::TimeColumn::new_sequence(
-                TIMELINE_FRAME,
-                frames.clone(),
-            )],
+            timelines(&frames, &seconds, &distances),
             rerun::Scalars::new(lane).columns_of_unit_batches()?,
         )?;
     }
@@ -427,6 +423,16 @@ fn log_run(
         &rerun::TextDocument::new(doc).with_media_type(rerun::MediaType::markdown()),
     )?;
     Ok(())
+}
+
+/// Frame, sensor-time and distance columns of per-frame series (so rates and errors plot
+/// against any of the three).
+fn timelines(frames: &[i64], seconds: &[f64], distances_cm: &[i64]) -> [rerun::TimeColumn; 3] {
+    [
+        rerun::TimeColumn::new_sequence(TIMELINE_FRAME, frames.to_vec()),
+        rerun::TimeColumn::new_duration_secs(TIMELINE_TIME, seconds.to_vec()),
+        rerun::TimeColumn::new_sequence(TIMELINE_DISTANCE, distances_cm.to_vec()),
+    ]
 }
 
 /// Points coloured by range (near: yellow, far: blue), every `LIDAR_POINT_STRIDE`-th point.
