@@ -366,6 +366,10 @@ enum Command {
         /// `all`, a type name, or `<type>@window`).
         #[arg(long, value_delimiter = ',')]
         test_sets: Vec<String>,
+        /// KITTI segment lengths in metres (default the devkit's 100..800; shorter ones for
+        /// short sequences).
+        #[arg(long, value_delimiter = ',')]
+        kitti_lengths: Vec<f64>,
         /// Output folder for study.md, study.csv, study.json.
         #[arg(long, default_value = "recordings/study")]
         out_dir: PathBuf,
@@ -844,6 +848,7 @@ fn main() -> Result<()> {
             frames,
             seeds,
             test_sets,
+            kitti_lengths,
             out_dir,
         } => {
             use selectfusion::study::{StudyConfig, TestSet, run_study, task_test_sets};
@@ -879,6 +884,7 @@ fn main() -> Result<()> {
                 sequences,
                 seeds,
                 test_sets,
+                kitti_lengths_m: (!kitti_lengths.is_empty()).then_some(kitti_lengths),
             };
             let total = cfg.seeds.len() * cfg.sequences.len() * cfg.test_sets.len();
             let pb = ProgressBar::new(total as u64);
@@ -969,6 +975,7 @@ fn run_and_record(
             calibration: &seq.info().calibration,
             degrade: &degrade,
             metrics: &metrics,
+            inference_seed: seed,
         },
         &results,
         &runners,

@@ -130,6 +130,8 @@ pub struct StudyConfig {
     pub seeds: Vec<u64>,
     /// Test conditions.
     pub test_sets: Vec<TestSet>,
+    /// KITTI segment lengths (m) for t_rel / r_rel; `None`: the devkit's 100..800 m.
+    pub kitti_lengths_m: Option<Vec<f64>>,
 }
 
 /// One model on one run.
@@ -244,7 +246,10 @@ pub fn run_study(
         })
         .collect();
     let total = cfg.seeds.len() * cfg.sequences.len() * cfg.test_sets.len();
-    let kitti = crate::eval::KittiConfig::default();
+    let mut kitti = crate::eval::KittiConfig::default();
+    if let Some(l) = &cfg.kitti_lengths_m {
+        kitti.lengths_m = l.clone();
+    }
     let mut runs = Vec::with_capacity(total);
     for &seed in &cfg.seeds {
         for spec in &cfg.sequences {

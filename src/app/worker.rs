@@ -309,6 +309,7 @@ fn work(
                         &results,
                         &runners,
                         &current,
+                        seed,
                         RecordSink::File(path),
                     );
                     send(msg);
@@ -319,6 +320,7 @@ fn work(
                         &results,
                         &runners,
                         &current,
+                        seed,
                         RecordSink::Connect(url),
                     );
                     send(msg);
@@ -371,6 +373,7 @@ fn record(
     results: &[FrameResult],
     runners: &[ModelRunner],
     degrade: &DegradeConfig,
+    seed: u64,
     sink: RecordSink,
 ) -> Update {
     if results.is_empty() {
@@ -395,6 +398,7 @@ fn record(
             calibration: &seq.info().calibration,
             degrade,
             metrics: &metrics,
+            inference_seed: seed,
         },
         results,
         runners,

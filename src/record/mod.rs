@@ -139,6 +139,8 @@ pub struct RunContext<'a> {
     pub degrade: &'a DegradeConfig,
     /// Metrics per model.
     pub metrics: &'a [ModelMetrics],
+    /// Seed of inference-time hard-mask noise (the degradation seed is in `degrade`).
+    pub inference_seed: u64,
 }
 
 /// Writes a whole run (results of [`crate::pipeline::run`]) to `sink`: a file goes through a
@@ -260,6 +262,7 @@ fn log_run(
         "rerun_version": "0.36.3",
         "sequence": sequence_name,
         "degradation": degrade,
+        "seeds": {"degradation": degrade.seed, "inference": ctx.inference_seed},
         "models": models.iter().map(|m| serde_json::json!({"name": m.name, "hash": m.hash, "config": m.config()})).collect::<Vec<_>>(),
     });
     rec.send_property(

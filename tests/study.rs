@@ -1,0 +1,100 @@
+//! `selectfusion study` end to end on a short held-out drive: runs per seed and test set,
+//! spreads over seeds, the mask response window, the three output files, and determinism.
+
+use selectfusion::degrade::Degradation;
+use selectfusion::study::{StudyConfig, TestSet, run_study};
+use std::path::PathBuf;
+
+fn config() -> StudyConfig {
+    let models = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+    StudyConfig {
+        models: ["vio-vision", "vio-hard"]
+            .iter()
+            .map(|m| models.join(format!("{m}.safetensors")))
+            .collect(),
+        sequences: vec!["synthetic:driving?seed=103&frames=60&width=192&height=64&lidar=0".into()],
+        seeds: vec![0, 1],
+        test_sets: vec![
+            TestSet::Preset("clean".into()),
+            TestSet::Preset("missing-image".into()),
+            TestSet::Window(Degradation::MissingImage),
+        ],
+        kitti_lengths_m: Some(vec![10.0, 20.0, 40.0]),
+    }
+}
+
+#[test]
+fn study_writes_the_paper_tables_with_spreads_and_mask_response() {
+    let cfg = config();
+    let result = run_study(&cfg, |_, _, _| {}).unwrap();
+    assert_eq!(result.runs.len(), 2 * 3);
+    assert_eq!(result.task, "vio");
+    assert_eq!(result.models[1].fusion, "hard");
+    assert_eq!(result.models[1].hash.len(), 16);
+
+    // Errors: one row per non-window set; two seeds give mean ± std.
+    let errors = result.error_table();
+    assert_eq!(errors.rows.len(), 2);
+    assert_eq!(errors.header, vec!["test set", "vio-vision", "vio-hard"]);
+    assert!(errors.rows[0][1].contains('±'), "{:?}", errors.rows[0]);
+
+    // The vision-only model is unaffected by nothing but the images: its clean errors do not
+    // depend on the seed (no noise), so the spread is zero.
+    assert!(errors.rows[0][1].contains("± 0.00"), "{:?}", errors.rows[0]);
+
+    // Missing images at 30%: the hard model's rates on degraded pairs are reported.
+    let sel = result.selection_table();
+    assert_eq!(sel.rows.len(), 1);
+    assert_eq!(sel.rows[0][0], "missing-image");
+    assert_eq!(sel.rows[0][1], "vio-hard");
+
+    // The window covers frames 24..=36, i.e. pairs 23..=35.
+    let window_runs: Vec<_> = result
+        .runs
+        .iter()
+        .filter(|r| r.test_set == "missing-image@window")
+        .collect();
+    assert_eq!(window_runs.len(), 2);
+    for r in &window_runs {
+        let resp = &r.models[1].response;
+        assert_eq!(resp.len(), 1);
+        assert_eq!(resp[0].window, [23, 35]);
+        assert_eq!(resp[0].modalities, vec!["visual", "inertial"]);
+        assert!(
+            r.models[0].response.is_empty(),
+            "single-modality models have no masks"
+        );
+    }
+    let response = result.response_table();
+    assert_eq!(response.rows.len(), 2, "one row per modality of vio-hard");
+    assert!(response.rows.iter().all(|r| r[7].ends_with("/2")));
+
+    // Files.
+    let dir = tempfile::tempdir().unwrap();
+    let [md, csv, json] = result.write(dir.path()).unwrap();
+    let md = std::fs::read_to_string(md).unwrap();
+    for section in [
+        "## t_rel (%) / r_rel",
+        "## ATE RMSE",
+        "## Selection rate per degradation",
+        "## Selection rate against motion",
+        "## Mask response",
+        "## Runs",
+    ] {
+        assert!(md.contains(section), "{section}");
+    }
+    let csv = std::fs::read_to_string(csv).unwrap();
+    assert!(csv.starts_with("seed,sequence,test_set,model,metric,value\n"));
+    assert!(
+        csv.contains(",missing-image@window,vio-hard,onset_pairs.inertial,")
+            || csv.contains(",missing-image@window,vio-hard,offset_pairs.inertial,")
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    assert_eq!(v["runs"].as_array().unwrap().len(), 6);
+    assert_eq!(v["config"]["seeds"], serde_json::json!([0, 1]));
+
+    // Same seeds, same study.
+    let again = run_study(&cfg, |_, _, _| {}).unwrap();
+    assert_eq!(again.markdown(), result.markdown());
+}
