@@ -358,55 +358,46 @@ impl StudyResult {
         self.config.test_sets.iter().map(|t| t.name()).collect()
     }
 
-    /// Errors per test set (rows) and model (columns): `t_rel / r_rel` for odometry, median
-    /// `position m / orientation deg` for relocalization.
-    pub fn error_table(&self) -> Table {
+    /// One row per non-window test set, one column per model, cells from `cell(set, model)`.
+    fn per_set_table(&self, cell: impl Fn(&str, usize) -> String) -> Table {
         let mut header = vec!["test set".to_string()];
         header.extend(self.models.iter().map(|m| m.name.clone()));
         let mut t = Table::new(&header.iter().map(|s| s.as_str()).collect::<Vec<_>>());
-        let reloc = self.task == "reloc";
         for set in self
             .test_set_names()
             .iter()
             .filter(|s| !s.ends_with("@window"))
         {
             let mut row = vec![set.clone()];
-            for i in 0..self.models.len() {
-                let (a, b) = if reloc {
-                    (
-                        self.aggregate(set, i, |_, m| m.metrics.reloc_medians().map(|r| r.0)),
-                        self.aggregate(set, i, |_, m| m.metrics.reloc_medians().map(|r| r.1)),
-                    )
-                } else {
-                    (
-                        self.aggregate(set, i, |_, m| m.metrics.t_rel_percent()),
-                        self.aggregate(set, i, |_, m| m.metrics.r_rel_deg_per_100m()),
-                    )
-                };
-                row.push(format!("{} / {}", fmt(a, 2), fmt(b, 2)));
-            }
+            row.extend((0..self.models.len()).map(|i| cell(set, i)));
             t.push(row);
         }
         t
     }
 
+    /// Errors per test set (rows) and model (columns): `t_rel / r_rel` for odometry, median
+    /// `position m / orientation deg` for relocalization.
+    pub fn error_table(&self) -> Table {
+        let reloc = self.task == "reloc";
+        self.per_set_table(|set, i| {
+            let (a, b) = if reloc {
+                (
+                    self.aggregate(set, i, |_, m| m.metrics.reloc_medians().map(|r| r.0)),
+                    self.aggregate(set, i, |_, m| m.metrics.reloc_medians().map(|r| r.1)),
+                )
+            } else {
+                (
+                    self.aggregate(set, i, |_, m| m.metrics.t_rel_percent()),
+                    self.aggregate(set, i, |_, m| m.metrics.r_rel_deg_per_100m()),
+                )
+            };
+            format!("{} / {}", fmt(a, 2), fmt(b, 2))
+        })
+    }
+
     /// ATE RMSE (m) per test set and model (odometry).
     pub fn ate_table(&self) -> Table {
-        let mut header = vec!["test set".to_string()];
-        header.extend(self.models.iter().map(|m| m.name.clone()));
-        let mut t = Table::new(&header.iter().map(|s| s.as_str()).collect::<Vec<_>>());
-        for set in self
-            .test_set_names()
-            .iter()
-            .filter(|s| !s.ends_with("@window"))
-        {
-            let mut row = vec![set.clone()];
-            for i in 0..self.models.len() {
-                row.push(fmt(self.aggregate(set, i, |_, m| m.metrics.ate_m()), 2));
-            }
-            t.push(row);
-        }
-        t
+        self.per_set_table(|set, i| fmt(self.aggregate(set, i, |_, m| m.metrics.ate_m()), 2))
     }
 
     /// Models with masks (soft and hard).

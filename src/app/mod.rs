@@ -397,6 +397,17 @@ impl PanelApp {
         }
     }
 
+    /// `[x(frame), rate]` of model `i`'s modality `k` over the live run.
+    fn rate_points(&self, i: usize, k: usize, x: impl Fn(&FrameView) -> f64) -> Vec<[f64; 2]> {
+        self.frames
+            .iter()
+            .filter_map(|f| {
+                let r = f.models.get(i)?.rates.as_ref()?;
+                Some([x(f), r[k] as f64])
+            })
+            .collect()
+    }
+
     fn masked(&self) -> Vec<usize> {
         (0..self.models.len())
             .filter(|&i| matches!(self.models[i].fusion.as_str(), "soft" | "hard"))
@@ -462,14 +473,7 @@ impl PanelApp {
                     for i in self.masked() {
                         let m = &self.models[i];
                         for (k, md) in m.modalities.iter().enumerate() {
-                            let pts: Vec<[f64; 2]> = self
-                                .frames
-                                .iter()
-                                .filter_map(|f| {
-                                    let r = f.models.get(i)?.rates.as_ref()?;
-                                    Some([f.frame as f64, r[k] as f64])
-                                })
-                                .collect();
+                            let pts = self.rate_points(i, k, |f| f.frame as f64);
                             let style = if k == 0 {
                                 LineStyle::Solid
                             } else {
@@ -494,13 +498,7 @@ impl PanelApp {
                     self.shade(p);
                     for (i, m) in self.models.iter().enumerate() {
                         let c = COLOURS[i % COLOURS.len()];
-                        let pts: Vec<[f64; 2]> = self
-                            .frames
-                            .iter()
-                            .filter_map(|f| {
-                                Some([f.frame as f64, f.models.get(i)?.translation_error_m])
-                            })
-                            .collect();
+                        let pts = error_points(&self.frames, i);
                         p.line(
                             Line::new(
                                 format!("{} position error m", m.name),
@@ -508,13 +506,7 @@ impl PanelApp {
                             )
                             .color(c),
                         );
-                        let clean: Vec<[f64; 2]> = self
-                            .clean
-                            .iter()
-                            .filter_map(|f| {
-                                Some([f.frame as f64, f.models.get(i)?.translation_error_m])
-                            })
-                            .collect();
+                        let clean = error_points(&self.clean, i);
                         if !clean.is_empty() {
                             p.line(
                                 Line::new(format!("{} (clean)", m.name), PlotPoints::from(clean))
@@ -544,19 +536,13 @@ impl PanelApp {
                         for i in self.masked() {
                             let m = &self.models[i];
                             for (k, md) in m.modalities.iter().enumerate() {
-                                let pts: Vec<[f64; 2]> = self
-                                    .frames
-                                    .iter()
-                                    .filter_map(|f| {
-                                        let r = f.models.get(i)?.rates.as_ref()?;
-                                        let x = if motion {
-                                            f.rotation_deg
-                                        } else {
-                                            f.translation_m
-                                        };
-                                        Some([x, r[k] as f64])
-                                    })
-                                    .collect();
+                                let pts = self.rate_points(i, k, |f| {
+                                    if motion {
+                                        f.rotation_deg
+                                    } else {
+                                        f.translation_m
+                                    }
+                                });
                                 // Model colour; the shape tells the modality.
                                 let shape = [MarkerShape::Circle, MarkerShape::Cross][k % 2];
                                 p.points(
@@ -677,6 +663,14 @@ impl PanelApp {
             self.ui_seconds.drain(..5_000);
         }
     }
+}
+
+/// `[frame, position error]` of model `i` over `frames`.
+fn error_points(frames: &[FrameView], i: usize) -> Vec<[f64; 2]> {
+    frames
+        .iter()
+        .filter_map(|f| Some([f.frame as f64, f.models.get(i)?.translation_error_m]))
+        .collect()
 }
 
 impl eframe::App for PanelApp {

@@ -303,27 +303,20 @@ fn work(
                         runners: branch,
                     });
                 }
-                Command::Save(path) => {
-                    let msg = record(
+                Command::Save(_) | Command::Stream(_) => {
+                    let sink = match cmd {
+                        Command::Save(path) => RecordSink::File(path),
+                        Command::Stream(url) => RecordSink::Connect(url),
+                        _ => unreachable!("matched above"),
+                    };
+                    send(record(
                         seq.as_ref(),
                         &results,
                         &runners,
                         &current,
                         seed,
-                        RecordSink::File(path),
-                    );
-                    send(msg);
-                }
-                Command::Stream(url) => {
-                    let msg = record(
-                        seq.as_ref(),
-                        &results,
-                        &runners,
-                        &current,
-                        seed,
-                        RecordSink::Connect(url),
-                    );
-                    send(msg);
+                        sink,
+                    ));
                 }
             }
             continue;
