@@ -4,7 +4,8 @@
 
 use super::text::{read_text, read_timed_rows};
 use super::{
-    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SourceFormat, load_image,
+    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SequenceStreams,
+    SourceFormat, load_image,
 };
 use crate::geometry::{Pose, pose_from_row_major_4x4, pose_from_translation_quaternion_xyzw};
 use crate::sensors::{
@@ -15,11 +16,8 @@ use std::path::{Path, PathBuf};
 
 /// An EuRoC sequence; images are read from disk as frames are streamed.
 pub struct EurocSequence {
-    info: SequenceInfo,
-    frame_times_ns: Vec<i64>,
+    streams: SequenceStreams,
     image_paths: Vec<PathBuf>,
-    imu: Vec<ImuSample>,
-    ground_truth: Vec<PoseStamped>,
 }
 
 impl EurocSequence {
@@ -58,54 +56,47 @@ impl EurocSequence {
             })
             .unwrap_or_else(|| "euroc".into());
         Ok(Self {
-            info: SequenceInfo {
-                name,
-                source: path.to_path_buf(),
-                format: SourceFormat::Euroc,
-                calibration: Calibration {
-                    camera: Some(camera),
-                    body_from_camera,
-                    body_from_lidar: None,
-                    imu_noise,
-                },
-                sensors: SensorSet {
-                    camera: Some(PixelFormat::Gray8),
-                    depth: false,
-                    lidar: false,
-                    imu: if imu.is_empty() {
-                        ImuKind::None
-                    } else {
-                        ImuKind::Full
+            streams: SequenceStreams {
+                info: SequenceInfo {
+                    name,
+                    source: path.to_path_buf(),
+                    format: SourceFormat::Euroc,
+                    calibration: Calibration {
+                        camera: Some(camera),
+                        body_from_camera,
+                        body_from_lidar: None,
+                        imu_noise,
                     },
-                    ground_truth: !ground_truth.is_empty(),
+                    sensors: SensorSet {
+                        camera: Some(PixelFormat::Gray8),
+                        depth: false,
+                        lidar: false,
+                        imu: if imu.is_empty() {
+                            ImuKind::None
+                        } else {
+                            ImuKind::Full
+                        },
+                        ground_truth: !ground_truth.is_empty(),
+                    },
                 },
+                frame_times_ns,
+                imu,
+                ground_truth,
             },
-            frame_times_ns,
             image_paths,
-            imu,
-            ground_truth,
         })
     }
 }
 
 impl Sequence for EurocSequence {
-    fn info(&self) -> &SequenceInfo {
-        &self.info
-    }
-    fn frame_times_ns(&self) -> &[i64] {
-        &self.frame_times_ns
-    }
-    fn imu(&self) -> &[ImuSample] {
-        &self.imu
-    }
-    fn ground_truth(&self) -> &[PoseStamped] {
-        &self.ground_truth
+    fn streams(&self) -> &SequenceStreams {
+        &self.streams
     }
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {
-        Box::new((start..self.frame_times_ns.len()).map(move |i| {
+        Box::new((start..self.streams.frame_times_ns.len()).map(move |i| {
             Ok(Frame {
                 index: i,
-                t_ns: self.frame_times_ns[i],
+                t_ns: self.streams.frame_times_ns[i],
                 image: Some(load_image(&self.image_paths[i])?),
                 depth: None,
                 lidar: None,

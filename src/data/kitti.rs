@@ -4,10 +4,11 @@
 
 use super::text::{check_strictly_increasing, read_text, rows};
 use super::{
-    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SourceFormat, load_image,
+    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SequenceStreams,
+    SourceFormat, load_image,
 };
 use crate::geometry::{Pose, pose_from_row_major_3x4, row_major_3x4};
-use crate::sensors::{Calibration, CameraIntrinsics, ImuSample, LidarScan, PoseStamped};
+use crate::sensors::{Calibration, CameraIntrinsics, LidarScan, PoseStamped};
 use nalgebra::Translation3;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -166,11 +167,9 @@ pub fn camera_from_projection(p: &[f64], width: u32, height: u32) -> (CameraIntr
 
 /// A KITTI odometry sequence.
 pub struct KittiOdometrySequence {
-    info: SequenceInfo,
-    frame_times_ns: Vec<i64>,
+    streams: SequenceStreams,
     image_paths: Vec<PathBuf>,
     velodyne_paths: Option<Vec<PathBuf>>,
-    ground_truth: Vec<PoseStamped>,
 }
 
 impl KittiOdometrySequence {
@@ -255,54 +254,48 @@ impl KittiOdometrySequence {
             None => Vec::new(),
         };
         Ok(Self {
-            info: SequenceInfo {
-                name: format!("kitti-{seq_name}"),
-                source: dir.to_path_buf(),
-                format: SourceFormat::KittiOdometry,
-                calibration: Calibration {
-                    camera: Some(camera),
-                    body_from_camera,
-                    body_from_lidar,
-                    imu_noise: None,
+            streams: SequenceStreams {
+                info: SequenceInfo {
+                    name: format!("kitti-{seq_name}"),
+                    source: dir.to_path_buf(),
+                    format: SourceFormat::KittiOdometry,
+                    calibration: Calibration {
+                        camera: Some(camera),
+                        body_from_camera,
+                        body_from_lidar,
+                        imu_noise: None,
+                    },
+                    sensors: SensorSet {
+                        camera: Some(probe.format),
+                        depth: false,
+                        lidar: velodyne_paths.is_some(),
+                        imu: ImuKind::None,
+                        ground_truth: !ground_truth.is_empty(),
+                    },
                 },
-                sensors: SensorSet {
-                    camera: Some(probe.format),
-                    depth: false,
-                    lidar: velodyne_paths.is_some(),
-                    imu: ImuKind::None,
-                    ground_truth: !ground_truth.is_empty(),
-                },
+                frame_times_ns: times,
+                imu: Vec::new(),
+                ground_truth,
             },
-            frame_times_ns: times,
             image_paths,
             velodyne_paths,
-            ground_truth,
         })
     }
 }
 
 impl Sequence for KittiOdometrySequence {
-    fn info(&self) -> &SequenceInfo {
-        &self.info
-    }
-    fn frame_times_ns(&self) -> &[i64] {
-        &self.frame_times_ns
-    }
-    fn imu(&self) -> &[ImuSample] {
-        &[]
-    }
-    fn ground_truth(&self) -> &[PoseStamped] {
-        &self.ground_truth
+    fn streams(&self) -> &SequenceStreams {
+        &self.streams
     }
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {
-        Box::new((start..self.frame_times_ns.len()).map(move |i| {
+        Box::new((start..self.streams.frame_times_ns.len()).map(move |i| {
             let lidar = match &self.velodyne_paths {
                 Some(p) => Some(read_velodyne_bin(&p[i])?),
                 None => None,
             };
             Ok(Frame {
                 index: i,
-                t_ns: self.frame_times_ns[i],
+                t_ns: self.streams.frame_times_ns[i],
                 image: Some(load_image(&self.image_paths[i])?),
                 depth: None,
                 lidar,

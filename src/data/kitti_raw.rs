@@ -6,7 +6,8 @@
 use super::kitti::{calib_key, read_calib_values, read_velodyne_bin};
 use super::text::{check_strictly_increasing, read_text, rows};
 use super::{
-    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SourceFormat, load_image,
+    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SequenceStreams,
+    SourceFormat, load_image,
 };
 use crate::geometry::{Pose, rotation_from_euler_zyx};
 use crate::sensors::{Calibration, CameraIntrinsics, ImuSample, LidarScan, PoseStamped};
@@ -60,12 +61,9 @@ fn read_timestamps(path: &Path) -> Result<Vec<i64>> {
 
 /// A KITTI raw drive.
 pub struct KittiRawSequence {
-    info: SequenceInfo,
-    frame_times_ns: Vec<i64>,
+    streams: SequenceStreams,
     image_paths: Vec<PathBuf>,
     velodyne_paths: Option<Vec<PathBuf>>,
-    imu: Vec<ImuSample>,
-    ground_truth: Vec<PoseStamped>,
 }
 
 fn rigid(r: &[f64], t: &[f64]) -> Pose {
@@ -138,32 +136,34 @@ impl KittiRawSequence {
             read_raw_calibration(date_dir, &image_paths[0])?;
         let probe = load_image(&image_paths[0])?;
         Ok(Self {
-            info: SequenceInfo {
-                name: dir
-                    .file_name()
-                    .map(|n| n.to_string_lossy().into_owned())
-                    .unwrap_or_else(|| "kitti-raw".into()),
-                source: dir.to_path_buf(),
-                format: SourceFormat::KittiRaw,
-                calibration: Calibration {
-                    camera: Some(camera),
-                    body_from_camera,
-                    body_from_lidar: Some(body_from_lidar),
-                    imu_noise: None,
+            streams: SequenceStreams {
+                info: SequenceInfo {
+                    name: dir
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_else(|| "kitti-raw".into()),
+                    source: dir.to_path_buf(),
+                    format: SourceFormat::KittiRaw,
+                    calibration: Calibration {
+                        camera: Some(camera),
+                        body_from_camera,
+                        body_from_lidar: Some(body_from_lidar),
+                        imu_noise: None,
+                    },
+                    sensors: SensorSet {
+                        camera: Some(probe.format),
+                        depth: false,
+                        lidar: velodyne_paths.is_some(),
+                        imu: ImuKind::Full,
+                        ground_truth: true,
+                    },
                 },
-                sensors: SensorSet {
-                    camera: Some(probe.format),
-                    depth: false,
-                    lidar: velodyne_paths.is_some(),
-                    imu: ImuKind::Full,
-                    ground_truth: true,
-                },
+                frame_times_ns,
+                imu,
+                ground_truth,
             },
-            frame_times_ns,
             image_paths,
             velodyne_paths,
-            imu,
-            ground_truth,
         })
     }
 }
@@ -201,27 +201,18 @@ fn read_raw_calibration(
 }
 
 impl Sequence for KittiRawSequence {
-    fn info(&self) -> &SequenceInfo {
-        &self.info
-    }
-    fn frame_times_ns(&self) -> &[i64] {
-        &self.frame_times_ns
-    }
-    fn imu(&self) -> &[ImuSample] {
-        &self.imu
-    }
-    fn ground_truth(&self) -> &[PoseStamped] {
-        &self.ground_truth
+    fn streams(&self) -> &SequenceStreams {
+        &self.streams
     }
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {
-        Box::new((start..self.frame_times_ns.len()).map(move |i| {
+        Box::new((start..self.streams.frame_times_ns.len()).map(move |i| {
             let lidar: Option<LidarScan> = match &self.velodyne_paths {
                 Some(p) => Some(read_velodyne_bin(&p[i])?),
                 None => None,
             };
             Ok(Frame {
                 index: i,
-                t_ns: self.frame_times_ns[i],
+                t_ns: self.streams.frame_times_ns[i],
                 image: Some(load_image(&self.image_paths[i])?),
                 depth: None,
                 lidar,

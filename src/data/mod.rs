@@ -107,20 +107,44 @@ pub struct Frame {
     pub lidar: Option<LidarScan>,
 }
 
+/// What every sequence holds in memory: its description, frame times, IMU and ground truth.
+#[derive(Debug, Clone)]
+pub struct SequenceStreams {
+    /// Static description.
+    pub info: SequenceInfo,
+    /// Capture times of all frames, strictly increasing.
+    pub frame_times_ns: Vec<i64>,
+    /// All IMU samples, strictly increasing in time (empty without IMU).
+    pub imu: Vec<ImuSample>,
+    /// Ground-truth body poses, strictly increasing in time (empty without ground truth).
+    pub ground_truth: Vec<PoseStamped>,
+}
+
 /// A sensor sequence. Small streams (IMU, ground truth, frame times) are held in memory; frames
 /// (images, depth, LIDAR) are produced one by one by [`Sequence::frames_from`], so a long
 /// sequence never needs all its images in memory.
 pub trait Sequence: Send + Sync {
-    /// Static description.
-    fn info(&self) -> &SequenceInfo;
-    /// Capture times of all frames, strictly increasing.
-    fn frame_times_ns(&self) -> &[i64];
-    /// All IMU samples, strictly increasing in time (empty without IMU).
-    fn imu(&self) -> &[ImuSample];
-    /// Ground-truth body poses, strictly increasing in time (empty without ground truth).
-    fn ground_truth(&self) -> &[PoseStamped];
+    /// The small streams held in memory.
+    fn streams(&self) -> &SequenceStreams;
     /// Streams frames starting at index `start`, loading each lazily.
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_>;
+
+    /// Static description.
+    fn info(&self) -> &SequenceInfo {
+        &self.streams().info
+    }
+    /// Capture times of all frames, strictly increasing.
+    fn frame_times_ns(&self) -> &[i64] {
+        &self.streams().frame_times_ns
+    }
+    /// All IMU samples, strictly increasing in time (empty without IMU).
+    fn imu(&self) -> &[ImuSample] {
+        &self.streams().imu
+    }
+    /// Ground-truth body poses, strictly increasing in time (empty without ground truth).
+    fn ground_truth(&self) -> &[PoseStamped] {
+        &self.streams().ground_truth
+    }
 
     /// Streams all frames.
     fn frames(&self) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {

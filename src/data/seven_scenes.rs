@@ -5,11 +5,11 @@
 
 use super::text::{read_text, rows};
 use super::{
-    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SourceFormat,
-    load_depth_png, load_image,
+    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SequenceStreams,
+    SourceFormat, load_depth_png, load_image,
 };
 use crate::geometry::pose_from_row_major_4x4;
-use crate::sensors::{Calibration, CameraIntrinsics, ImuSample, PixelFormat, PoseStamped};
+use crate::sensors::{Calibration, CameraIntrinsics, PixelFormat, PoseStamped};
 use std::path::{Path, PathBuf};
 
 /// Frame period of 7-Scenes (30 Hz).
@@ -19,10 +19,8 @@ pub const SEVEN_SCENES_INVALID_DEPTH: u16 = 65535;
 
 /// A 7-Scenes sequence folder.
 pub struct SevenScenesSequence {
-    info: SequenceInfo,
-    frame_times_ns: Vec<i64>,
+    streams: SequenceStreams,
     stems: Vec<PathBuf>,
-    ground_truth: Vec<PoseStamped>,
 }
 
 /// Reads a 4x4 pose file (four rows of four numbers).
@@ -84,28 +82,31 @@ impl SevenScenesSequence {
         }
         .scaled_to(probe.width, probe.height);
         Ok(Self {
-            info: SequenceInfo {
-                name: dir
-                    .file_name()
-                    .map(|n| n.to_string_lossy().into_owned())
-                    .unwrap_or_else(|| "7scenes".into()),
-                source: dir.to_path_buf(),
-                format: SourceFormat::SevenScenes,
-                calibration: Calibration {
-                    camera: Some(camera),
-                    ..Calibration::default()
+            streams: SequenceStreams {
+                info: SequenceInfo {
+                    name: dir
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_else(|| "7scenes".into()),
+                    source: dir.to_path_buf(),
+                    format: SourceFormat::SevenScenes,
+                    calibration: Calibration {
+                        camera: Some(camera),
+                        ..Calibration::default()
+                    },
+                    sensors: SensorSet {
+                        camera: Some(PixelFormat::Rgb8),
+                        depth: with_suffix(&stems[0], ".depth.png").is_file(),
+                        lidar: false,
+                        imu: ImuKind::None,
+                        ground_truth: !ground_truth.is_empty(),
+                    },
                 },
-                sensors: SensorSet {
-                    camera: Some(PixelFormat::Rgb8),
-                    depth: with_suffix(&stems[0], ".depth.png").is_file(),
-                    lidar: false,
-                    imu: ImuKind::None,
-                    ground_truth: !ground_truth.is_empty(),
-                },
+                frame_times_ns,
+                imu: Vec::new(),
+                ground_truth,
             },
-            frame_times_ns,
             stems,
-            ground_truth,
         })
     }
 }
@@ -117,17 +118,8 @@ fn with_suffix(stem: &Path, suffix: &str) -> PathBuf {
 }
 
 impl Sequence for SevenScenesSequence {
-    fn info(&self) -> &SequenceInfo {
-        &self.info
-    }
-    fn frame_times_ns(&self) -> &[i64] {
-        &self.frame_times_ns
-    }
-    fn imu(&self) -> &[ImuSample] {
-        &[]
-    }
-    fn ground_truth(&self) -> &[PoseStamped] {
-        &self.ground_truth
+    fn streams(&self) -> &SequenceStreams {
+        &self.streams
     }
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {
         Box::new((start..self.stems.len()).map(move |i| {
@@ -143,7 +135,7 @@ impl Sequence for SevenScenesSequence {
             };
             Ok(Frame {
                 index: i,
-                t_ns: self.frame_times_ns[i],
+                t_ns: self.streams.frame_times_ns[i],
                 image: Some(load_image(&with_suffix(&self.stems[i], ".color.png"))?),
                 depth,
                 lidar: None,

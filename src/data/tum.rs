@@ -3,8 +3,8 @@
 
 use super::text::read_timed_rows;
 use super::{
-    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SourceFormat,
-    load_depth_png, load_image,
+    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SequenceStreams,
+    SourceFormat, load_depth_png, load_image,
 };
 use crate::geometry::pose_from_translation_quaternion_xyzw;
 use crate::sensors::{Calibration, CameraIntrinsics, ImuSample, PoseStamped};
@@ -37,12 +37,9 @@ pub fn read_tum_trajectory(path: &Path) -> Result<Vec<PoseStamped>> {
 
 /// A TUM RGB-D sequence with RGB associated to the nearest depth image.
 pub struct TumSequence {
-    info: SequenceInfo,
-    frame_times_ns: Vec<i64>,
+    streams: SequenceStreams,
     rgb_paths: Vec<PathBuf>,
     depth_paths: Vec<Option<PathBuf>>,
-    imu: Vec<ImuSample>,
-    ground_truth: Vec<PoseStamped>,
 }
 
 /// Reads a TUM file list `t filename` (seconds).
@@ -109,34 +106,36 @@ impl TumSequence {
         }
         .scaled_to(probe.width, probe.height);
         Ok(Self {
-            info: SequenceInfo {
-                name: dir
-                    .file_name()
-                    .map(|n| n.to_string_lossy().into_owned())
-                    .unwrap_or_else(|| "tum".into()),
-                source: dir.to_path_buf(),
-                format: SourceFormat::TumRgbd,
-                calibration: Calibration {
-                    camera: Some(camera),
-                    ..Calibration::default()
-                },
-                sensors: SensorSet {
-                    camera: Some(probe.format),
-                    depth: depth_paths.iter().any(Option::is_some),
-                    lidar: false,
-                    imu: if imu.is_empty() {
-                        ImuKind::None
-                    } else {
-                        ImuKind::AccelOnly
+            streams: SequenceStreams {
+                info: SequenceInfo {
+                    name: dir
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_else(|| "tum".into()),
+                    source: dir.to_path_buf(),
+                    format: SourceFormat::TumRgbd,
+                    calibration: Calibration {
+                        camera: Some(camera),
+                        ..Calibration::default()
                     },
-                    ground_truth: !ground_truth.is_empty(),
+                    sensors: SensorSet {
+                        camera: Some(probe.format),
+                        depth: depth_paths.iter().any(Option::is_some),
+                        lidar: false,
+                        imu: if imu.is_empty() {
+                            ImuKind::None
+                        } else {
+                            ImuKind::AccelOnly
+                        },
+                        ground_truth: !ground_truth.is_empty(),
+                    },
                 },
+                frame_times_ns: rgb.iter().map(|r| r.0).collect(),
+                imu,
+                ground_truth,
             },
-            frame_times_ns: rgb.iter().map(|r| r.0).collect(),
             rgb_paths: rgb.into_iter().map(|r| r.1).collect(),
             depth_paths,
-            imu,
-            ground_truth,
         })
     }
 }
@@ -200,27 +199,18 @@ pub fn nearest_within(times: &[i64], t: i64, max_diff_ns: i64) -> Option<usize> 
 }
 
 impl Sequence for TumSequence {
-    fn info(&self) -> &SequenceInfo {
-        &self.info
-    }
-    fn frame_times_ns(&self) -> &[i64] {
-        &self.frame_times_ns
-    }
-    fn imu(&self) -> &[ImuSample] {
-        &self.imu
-    }
-    fn ground_truth(&self) -> &[PoseStamped] {
-        &self.ground_truth
+    fn streams(&self) -> &SequenceStreams {
+        &self.streams
     }
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {
-        Box::new((start..self.frame_times_ns.len()).map(move |i| {
+        Box::new((start..self.streams.frame_times_ns.len()).map(move |i| {
             let depth = match &self.depth_paths[i] {
                 Some(p) => Some(load_depth_png(p, TUM_DEPTH_UNITS_PER_METRE, None)?),
                 None => None,
             };
             Ok(Frame {
                 index: i,
-                t_ns: self.frame_times_ns[i],
+                t_ns: self.streams.frame_times_ns[i],
                 image: Some(load_image(&self.rgb_paths[i])?),
                 depth,
                 lidar: None,

@@ -6,7 +6,8 @@ use super::messages::*;
 use super::{McapTopics, frame_ids};
 use crate::data::text::check_strictly_increasing;
 use crate::data::{
-    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SourceFormat,
+    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SequenceStreams,
+    SourceFormat,
 };
 use crate::geometry::{Pose, pose_from_translation_quaternion_xyzw};
 use crate::sensors::{
@@ -19,12 +20,9 @@ use std::path::{Path, PathBuf};
 
 /// An MCAP sequence.
 pub struct McapSequence {
-    info: SequenceInfo,
+    streams: SequenceStreams,
     path: PathBuf,
     topics: ResolvedTopics,
-    frame_times_ns: Vec<i64>,
-    imu: Vec<ImuSample>,
-    ground_truth: Vec<PoseStamped>,
     /// Largest stamp difference for attaching depth/LIDAR to a camera frame.
     attach_tolerance_ns: i64,
 }
@@ -279,41 +277,44 @@ impl McapSequence {
         };
         let has = |t: &Option<String>| t.as_ref().is_some_and(|t| image_stamps.contains_key(t));
         let mut seq = Self {
-            info: SequenceInfo {
-                name: path
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_else(|| "mcap".into()),
-                source: path.to_path_buf(),
-                format: SourceFormat::Mcap,
-                calibration: Calibration {
-                    camera,
-                    body_from_camera: transform(frame_ids::CAMERA).unwrap_or_else(Pose::identity),
-                    body_from_lidar: transform(frame_ids::LIDAR),
-                    imu_noise,
-                },
-                sensors: SensorSet {
-                    camera: None,
-                    depth: has(&resolved.depth),
-                    lidar: has(&resolved.lidar),
-                    imu: if imu.is_empty() {
-                        ImuKind::None
-                    } else {
-                        ImuKind::Full
+            streams: SequenceStreams {
+                info: SequenceInfo {
+                    name: path
+                        .file_stem()
+                        .map(|s| s.to_string_lossy().into_owned())
+                        .unwrap_or_else(|| "mcap".into()),
+                    source: path.to_path_buf(),
+                    format: SourceFormat::Mcap,
+                    calibration: Calibration {
+                        camera,
+                        body_from_camera: transform(frame_ids::CAMERA)
+                            .unwrap_or_else(Pose::identity),
+                        body_from_lidar: transform(frame_ids::LIDAR),
+                        imu_noise,
                     },
-                    ground_truth: !ground_truth.is_empty(),
+                    sensors: SensorSet {
+                        camera: None,
+                        depth: has(&resolved.depth),
+                        lidar: has(&resolved.lidar),
+                        imu: if imu.is_empty() {
+                            ImuKind::None
+                        } else {
+                            ImuKind::Full
+                        },
+                        ground_truth: !ground_truth.is_empty(),
+                    },
                 },
+                frame_times_ns,
+                imu,
+                ground_truth,
             },
             path: path.to_path_buf(),
             topics: resolved,
-            frame_times_ns,
-            imu,
-            ground_truth,
             attach_tolerance_ns,
         };
-        if !seq.frame_times_ns.is_empty() {
+        if !seq.streams.frame_times_ns.is_empty() {
             let first = seq.frames().next().transpose()?;
-            seq.info.sensors.camera = first.and_then(|f| f.image).map(|i| i.format);
+            seq.streams.info.sensors.camera = first.and_then(|f| f.image).map(|i| i.format);
         }
         Ok(seq)
     }
@@ -590,7 +591,7 @@ struct FrameStream<'a> {
 impl FrameStream<'_> {
     fn frame_of(&self, t_ns: i64) -> Option<usize> {
         crate::data::tum::nearest_within(
-            &self.seq.frame_times_ns,
+            &self.seq.streams.frame_times_ns,
             t_ns,
             self.seq.attach_tolerance_ns,
         )
@@ -600,7 +601,7 @@ impl FrameStream<'_> {
         let p = self.pending.remove(&index).unwrap_or_default();
         Frame {
             index,
-            t_ns: self.seq.frame_times_ns[index],
+            t_ns: self.seq.streams.frame_times_ns[index],
             image: p.image,
             depth: p.depth,
             lidar: p.lidar,
@@ -612,7 +613,7 @@ impl Iterator for FrameStream<'_> {
     type Item = Result<Frame>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        let n = self.seq.frame_times_ns.len();
+        let n = self.seq.streams.frame_times_ns.len();
         loop {
             if self.next_emit >= n {
                 return None;
@@ -629,7 +630,7 @@ impl Iterator for FrameStream<'_> {
             };
             // A message past the next frame's time completes that frame: emit it before
             // decoding the message, which belongs to a later frame.
-            let next_t = self.seq.frame_times_ns[self.next_emit];
+            let next_t = self.seq.streams.frame_times_ns[self.next_emit];
             if self
                 .peeked
                 .as_ref()
@@ -721,17 +722,8 @@ impl Iterator for FrameStream<'_> {
 }
 
 impl Sequence for McapSequence {
-    fn info(&self) -> &SequenceInfo {
-        &self.info
-    }
-    fn frame_times_ns(&self) -> &[i64] {
-        &self.frame_times_ns
-    }
-    fn imu(&self) -> &[ImuSample] {
-        &self.imu
-    }
-    fn ground_truth(&self) -> &[PoseStamped] {
-        &self.ground_truth
+    fn streams(&self) -> &SequenceStreams {
+        &self.streams
     }
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {
         match message_reader(&self.path) {

@@ -14,10 +14,13 @@ pub mod trajectory;
 pub use imu_sim::{GRAVITY_M_PER_S2, ideal_imu, simulate_imu};
 pub use render::{CameraRig, LidarRig, Lighting};
 
-use super::{DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SourceFormat};
+use super::{
+    DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SequenceStreams,
+    SourceFormat,
+};
 use crate::geometry::{Pose, body_from_camera_forward_rotation};
 use crate::rng::rng_for;
-use crate::sensors::{Calibration, ImuNoise, ImuSample, PixelFormat, PoseStamped, RangeProjection};
+use crate::sensors::{Calibration, ImuNoise, PixelFormat, PoseStamped, RangeProjection};
 use nalgebra::Translation3;
 use scene::Scene;
 use std::path::PathBuf;
@@ -175,16 +178,13 @@ impl SyntheticSpec {
 
 /// A synthetic sequence: scene, rigs, trajectory, simulated IMU; frames rendered on demand.
 pub struct SyntheticSequence {
+    streams: SequenceStreams,
     spec: SyntheticSpec,
-    info: SequenceInfo,
     scene: Arc<Scene>,
     camera: CameraRig,
     lidar: Option<LidarRig>,
     lighting: Lighting,
     trajectory: SplineTrajectory,
-    frame_times_ns: Vec<i64>,
-    imu: Vec<ImuSample>,
-    ground_truth: Vec<PoseStamped>,
 }
 
 impl SyntheticSequence {
@@ -294,23 +294,28 @@ impl SyntheticSequence {
             World::Room => format!("room-s{}-t{}", spec.seed, spec.take),
         };
         Ok(Self {
-            info: SequenceInfo {
-                name,
-                source: PathBuf::from(spec.to_spec_string()),
-                format: SourceFormat::Synthetic,
-                calibration: Calibration {
-                    camera: Some(camera.intrinsics.clone()),
-                    body_from_camera,
-                    body_from_lidar,
-                    imu_noise: Some(noise),
+            streams: SequenceStreams {
+                info: SequenceInfo {
+                    name,
+                    source: PathBuf::from(spec.to_spec_string()),
+                    format: SourceFormat::Synthetic,
+                    calibration: Calibration {
+                        camera: Some(camera.intrinsics.clone()),
+                        body_from_camera,
+                        body_from_lidar,
+                        imu_noise: Some(noise),
+                    },
+                    sensors: SensorSet {
+                        camera: Some(PixelFormat::Rgb8),
+                        depth: true,
+                        lidar: lidar.is_some(),
+                        imu: ImuKind::Full,
+                        ground_truth: true,
+                    },
                 },
-                sensors: SensorSet {
-                    camera: Some(PixelFormat::Rgb8),
-                    depth: true,
-                    lidar: lidar.is_some(),
-                    imu: ImuKind::Full,
-                    ground_truth: true,
-                },
+                frame_times_ns,
+                imu,
+                ground_truth,
             },
             spec,
             scene: Arc::new(scene),
@@ -318,9 +323,6 @@ impl SyntheticSequence {
             lidar,
             lighting,
             trajectory,
-            frame_times_ns,
-            imu,
-            ground_truth,
         })
     }
 
@@ -341,9 +343,9 @@ impl SyntheticSequence {
 
     /// Renders frame `index`.
     pub fn render_frame(&self, index: usize) -> Frame {
-        let t_ns = self.frame_times_ns[index];
+        let t_ns = self.streams.frame_times_ns[index];
         let world_from_body = self.trajectory.world_from_body(t_ns as f64 * 1e-9);
-        let cal = &self.info.calibration;
+        let cal = &self.streams.info.calibration;
         let (image, depth) = render::render_camera(
             &self.scene,
             &self.camera,
@@ -363,8 +365,8 @@ impl SyntheticSequence {
     /// when the sequence has a LIDAR.
     pub fn lidar_scan(&self, index: usize) -> Option<crate::sensors::LidarScan> {
         let rig = self.lidar.as_ref()?;
-        let body_from_lidar = self.info.calibration.body_from_lidar?;
-        let t_ns = *self.frame_times_ns.get(index)?;
+        let body_from_lidar = self.streams.info.calibration.body_from_lidar?;
+        let t_ns = *self.streams.frame_times_ns.get(index)?;
         let world_from_body = self.trajectory.world_from_body(t_ns as f64 * 1e-9);
         Some(render::scan_lidar(
             &self.scene,
@@ -376,19 +378,10 @@ impl SyntheticSequence {
 }
 
 impl Sequence for SyntheticSequence {
-    fn info(&self) -> &SequenceInfo {
-        &self.info
-    }
-    fn frame_times_ns(&self) -> &[i64] {
-        &self.frame_times_ns
-    }
-    fn imu(&self) -> &[ImuSample] {
-        &self.imu
-    }
-    fn ground_truth(&self) -> &[PoseStamped] {
-        &self.ground_truth
+    fn streams(&self) -> &SequenceStreams {
+        &self.streams
     }
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {
-        Box::new((start..self.frame_times_ns.len()).map(move |i| Ok(self.render_frame(i))))
+        Box::new((start..self.streams.frame_times_ns.len()).map(move |i| Ok(self.render_frame(i))))
     }
 }
