@@ -538,18 +538,21 @@ impl StudyResult {
         let mut t = Table::new(&["seed", "sequence", "test_set", "model", "metric", "value"]);
         for r in &self.runs {
             for (i, m) in r.models.iter().enumerate() {
-                let mut push = |metric: String, v: Option<f64>| {
-                    if let Some(v) = v {
+                // `keep_empty`: write the row with an empty value when there is none (a mask
+                // that never shifted), instead of leaving it out (a metric that does not apply).
+                let mut push_row = |metric: String, v: Option<f64>, keep_empty: bool| {
+                    if v.is_some() || keep_empty {
                         t.push(vec![
                             r.seed.to_string(),
                             r.sequence.clone(),
                             r.test_set.clone(),
                             self.models[i].name.clone(),
                             metric,
-                            format!("{v}"),
+                            v.map(|v| format!("{v}")).unwrap_or_default(),
                         ]);
                     }
                 };
+                let mut push = |metric: String, v: Option<f64>| push_row(metric, v, false);
                 push("t_rel_percent".into(), m.metrics.t_rel_percent());
                 push("r_rel_deg_per_100m".into(), m.metrics.r_rel_deg_per_100m());
                 push("ate_m".into(), m.metrics.ate_m());
@@ -562,13 +565,15 @@ impl StudyResult {
                 }
                 for resp in &m.response {
                     for (k, md) in resp.modalities.iter().enumerate() {
-                        push(
+                        push_row(
                             format!("onset_pairs.{md}"),
                             resp.onset_pairs[k].map(|x| x as f64),
+                            true,
                         );
-                        push(
+                        push_row(
                             format!("offset_pairs.{md}"),
                             resp.offset_pairs[k].map(|x| x as f64),
+                            true,
                         );
                     }
                 }
@@ -606,7 +611,7 @@ impl StudyResult {
         s.push_str("\n## Selection rate against motion per frame (clean set)\n\n");
         s.push_str(&self.motion_table().to_markdown());
         s.push_str(&format!(
-            "\n## Mask response (degradation on every pair of frames 40%..60%; shift: {} pairs in a row outside the pre-window band of mean ± max(3 std, {}))\n\n",
+            "\n## Mask response (degradation on every pair of frames 40%..60%; shift: {} pairs in a row outside the pre-window band of mean ± max(3 std, {}); values: mean ± std over all windows of all runs; offset only where the rate shifted)\n\n",
             crate::analysis::masks::RESPONSE_HOLD,
             crate::analysis::masks::RESPONSE_MIN_BAND
         ));

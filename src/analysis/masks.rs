@@ -265,7 +265,7 @@ mod tests {
         let r = &r[0];
         assert_eq!(r.window, [40, 59]);
         assert_eq!(r.onset_pairs, vec![None, Some(2)]);
-        assert_eq!(r.offset_pairs, vec![Some(0), Some(1)]);
+        assert_eq!(r.offset_pairs, vec![None, Some(1)], "visual never shifted");
         assert!((r.before[1] - 0.4).abs() < 1e-6);
         assert!((r.inside[1] - (0.4 * 2.0 + 0.9 * 18.0) / 20.0).abs() < 1e-6);
         // Another type has no window.
@@ -353,8 +353,8 @@ pub struct MaskResponse {
     /// `RESPONSE_HOLD` pairs in a row (`None`: it never shifted inside the window).
     pub onset_pairs: Vec<Option<usize>>,
     /// Pairs from the first pair after the window until the rate is back in the band for
-    /// `RESPONSE_HOLD` pairs in a row (`None`: it did not return before the run ended or the
-    /// next degradation).
+    /// `RESPONSE_HOLD` pairs in a row (`None`: it never shifted, or it did not return before
+    /// the run ended or the next degradation began).
     pub offset_pairs: Vec<Option<usize>>,
 }
 
@@ -437,12 +437,11 @@ pub fn mask_response(
                 let win = series(m, start..end + 1);
                 before.push(mean);
                 inside.push(win.iter().sum::<f64>() / win.len().max(1) as f64);
-                onset.push(first_run(&win, RESPONSE_HOLD, |v| !within(v)));
-                offset.push(first_run(
-                    &series(m, end + 1..after_end),
-                    RESPONSE_HOLD,
-                    within,
-                ));
+                let shifted = first_run(&win, RESPONSE_HOLD, |v| !within(v));
+                onset.push(shifted);
+                offset.push(shifted.and_then(|_| {
+                    first_run(&series(m, end + 1..after_end), RESPONSE_HOLD, within)
+                }));
             }
             out.push(MaskResponse {
                 degradation: degradation.name().to_string(),
