@@ -147,6 +147,22 @@ pub struct ModelRun {
     pub response: Vec<MaskResponse>,
 }
 
+/// A trivial baseline on one run (odometry: zero motion, constant velocity; relocalization:
+/// first pose, mean pose).
+#[derive(Debug, Clone, Serialize)]
+pub struct BaselineRun {
+    /// Name.
+    pub name: String,
+    /// t_rel, percent (odometry).
+    pub t_rel_percent: Option<f64>,
+    /// r_rel, degrees per 100 m (odometry).
+    pub r_rel_deg_per_100m: Option<f64>,
+    /// ATE RMSE, metres (odometry).
+    pub ate_m: Option<f64>,
+    /// Median position and orientation errors (relocalization).
+    pub reloc_medians: Option<(f64, f64)>,
+}
+
 /// One (seed, sequence, test set) run.
 #[derive(Debug, Clone, Serialize)]
 pub struct StudyRun {
@@ -162,6 +178,8 @@ pub struct StudyRun {
     pub pairs: usize,
     /// Per model, in the study's order.
     pub models: Vec<ModelRun>,
+    /// Trivial baselines on the same run.
+    pub baselines: Vec<BaselineRun>,
 }
 
 /// A model of the study, as recorded.
@@ -295,7 +313,31 @@ pub fn run_study(
                         }
                     })
                     .collect();
+                let baselines = if task == Task::Reloc {
+                    crate::analysis::reloc_baselines(&results)
+                        .into_iter()
+                        .map(|(name, p, o)| BaselineRun {
+                            name,
+                            t_rel_percent: None,
+                            r_rel_deg_per_100m: None,
+                            ate_m: None,
+                            reloc_medians: Some((p, o)),
+                        })
+                        .collect()
+                } else {
+                    crate::analysis::baseline_metrics(&results, &kitti)
+                        .into_iter()
+                        .map(|(name, t, r, a)| BaselineRun {
+                            name,
+                            t_rel_percent: t,
+                            r_rel_deg_per_100m: r,
+                            ate_m: Some(a),
+                            reloc_medians: None,
+                        })
+                        .collect()
+                };
                 runs.push(StudyRun {
+                    baselines,
                     seed,
                     sequence: spec.clone(),
                     test_set: set.name(),
@@ -329,13 +371,12 @@ pub fn mean_std(values: &[f64]) -> Option<(f64, Option<f64>)> {
 }
 
 impl StudyResult {
-    /// Per seed, the mean over sequences of `value(run, model)` on `test_set`; then mean and
-    /// spread over seeds.
-    fn aggregate(
+    /// Per seed, the mean over sequences of `value(run)` on `test_set`; then mean and spread
+    /// over seeds.
+    fn aggregate_runs(
         &self,
         test_set: &str,
-        model: usize,
-        value: impl Fn(&StudyRun, &ModelRun) -> Option<f64>,
+        value: impl Fn(&StudyRun) -> Option<f64>,
     ) -> Option<(f64, Option<f64>)> {
         let per_seed: Vec<f64> = self
             .config
@@ -346,7 +387,7 @@ impl StudyResult {
                     .runs
                     .iter()
                     .filter(|r| r.seed == seed && r.test_set == test_set)
-                    .filter_map(|r| value(r, r.models.get(model)?))
+                    .filter_map(&value)
                     .collect();
                 mean_std(&v).map(|m| m.0)
             })
@@ -354,14 +395,51 @@ impl StudyResult {
         mean_std(&per_seed)
     }
 
+    /// [`Self::aggregate_runs`] of model `model`'s `value(run, model run)`.
+    fn aggregate(
+        &self,
+        test_set: &str,
+        model: usize,
+        value: impl Fn(&StudyRun, &ModelRun) -> Option<f64>,
+    ) -> Option<(f64, Option<f64>)> {
+        self.aggregate_runs(test_set, |r| value(r, r.models.get(model)?))
+    }
+
+    /// [`Self::aggregate_runs`] of the baseline named `name`.
+    fn aggregate_baseline(
+        &self,
+        test_set: &str,
+        name: &str,
+        value: impl Fn(&BaselineRun) -> Option<f64>,
+    ) -> Option<(f64, Option<f64>)> {
+        self.aggregate_runs(test_set, |r| {
+            value(r.baselines.iter().find(|b| b.name == name)?)
+        })
+    }
+
+    /// Names of the trivial baselines.
+    fn baseline_names(&self) -> Vec<String> {
+        self.runs
+            .first()
+            .map(|r| r.baselines.iter().map(|b| b.name.clone()).collect())
+            .unwrap_or_default()
+    }
+
     fn test_set_names(&self) -> Vec<String> {
         self.config.test_sets.iter().map(|t| t.name()).collect()
     }
 
-    /// One row per non-window test set, one column per model, cells from `cell(set, model)`.
-    fn per_set_table(&self, cell: impl Fn(&str, usize) -> String) -> Table {
+    /// One row per non-window test set, one column per model (cells from `cell(set, model)`)
+    /// and per trivial baseline (cells from `baseline(set, name)`).
+    fn per_set_table(
+        &self,
+        cell: impl Fn(&str, usize) -> String,
+        baseline: impl Fn(&str, &str) -> String,
+    ) -> Table {
+        let names = self.baseline_names();
         let mut header = vec!["test set".to_string()];
         header.extend(self.models.iter().map(|m| m.name.clone()));
+        header.extend(names.iter().cloned());
         let mut t = Table::new(&header.iter().map(|s| s.as_str()).collect::<Vec<_>>());
         for set in self
             .test_set_names()
@@ -370,6 +448,7 @@ impl StudyResult {
         {
             let mut row = vec![set.clone()];
             row.extend((0..self.models.len()).map(|i| cell(set, i)));
+            row.extend(names.iter().map(|n| baseline(set, n)));
             t.push(row);
         }
         t
@@ -379,25 +458,44 @@ impl StudyResult {
     /// `position m / orientation deg` for relocalization.
     pub fn error_table(&self) -> Table {
         let reloc = self.task == "reloc";
-        self.per_set_table(|set, i| {
-            let (a, b) = if reloc {
-                (
-                    self.aggregate(set, i, |_, m| m.metrics.reloc_medians().map(|r| r.0)),
-                    self.aggregate(set, i, |_, m| m.metrics.reloc_medians().map(|r| r.1)),
-                )
-            } else {
-                (
-                    self.aggregate(set, i, |_, m| m.metrics.t_rel_percent()),
-                    self.aggregate(set, i, |_, m| m.metrics.r_rel_deg_per_100m()),
-                )
-            };
-            format!("{} / {}", fmt(a, 2), fmt(b, 2))
-        })
+        self.per_set_table(
+            |set, i| {
+                let (a, b) = if reloc {
+                    (
+                        self.aggregate(set, i, |_, m| m.metrics.reloc_medians().map(|r| r.0)),
+                        self.aggregate(set, i, |_, m| m.metrics.reloc_medians().map(|r| r.1)),
+                    )
+                } else {
+                    (
+                        self.aggregate(set, i, |_, m| m.metrics.t_rel_percent()),
+                        self.aggregate(set, i, |_, m| m.metrics.r_rel_deg_per_100m()),
+                    )
+                };
+                format!("{} / {}", fmt(a, 2), fmt(b, 2))
+            },
+            |set, name| {
+                let (a, b) = if reloc {
+                    (
+                        self.aggregate_baseline(set, name, |b| b.reloc_medians.map(|r| r.0)),
+                        self.aggregate_baseline(set, name, |b| b.reloc_medians.map(|r| r.1)),
+                    )
+                } else {
+                    (
+                        self.aggregate_baseline(set, name, |b| b.t_rel_percent),
+                        self.aggregate_baseline(set, name, |b| b.r_rel_deg_per_100m),
+                    )
+                };
+                format!("{} / {}", fmt(a, 2), fmt(b, 2))
+            },
+        )
     }
 
     /// ATE RMSE (m) per test set and model (odometry).
     pub fn ate_table(&self) -> Table {
-        self.per_set_table(|set, i| fmt(self.aggregate(set, i, |_, m| m.metrics.ate_m()), 2))
+        self.per_set_table(
+            |set, i| fmt(self.aggregate(set, i, |_, m| m.metrics.ate_m()), 2),
+            |set, name| fmt(self.aggregate_baseline(set, name, |b| b.ate_m), 2),
+        )
     }
 
     /// Models with masks (soft and hard).

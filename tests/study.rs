@@ -35,7 +35,16 @@ fn study_writes_the_paper_tables_with_spreads_and_mask_response() {
     // Errors: one row per non-window set; two seeds give mean ± std.
     let errors = result.error_table();
     assert_eq!(errors.rows.len(), 2);
-    assert_eq!(errors.header, vec!["test set", "vio-vision", "vio-hard"]);
+    assert_eq!(
+        errors.header,
+        vec![
+            "test set",
+            "vio-vision",
+            "vio-hard",
+            "zero-motion",
+            "constant-velocity"
+        ]
+    );
     assert!(errors.rows[0][1].contains('±'), "{:?}", errors.rows[0]);
 
     // The vision-only model is unaffected by nothing but the images: its clean errors do not
