@@ -1001,7 +1001,7 @@ fn run_and_record(
     );
     let target = match sink {
         RecordSink::File(p) => format!(
-            "recording {} ({:.1} MB",
+            "recording {} ({:.1} MB, ",
             p.display(),
             std::fs::metadata(p).map(|m| m.len()).unwrap_or(0) as f64 / 1e6
         ),
@@ -1009,7 +1009,7 @@ fn run_and_record(
         RecordSink::Connect(url) => format!("streamed to {url} ("),
     };
     println!(
-        "{target}, logged in {log_secs:.1} s, {:.0} frames/s); metrics {}; {:.1} s in all",
+        "{target}logged in {log_secs:.1} s, {:.0} frames/s); metrics {}; {:.1} s in all",
         results.len() as f64 / log_secs.max(1e-9),
         metrics_path
             .map(|p| p.display().to_string())
