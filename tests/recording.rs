@@ -256,3 +256,57 @@ fn scalar_series(printed: &str, entity: &str) -> Vec<(i64, f64)> {
     }
     out
 }
+
+#[test]
+fn streams_to_a_running_viewer() {
+    // A headless Rerun gRPC server of the pinned version on a free local port.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut server = Command::new("rerun")
+        .args([
+            "--serve-grpc",
+            "--bind",
+            "127.0.0.1",
+            "--port",
+            &port.to_string(),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("the rerun CLI must be installed: pip install rerun-sdk==0.36.3");
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    // Wait until it listens.
+    for _ in 0..100 {
+        if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let models = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+    let mut runners = vec![ModelRunner::load(&models.join("vio-hard.safetensors"), 0).unwrap()];
+    let seq = open_sequence(
+        "synthetic:driving?seed=103&frames=6&width=192&height=64&lidar=0",
+        &Default::default(),
+    )
+    .unwrap();
+    let cfg = DegradeConfig::clean(0);
+    let results = run(seq.as_ref(), &mut runners, cfg.clone(), |_| {}).unwrap();
+    let sent = record::write_run(
+        &record::RecordSink::Connect(url),
+        &record::RunContext {
+            sequence_name: "stream",
+            calibration: &seq.info().calibration,
+            degrade: &cfg,
+            metrics: &[],
+            inference_seed: 0,
+        },
+        &results,
+        &runners,
+    );
+    let _ = server.kill();
+    let _ = server.wait();
+    sent.unwrap();
+}
