@@ -112,6 +112,19 @@ pub enum HardInference {
     Argmax,
 }
 
+/// The hard mask's class scores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HardLogits {
+    /// `ReLU(FC(ReLU(FC(x))))`, used directly as logits (the paper and the authors' code). A
+    /// feature whose two scores are both clipped to 0 is a fair coin: sampled, it is noise;
+    /// its gradient is zero, so it stays that way.
+    #[default]
+    Relu,
+    /// The same without the last ReLU: scores are never clipped (an option of ours).
+    Linear,
+}
+
 /// A named size preset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -148,6 +161,9 @@ pub struct ModelConfig {
     pub temperature: f64,
     /// Hard-mask inference mode.
     pub hard_inference: HardInference,
+    /// Hard-mask class scores (configs written before this option read as `relu`).
+    #[serde(default)]
+    pub hard_logits: HardLogits,
     /// Rotation loss weight for odometry (`MSE(t) + w * MSE(r)`; paper 100).
     pub rotation_loss_weight: f64,
     /// Quaternion loss weight for relocalization (`L1(p) + w * L1(q)`; paper 10).
@@ -213,6 +229,7 @@ impl ModelConfig {
             temporal,
             temperature: 0.5,
             hard_inference: HardInference::Sample,
+            hard_logits: HardLogits::Relu,
             rotation_loss_weight: 100.0,
             quaternion_loss_weight: 10.0,
             seed: 0,

@@ -89,6 +89,7 @@ pub struct HardMask {
     fc0: Linear,
     fc2: Linear,
     n: usize,
+    logits: super::HardLogits,
 }
 
 /// Standard Gumbel noise `(B, n, 2)` from a seeded generator.
@@ -108,19 +109,32 @@ pub fn gumbel_noise(
 }
 
 impl HardMask {
-    /// Builds at `vb`.
+    /// Builds at `vb` with the authors' ReLU class scores.
     pub fn new(n: usize, vb: VarBuilder) -> candle_core::Result<Self> {
+        Self::with_logits(n, super::HardLogits::Relu, vb)
+    }
+
+    /// Builds at `vb` with the given class scores (same tensors either way).
+    pub fn with_logits(
+        n: usize,
+        logits: super::HardLogits,
+        vb: VarBuilder,
+    ) -> candle_core::Result<Self> {
         Ok(Self {
             fc0: candle_nn::linear(n, n, vb.pp("fc").pp("0"))?,
             fc2: candle_nn::linear(n, 2 * n, vb.pp("fc").pp("2"))?,
             n,
+            logits,
         })
     }
 
     /// The `(B, n, 2)` logits.
     pub fn logits(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let h = self.fc0.forward(x)?.relu()?;
-        let l = self.fc2.forward(&h)?.relu()?;
+        let mut l = self.fc2.forward(&h)?;
+        if self.logits == super::HardLogits::Relu {
+            l = l.relu()?;
+        }
         l.reshape((x.dim(0)?, self.n, 2))
     }
 
@@ -182,11 +196,16 @@ pub enum FusionLayer {
 impl FusionLayer {
     /// Builds the layer for `n` fused features; soft at `vb.pp("soft_mask")`, hard at
     /// `vb.pp("hard_mask")`.
-    pub fn new(fusion: Fusion, n: usize, vb: VarBuilder) -> candle_core::Result<Self> {
+    pub fn new(
+        fusion: Fusion,
+        n: usize,
+        hard_logits: super::HardLogits,
+        vb: VarBuilder,
+    ) -> candle_core::Result<Self> {
         Ok(match fusion {
             Fusion::Direct => Self::Direct,
             Fusion::Soft => Self::Soft(SoftMask::new(n, vb.pp("soft_mask"))?),
-            Fusion::Hard => Self::Hard(HardMask::new(n, vb.pp("hard_mask"))?),
+            Fusion::Hard => Self::Hard(HardMask::with_logits(n, hard_logits, vb.pp("hard_mask"))?),
         })
     }
 
@@ -235,4 +254,41 @@ pub fn selection_rates(mask: &Tensor, d1: usize) -> candle_core::Result<Vec<[f32
         .to_dtype(DType::F32)?
         .to_vec1::<f32>()?;
     Ok(a.into_iter().zip(b).map(|(x, y)| [x, y]).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    #[test]
+    fn relu_scores_are_clipped_and_linear_scores_are_not() {
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+        let relu = HardMask::with_logits(8, super::super::HardLogits::Relu, vb.clone()).unwrap();
+        let linear = HardMask::with_logits(8, super::super::HardLogits::Linear, vb).unwrap();
+        let x = Tensor::randn(0f32, 1.0, (16, 8), &Device::Cpu).unwrap();
+        let (r, l) = (
+            relu.logits(&x)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap(),
+            linear
+                .logits(&x)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap(),
+        );
+        // Same weights: the ReLU scores are the linear ones clipped at 0.
+        assert!(r.iter().zip(&l).all(|(a, b)| *a == b.max(0.0)));
+        assert!(
+            l.iter().any(|v| *v < 0.0),
+            "some linear scores are negative"
+        );
+    }
 }

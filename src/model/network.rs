@@ -164,7 +164,9 @@ impl SelectFusion {
             encoders.push((m, e));
         }
         let fusion = match cfg.kind {
-            ModelKind::Fused(f) => FusionLayer::new(f, cfg.fused_dim(), vb.clone())?,
+            ModelKind::Fused(f) => {
+                FusionLayer::new(f, cfg.fused_dim(), cfg.hard_logits, vb.clone())?
+            }
             ModelKind::Single(_) => FusionLayer::Direct,
         };
         let mut tcfg = cfg.temporal.clone();

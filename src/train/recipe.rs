@@ -98,6 +98,9 @@ pub struct Recipe {
     pub freeze: Vec<crate::model::Modality>,
     /// Output folder.
     pub out_dir: PathBuf,
+    /// Hard-mask class scores (default: the authors' ReLU scores).
+    #[serde(default)]
+    pub hard_logits: crate::model::HardLogits,
 }
 
 fn one() -> usize {

@@ -203,6 +203,7 @@ fn bar(len: u64, prefix: String) -> ProgressBar {
 pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOutcome> {
     let device = Device::Cpu;
     let mut cfg = ModelConfig::preset(recipe.preset, recipe.task, recipe.kind);
+    cfg.hard_logits = recipe.hard_logits;
     cfg.seed = recipe.seed;
     std::fs::create_dir_all(&recipe.out_dir).map_err(|e| file_err(&recipe.out_dir, e))?;
     let best_path = recipe.out_dir.join(format!("{}.safetensors", recipe.name));
