@@ -216,3 +216,19 @@ fn drives_along_real_kitti_motion_profiles() {
     .unwrap();
     assert_eq!(all.frame_count(), 2761, "KITTI 05 has 2761 poses");
 }
+
+#[test]
+fn the_imu_covers_the_last_pair_at_any_room_frame_count() {
+    // 30 Hz frames against a 100 Hz IMU: 49/30 s is not on the IMU grid.
+    for frames in [50, 51, 52] {
+        let seq = spec(World::Room, 2, frames).build().unwrap();
+        let pairs = FramePairs::new(&seq, PairingConfig::default())
+            .collect::<Result<Vec<_>, _>>()
+            .unwrap_or_else(|e| panic!("{frames} frames: {e}"));
+        assert_eq!(pairs.len(), frames - 1);
+        assert!(
+            seq.imu().last().unwrap().t_ns >= *seq.frame_times_ns().last().unwrap(),
+            "{frames} frames"
+        );
+    }
+}

@@ -37,7 +37,9 @@ pub fn simulate_imu(
     rng: &mut impl Rng,
 ) -> Vec<ImuSample> {
     let dt = 1.0 / rate_hz;
-    let n = (t_end_secs * rate_hz).round() as usize + 1;
+    // Through the first sample at or after `t_end_secs`, so the last frame is covered even when
+    // the frame period is not a multiple of the IMU period (30 Hz camera, 100 Hz IMU).
+    let n = (t_end_secs * rate_hz - 1e-6).ceil().max(0.0) as usize + 1;
     let normal3 = |rng: &mut dyn rand::RngCore| -> Vector3<f64> {
         Vector3::new(
             StandardNormal.sample(rng),
