@@ -268,8 +268,8 @@ enum Command {
         out_dir: Option<PathBuf>,
     },
     /// Run trained models over held-out sequences (optionally degraded) and report each
-    /// model's KITTI t_rel / r_rel, ATE and mean selection rates, next to zero-motion and
-    /// constant-velocity baselines.
+    /// model's KITTI t_rel / r_rel and ATE (relocalization: median position and orientation
+    /// errors) and mean selection rates, next to trivial baselines, with the mask analysis.
     Evaluate {
         /// Model weights (config JSON beside each), repeatable.
         #[arg(long = "model", required = true)]
@@ -287,9 +287,10 @@ enum Command {
         json: Option<PathBuf>,
     },
     /// Run models over one (degraded) stream in lock-step and save everything to a Rerun
-    /// recording: trajectories, poses, the degraded image, selection rates, errors,
-    /// degradation lanes and events, metrics, and the run's properties (models, hashes,
-    /// configs, seeds).
+    /// recording (or stream it to a new or running viewer): trajectories, poses, the camera
+    /// frustum with the degraded image, LIDAR points, selection rates, errors, mask heatmaps,
+    /// correlation plots, degradation lanes and events, metrics, and the run's properties
+    /// (models, hashes, configs, seeds), with a default blueprint.
     Run {
         /// The sequence (path or synthetic spec).
         #[arg(long)]
