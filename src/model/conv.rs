@@ -104,10 +104,16 @@ impl Conv2dLayer {
             h,
             w,
         };
-        let cols = x.contiguous()?.apply_op1(op)?; // (B, C*k*k, oh*ow)
         let c_out = self.weight.dim(0)?;
-        let wmat = self.weight.reshape((c_out, c * self.k * self.k))?;
-        let y = wmat.broadcast_matmul(&cols)?.reshape((b, c_out, oh, ow))?;
+        let y = x.contiguous()?.apply_op2(
+            &self.weight.contiguous()?,
+            ConvGemm {
+                geo: op,
+                c_out,
+                chunk_floats: CONV_CHUNK_FLOATS,
+            },
+        )?;
+        debug_assert_eq!(y.dims(), &[b, c_out, oh, ow]);
         match &self.bias {
             Some(bias) => y.broadcast_add(&bias.reshape((1, c_out, 1, 1))?),
             None => Ok(y),
@@ -153,6 +159,154 @@ impl Im2Col {
             .div_ceil(s)
             .min(ow);
         (ox0.min(ox1), ox1)
+    }
+}
+
+impl Im2Col {
+    /// The columns of output rows `r0..r1` of one image `(C, H, W)` into `dst`, laid out
+    /// `(C * k * k, (r1 - r0) * ow)` (padding cells zero).
+    fn im2col_rows(&self, src: &[f32], r0: usize, r1: usize, dst: &mut [f32]) {
+        use rayon::prelude::*;
+        let (_, ow) = self.out_hw();
+        let (k, plane, lc) = (self.k, self.h * self.w, (r1 - r0) * ow);
+        dst.par_chunks_mut(k * k * lc)
+            .enumerate()
+            .for_each(|(c, block)| {
+                block.fill(0.0);
+                let src = &src[c * plane..(c + 1) * plane];
+                for ky in 0..k {
+                    for kx in 0..k {
+                        let row = &mut block[(ky * k + kx) * lc..(ky * k + kx + 1) * lc];
+                        let (ox0, ox1) = self.valid_ox(kx, ow);
+                        for oy in r0..r1 {
+                            let Some(iy) = self.input_row(ky, oy) else {
+                                continue;
+                            };
+                            let src_row = &src[iy * self.w..(iy + 1) * self.w];
+                            let mut ix = ox0 * self.stride + kx - self.padding;
+                            let o = (oy - r0) * ow;
+                            for d in &mut row[o + ox0..o + ox1] {
+                                *d = src_row[ix];
+                                ix += self.stride;
+                            }
+                        }
+                    }
+                }
+            });
+    }
+}
+
+/// Column-buffer size of [`ConvGemm`], in floats (8 MB): enough output rows per gemm for the
+/// gemm to run near its peak, small enough to stay allocated once per call.
+const CONV_CHUNK_FLOATS: usize = 2 << 20;
+
+/// `conv2d(x, w)` without bias as im2col of a few output rows at a time into one reused buffer,
+/// each chunk multiplied by the weights with `gemm` straight into its slice of the output. The
+/// first layers' full column matrices (38 and 52 MB for the paper FlowNetS) are never built.
+/// The backward pass goes through [`Im2Col`], [`Col2Im`] and matmuls.
+#[derive(Debug, Clone, Copy)]
+struct ConvGemm {
+    geo: Im2Col,
+    c_out: usize,
+    /// Column-buffer size in floats ([`CONV_CHUNK_FLOATS`]; smaller in tests).
+    chunk_floats: usize,
+}
+
+impl candle_core::CustomOp2 for ConvGemm {
+    fn name(&self) -> &'static str {
+        "conv2d_im2col_gemm"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &candle_core::CpuStorage,
+        l1: &candle_core::Layout,
+        s2: &candle_core::CpuStorage,
+        l2: &candle_core::Layout,
+    ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        let (x, w) = (f32_slice(s1, l1)?, f32_slice(s2, l2)?);
+        let g = &self.geo;
+        let b = l1.dims()[0];
+        let (oh, ow) = g.out_hw();
+        let (l, kk, plane) = (oh * ow, g.c * g.k * g.k, g.c * g.h * g.w);
+        if w.len() != self.c_out * kk {
+            candle_core::bail!(
+                "conv weights have {} values, expected {}",
+                w.len(),
+                self.c_out * kk
+            );
+        }
+        let rows = (self.chunk_floats / (kk * ow).max(1)).clamp(1, oh.max(1));
+        let mut out = vec![0f32; b * self.c_out * l];
+        let mut cols = vec![0f32; kk * rows * ow];
+        let threads = rayon::current_num_threads();
+        for bi in 0..b {
+            for r0 in (0..oh).step_by(rows) {
+                let r1 = (r0 + rows).min(oh);
+                let lc = (r1 - r0) * ow;
+                g.im2col_rows(
+                    &x[bi * plane..(bi + 1) * plane],
+                    r0,
+                    r1,
+                    &mut cols[..kk * lc],
+                );
+                let dst = &mut out[bi * self.c_out * l + r0 * ow..];
+                // dst (c_out x lc, row stride l) = w (c_out x kk) * cols (kk x lc).
+                // SAFETY: every index the gemm touches is inside `dst`, `w` and `cols`:
+                // rows < c_out with stride l (dst holds (c_out - 1) * l + lc from its start),
+                // w is c_out * kk, cols is at least kk * lc.
+                unsafe {
+                    gemm::gemm(
+                        self.c_out,
+                        lc,
+                        kk,
+                        dst.as_mut_ptr(),
+                        1,
+                        l as isize,
+                        false,
+                        w.as_ptr(),
+                        1,
+                        kk as isize,
+                        cols.as_ptr(),
+                        1,
+                        lc as isize,
+                        0.0,
+                        1.0,
+                        false,
+                        false,
+                        false,
+                        gemm::Parallelism::Rayon(threads),
+                    );
+                }
+            }
+        }
+        Ok((
+            candle_core::CpuStorage::F32(out),
+            candle_core::Shape::from((b, self.c_out, oh, ow)),
+        ))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let g = &self.geo;
+        let b = x.dim(0)?;
+        let (oh, ow) = g.out_hw();
+        let kk = g.c * g.k * g.k;
+        let cols = x.contiguous()?.apply_op1_no_bwd(g)?; // (B, kk, L)
+        let dy = grad.contiguous()?.reshape((b, self.c_out, oh * ow))?;
+        let wmat = w.reshape((self.c_out, kk))?;
+        let dw = dy
+            .matmul(&cols.transpose(1, 2)?.contiguous()?)?
+            .sum(0)?
+            .reshape(w.dims())?;
+        let dcols = wmat.t()?.contiguous()?.broadcast_matmul(&dy)?;
+        let dx = dcols.contiguous()?.apply_op1_no_bwd(&Col2Im(*g))?;
+        Ok((Some(dx), Some(dw)))
     }
 }
 
@@ -325,6 +479,35 @@ mod tests {
             assert_eq!(ya.dims(), yb.dims());
             let diff = crate::model::max_abs_diff(&ya, &yb).unwrap();
             assert!(diff < 1e-4, "k{k} s{s}: {diff}");
+        }
+    }
+
+    #[test]
+    fn chunked_conv_gemm_matches_candle_conv_for_any_chunk() {
+        let d = Device::Cpu;
+        let (k, stride, padding, h, w) = (5, 2, 2, 13, 11);
+        let x = Tensor::randn(0f32, 1.0, (2, 3, h, w), &d).unwrap();
+        let wt = Tensor::randn(0f32, 1.0, (4, 3, k, k), &d).unwrap();
+        let want = x.conv2d(&wt, padding, stride, 1, 1).unwrap();
+        let geo = Im2Col {
+            k,
+            stride,
+            padding,
+            c: 3,
+            h,
+            w,
+        };
+        let ow = geo.out_hw().1;
+        // One output row per chunk, two, three (the last chunk shorter), all at once.
+        for rows in [1, 2, 3, 100] {
+            let op = ConvGemm {
+                geo,
+                c_out: 4,
+                chunk_floats: 3 * k * k * ow * rows,
+            };
+            let got = x.apply_op2(&wt, op).unwrap();
+            let diff = crate::model::max_abs_diff(&got, &want).unwrap();
+            assert!(diff < 1e-4, "{rows} rows per chunk: {diff}");
         }
     }
 
