@@ -172,20 +172,23 @@ impl Im2Col {
         dst.par_chunks_mut(k * k * lc)
             .enumerate()
             .for_each(|(c, block)| {
-                block.fill(0.0);
                 let src = &src[c * plane..(c + 1) * plane];
                 for ky in 0..k {
                     for kx in 0..k {
                         let row = &mut block[(ky * k + kx) * lc..(ky * k + kx + 1) * lc];
                         let (ox0, ox1) = self.valid_ox(kx, ow);
                         for oy in r0..r1 {
+                            // Every cell is written once: padding zeros, then the input.
+                            let out_row = &mut row[(oy - r0) * ow..(oy - r0 + 1) * ow];
                             let Some(iy) = self.input_row(ky, oy) else {
+                                out_row.fill(0.0);
                                 continue;
                             };
+                            out_row[..ox0].fill(0.0);
+                            out_row[ox1..].fill(0.0);
                             let src_row = &src[iy * self.w..(iy + 1) * self.w];
                             let mut ix = ox0 * self.stride + kx - self.padding;
-                            let o = (oy - r0) * ow;
-                            for d in &mut row[o + ox0..o + ox1] {
+                            for d in &mut out_row[ox0..ox1] {
                                 *d = src_row[ix];
                                 ix += self.stride;
                             }
