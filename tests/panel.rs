@@ -5,7 +5,7 @@
 use eframe::egui;
 use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable;
-use selectfusion::app::{COMPARE, PanelApp, PanelSettings, STEP};
+use selectfusion::app::{COMPARE, PanelApp, PanelSettings, SAVE, STEP};
 use selectfusion::degrade::Degradation;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -91,6 +91,26 @@ fn panel_steps_toggles_a_degradation_and_compares_with_the_clean_stream() {
     let rates = app.frames[6].models[hard].rates.as_ref().unwrap();
     assert_eq!(rates.len(), 2);
     assert!(rates.iter().all(|r| (0.0..=1.0).contains(r)));
+    // "Save recording" writes what was processed through the run writer.
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("panel.rrd");
+    h.state_mut().save_path = rrd.display().to_string();
+    h.get_by_label(SAVE).click();
+    h.step();
+    assert!(
+        h.state_mut()
+            .wait_until(WAIT, |a| a.status.contains("written")
+                || a.status.starts_with("error"))
+    );
+    assert_eq!(
+        h.state().status,
+        format!("7 frame pairs written to {}", rrd.display())
+    );
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000);
+    // Fixed texts for the snapshot (the temporary path differs per run).
+    h.state_mut().status = "comparing with the clean stream from here".into();
+    h.state_mut().save_path = "recordings/panel.rrd".into();
+    h.step();
     // A few hundred pixels may differ between Mesa versions (anti-aliased text edges).
     h.snapshot_options(
         "panel_main",

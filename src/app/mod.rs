@@ -358,20 +358,20 @@ impl PanelApp {
             self.status = "comparing with the clean stream from here".into();
         }
         ui.horizontal(|ui| {
-            let b = ui.button(SAVE);
-            if b.clicked() {
+            if ui.button(SAVE).clicked() {
                 self.send(Command::Save(PathBuf::from(&self.save_path)));
             }
+            let label = ui.label("to");
             ui.text_edit_singleline(&mut self.save_path)
-                .labelled_by(b.id);
+                .labelled_by(label.id);
         });
         ui.horizontal(|ui| {
-            let b = ui.button(STREAM);
-            if b.clicked() {
+            if ui.button(STREAM).clicked() {
                 self.send(Command::Stream(self.stream_url.clone()));
             }
+            let label = ui.label("at");
             ui.text_edit_singleline(&mut self.stream_url)
-                .labelled_by(b.id);
+                .labelled_by(label.id);
         });
     }
 
