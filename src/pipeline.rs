@@ -1,5 +1,5 @@
 //! The run loop: source -> degrade -> models (lock-step, same degraded input) -> per-frame
-//! results. Headless runs, evaluation and (later) the panel share it.
+//! results. Headless runs, the study, evaluation and the panel share it ([`Stepper`]).
 
 use crate::data::{DataError, FramePair, ImuWindowConfig, PairingConfig, Sequence};
 use crate::degrade::{Applied, DegradeConfig, DegradedPairs};
