@@ -108,11 +108,7 @@ fn encoder_fingerprints(
     cfg: &ModelConfig,
     varmap: &candle_nn::VarMap,
 ) -> Result<Vec<(Modality, u64)>, PipelineError> {
-    let fnv = |h: u64, bytes: &[u8]| {
-        bytes
-            .iter()
-            .fold(h, |h, b| (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3))
-    };
+    use crate::rng::{FNV1A_OFFSET, fnv1a};
     let data = varmap
         .data()
         .lock()
@@ -128,15 +124,15 @@ fn encoder_fingerprints(
             Modality::Rgb => format!("{:?}", cfg.rgb_resnet),
             Modality::Depth => format!("{:?}", cfg.depth_resnet),
         };
-        let mut h = fnv(0xcbf2_9ce4_8422_2325, encoder_cfg.as_bytes());
+        let mut h = fnv1a(FNV1A_OFFSET, encoder_cfg.as_bytes());
         for name in names
             .iter()
             .filter(|n| m.encoder_prefixes().iter().any(|p| n.starts_with(p)))
         {
-            h = fnv(h, name.as_bytes());
+            h = fnv1a(h, name.as_bytes());
             let values: Vec<f32> = data[*name].as_tensor().flatten_all()?.to_vec1()?;
             for v in values {
-                h = fnv(h, &v.to_le_bytes());
+                h = fnv1a(h, &v.to_le_bytes());
             }
         }
         out.push((m, h));

@@ -13,11 +13,20 @@ pub fn splitmix64(mut x: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// The FNV-1a 64 offset basis (the hash of nothing).
+pub const FNV1A_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// FNV-1a 64 of `bytes`, continuing from `hash` (start from [`FNV1A_OFFSET`]): the short,
+/// stable hash behind seeds, model hashes and encoder fingerprints.
+pub fn fnv1a(hash: u64, bytes: &[u8]) -> u64 {
+    bytes
+        .iter()
+        .fold(hash, |h, b| (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3))
+}
+
 /// FNV-1a hash of a purpose label.
 fn hash_label(label: &str) -> u64 {
-    label.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    })
+    fnv1a(FNV1A_OFFSET, label.as_bytes())
 }
 
 /// A seed for `(seed, purpose, index)`.

@@ -103,8 +103,6 @@ pub fn model_hash(path: &Path) -> Result<String> {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
-    let h = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3)
-    });
+    let h = crate::rng::fnv1a(crate::rng::FNV1A_OFFSET, &bytes);
     Ok(format!("{h:016x}"))
 }
