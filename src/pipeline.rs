@@ -164,6 +164,17 @@ pub struct FrameResult {
     pub models: Vec<ModelFrame>,
 }
 
+impl FrameResult {
+    /// Model `i`'s position (m) and orientation (deg) error at the later frame; zero without
+    /// ground truth.
+    pub fn pose_error(&self, i: usize) -> (f64, f64) {
+        match (self.pair.world_from_curr, self.models.get(i)) {
+            (Some(gt), Some(m)) => crate::geometry::pose_error(&gt, &m.world_from_body),
+            _ => (0.0, 0.0),
+        }
+    }
+}
+
 /// The pairing every model of the list agrees on (their IMU window length).
 pub fn pairing_for(models: &[ModelRunner]) -> Result<PairingConfig, PipelineError> {
     let windows: Vec<usize> = models.iter().map(|m| m.config().imu.window).collect();

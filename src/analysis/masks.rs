@@ -315,11 +315,7 @@ pub fn errors_inside_outside(results: &[FrameResult], i: usize) -> SplitErrors {
         let (Some(gt), Some(m)) = (r.pair.prev_from_curr(), r.models.get(i)) else {
             continue;
         };
-        let e = gt.inverse() * m.prev_from_curr;
-        let (t, rot) = (
-            e.translation.vector.norm(),
-            rotation_angle_rad(&e.rotation).to_degrees(),
-        );
+        let (t, rot) = crate::geometry::pose_error(&gt, &m.prev_from_curr);
         let acc = if r.applied.is_empty() { &mut c } else { &mut d };
         acc.0 += t;
         acc.1 += rot;

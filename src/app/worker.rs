@@ -192,18 +192,15 @@ fn view(r: &FrameResult, t0_ns: i64) -> FrameView {
         models: r
             .models
             .iter()
-            .map(|m| {
-                let e = r
-                    .pair
-                    .world_from_curr
-                    .map(|g| g.inverse() * m.world_from_body)
-                    .unwrap_or_else(Pose::identity);
+            .enumerate()
+            .map(|(i, m)| {
+                let (translation_error_m, rotation_error_deg) = r.pose_error(i);
                 ModelView {
                     position: p(&m.world_from_body),
                     rates: m.selection_rates.clone(),
                     mask: m.mask.clone(),
-                    translation_error_m: e.translation.vector.norm(),
-                    rotation_error_deg: rotation_angle_rad(&e.rotation).to_degrees(),
+                    translation_error_m,
+                    rotation_error_deg,
                 }
             })
             .collect(),

@@ -64,6 +64,16 @@ pub fn rotation_angle_rad(rotation: &UnitQuaternion<f64>) -> f64 {
     so3_log(rotation).norm()
 }
 
+/// The error of `estimate` against `reference`: translation (m) and rotation angle (deg) of
+/// `inv(reference) * estimate`.
+pub fn pose_error(reference: &Pose, estimate: &Pose) -> (f64, f64) {
+    let e = reference.inverse() * estimate;
+    (
+        e.translation.vector.norm(),
+        rotation_angle_rad(&e.rotation).to_degrees(),
+    )
+}
+
 /// Builds a pose from a translation and a quaternion given as `[qx, qy, qz, qw]`.
 /// The quaternion is normalised; `None` when it has (near) zero norm or is not finite.
 pub fn pose_from_translation_quaternion_xyzw(t: [f64; 3], q_xyzw: [f64; 4]) -> Option<Pose> {

@@ -371,15 +371,7 @@ fn log_run(
         )?;
         // Series through the columnar API.
         let times = || timelines(&frames, &seconds, &distances);
-        let (mut terr, mut rerr) = (Vec::new(), Vec::new());
-        for r in results {
-            let e = match r.pair.world_from_curr {
-                Some(g) => g.inverse() * r.models[i].world_from_body,
-                None => Pose::identity(),
-            };
-            terr.push(e.translation.vector.norm());
-            rerr.push(crate::geometry::rotation_angle_rad(&e.rotation).to_degrees());
-        }
+        let (terr, rerr): (Vec<f64>, Vec<f64>) = results.iter().map(|r| r.pose_error(i)).unzip();
         rec.send_columns(
             error_series(&m.name, "translation"),
             times(),
