@@ -15,7 +15,7 @@ use crate::analysis::report::Table;
 use crate::analysis::{ModelMetrics, model_metrics};
 use crate::data::{OpenOptions, open_sequence};
 use crate::degrade::{Degradation, DegradationSpec, DegradeConfig, SeverityMode};
-use crate::model::{ModelKind, Task};
+use crate::model::Task;
 use crate::pipeline::{ModelRunner, PipelineError, run};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -141,7 +141,7 @@ pub struct ModelRun {
     pub metrics: ModelMetrics,
     /// Mean selection rates on pairs where each type was active, and on clean pairs.
     pub rates_by_degradation: BTreeMap<String, (Vec<f64>, usize)>,
-    /// Rates against motion (fused models, clean set only).
+    /// Rates against motion (masked models, clean set only).
     pub motion: Option<MotionCorrelation>,
     /// Mask response per window (window sets only).
     pub response: Vec<MaskResponse>,
@@ -195,6 +195,8 @@ pub struct StudyModel {
     pub task: String,
     /// `direct`/`soft`/`hard` or the single modality.
     pub fusion: String,
+    /// Whether it has masks (soft, hard).
+    pub masked: bool,
     /// Modalities in rate order.
     pub modalities: Vec<String>,
 }
@@ -255,6 +257,7 @@ pub fn run_study(
             hash: m.hash.clone(),
             task: task.name().into(),
             fusion: m.config().kind.name().into(),
+            masked: m.config().kind.has_mask(),
             modalities: m
                 .config()
                 .modalities()
@@ -293,19 +296,19 @@ pub fn run_study(
                     .map(|(i, (r, metrics))| {
                         let names: Vec<&str> =
                             r.config().modalities().iter().map(|m| m.name()).collect();
-                        let fused = matches!(r.config().kind, ModelKind::Fused(_));
+                        let masked = r.config().kind.has_mask();
                         ModelRun {
                             metrics,
-                            rates_by_degradation: if fused {
+                            rates_by_degradation: if masked {
                                 rates_by_degradation(&results, i)
                             } else {
                                 BTreeMap::new()
                             },
-                            motion: (fused && set == &TestSet::Preset("clean".into()))
+                            motion: (masked && set == &TestSet::Preset("clean".into()))
                                 .then(|| motion_correlation(&results, i, &names))
                                 .flatten(),
                             response: match set {
-                                TestSet::Window(kind) if fused => {
+                                TestSet::Window(kind) if masked => {
                                     mask_response(&results, i, *kind, &names)
                                 }
                                 _ => Vec::new(),
@@ -501,7 +504,7 @@ impl StudyResult {
     /// Models with masks (soft and hard).
     fn masked(&self) -> Vec<usize> {
         (0..self.models.len())
-            .filter(|&i| matches!(self.models[i].fusion.as_str(), "soft" | "hard"))
+            .filter(|&i| self.models[i].masked)
             .collect()
     }
 

@@ -410,7 +410,7 @@ impl PanelApp {
 
     fn masked(&self) -> Vec<usize> {
         (0..self.models.len())
-            .filter(|&i| matches!(self.models[i].fusion.as_str(), "soft" | "hard"))
+            .filter(|&i| self.models[i].masked)
             .collect()
     }
 

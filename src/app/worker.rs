@@ -83,6 +83,8 @@ pub struct ModelInfo {
     pub modalities: Vec<String>,
     /// `direct`, `soft`, `hard` or the single modality.
     pub fusion: String,
+    /// Whether it has masks (soft, hard).
+    pub masked: bool,
 }
 
 /// What the worker reports.
@@ -237,6 +239,7 @@ fn work(
                 .map(|m| m.name().to_string())
                 .collect(),
             fusion: r.config().kind.name().to_string(),
+            masked: r.config().kind.has_mask(),
         })
         .collect();
     let send = |u: Update| -> bool {

@@ -99,6 +99,11 @@ impl ModelKind {
             Self::Single(m) => m.name(),
         }
     }
+
+    /// Whether the model applies masks (soft and hard fusion), i.e. has selection rates.
+    pub fn has_mask(self) -> bool {
+        matches!(self, Self::Fused(Fusion::Soft | Fusion::Hard))
+    }
 }
 
 /// Hard-mask behaviour at inference.

@@ -157,7 +157,7 @@ pub fn write_run(
     };
     let masked: Vec<String> = models
         .iter()
-        .filter(|m| matches!(m.config().kind, crate::model::ModelKind::Fused(f) if f != crate::model::Fusion::Direct))
+        .filter(|m| m.config().kind.has_mask())
         .map(|m| m.name.clone())
         .collect();
     let builder = rerun::RecordingStreamBuilder::new("selectfusion")
