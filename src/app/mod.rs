@@ -13,15 +13,11 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use worker::{Command, FrameView, ModelInfo, Update, WorkerHandle};
 
-/// Strategy colours (the recordings' palette).
-pub const COLOURS: [Color32; 6] = [
-    Color32::from_rgb(230, 60, 60),
-    Color32::from_rgb(60, 140, 230),
-    Color32::from_rgb(250, 170, 30),
-    Color32::from_rgb(80, 190, 90),
-    Color32::from_rgb(170, 90, 220),
-    Color32::from_rgb(120, 120, 120),
-];
+/// Colour of the `i`-th strategy: the recordings' palette.
+pub fn strategy_colour(i: usize) -> Color32 {
+    let [r, g, b] = crate::record::COLOURS[i % crate::record::COLOURS.len()];
+    Color32::from_rgb(r, g, b)
+}
 
 /// Label of the play/pause button when paused.
 pub const PLAY: &str = "Play";
@@ -435,7 +431,7 @@ impl PanelApp {
                         Line::new("ground truth", PlotPoints::from(gt)).color(Color32::LIGHT_GRAY),
                     );
                     for (i, m) in self.models.iter().enumerate() {
-                        let c = COLOURS[i % COLOURS.len()];
+                        let c = strategy_colour(i);
                         let pts: Vec<[f64; 2]> = self
                             .frames
                             .iter()
@@ -481,7 +477,7 @@ impl PanelApp {
                             };
                             p.line(
                                 Line::new(format!("{} {md}", m.name), PlotPoints::from(pts))
-                                    .color(COLOURS[i % COLOURS.len()])
+                                    .color(strategy_colour(i))
                                     .style(style),
                             );
                         }
@@ -497,7 +493,7 @@ impl PanelApp {
                 .show(&mut cols[1], |p| {
                     self.shade(p);
                     for (i, m) in self.models.iter().enumerate() {
-                        let c = COLOURS[i % COLOURS.len()];
+                        let c = strategy_colour(i);
                         let pts = error_points(&self.frames, i);
                         p.line(
                             Line::new(
@@ -547,7 +543,7 @@ impl PanelApp {
                                 let shape = [MarkerShape::Circle, MarkerShape::Cross][k % 2];
                                 p.points(
                                     Points::new(format!("{} {md}", m.name), PlotPoints::from(pts))
-                                        .color(COLOURS[i % COLOURS.len()])
+                                        .color(strategy_colour(i))
                                         .shape(shape)
                                         .radius(2.0),
                                 );

@@ -81,8 +81,8 @@ pub enum RecordError {
     },
 }
 
-/// Distinct colours per strategy (stable by position).
-const COLOURS: [[u8; 3]; 6] = [
+/// Distinct colours per strategy (stable by position), shared with the panel.
+pub const COLOURS: [[u8; 3]; 6] = [
     [230, 60, 60],
     [60, 140, 230],
     [250, 170, 30],
