@@ -94,9 +94,8 @@ impl Conv2dLayer {
     }
 
     fn im2col_gemm(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let (b, c, h, w) = x.dims4()?;
-        let (oh, ow) = self.output_hw(h, w);
-        let op = Im2Col {
+        let (_, c, h, w) = x.dims4()?;
+        let geo = Im2Col {
             k: self.k,
             stride: self.stride,
             padding: self.padding,
@@ -108,12 +107,11 @@ impl Conv2dLayer {
         let y = x.contiguous()?.apply_op2(
             &self.weight.contiguous()?,
             ConvGemm {
-                geo: op,
+                geo,
                 c_out,
                 chunk_floats: CONV_CHUNK_FLOATS,
             },
         )?;
-        debug_assert_eq!(y.dims(), &[b, c_out, oh, ow]);
         match &self.bias {
             Some(bias) => y.broadcast_add(&bias.reshape((1, c_out, 1, 1))?),
             None => Ok(y),
@@ -122,7 +120,7 @@ impl Conv2dLayer {
 }
 
 /// im2col as a candle custom op: `(B, C, H, W) -> (B, C*k*k, oh*ow)`, rows ordered
-/// `(c, ky, kx)` like the weight; its backward is the matching col2im.
+/// `(c, ky, kx)` like the weight ([`ConvGemm`]'s backward; its adjoint is [`Col2Im`]).
 #[derive(Debug, Clone, Copy)]
 struct Im2Col {
     k: usize,
@@ -334,49 +332,17 @@ impl candle_core::CustomOp1 for Im2Col {
         storage: &candle_core::CpuStorage,
         layout: &candle_core::Layout,
     ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
-        use rayon::prelude::*;
         let x = f32_slice(storage, layout)?;
         let b = layout.dims()[0];
         let (oh, ow) = self.out_hw();
-        let (k, plane, l) = (self.k, self.h * self.w, oh * ow);
-        let mut out = vec![0f32; b * self.c * k * k * l];
-        // One (batch, channel) block of k*k rows per task.
-        out.par_chunks_mut(k * k * l)
-            .enumerate()
-            .for_each(|(bc, block)| {
-                let src = &x[bc * plane..(bc + 1) * plane];
-                for ky in 0..k {
-                    for kx in 0..k {
-                        let row = &mut block[(ky * k + kx) * l..(ky * k + kx + 1) * l];
-                        let (ox0, ox1) = self.valid_ox(kx, ow);
-                        for oy in 0..oh {
-                            let Some(iy) = self.input_row(ky, oy) else {
-                                continue;
-                            };
-                            let src_row = &src[iy * self.w..(iy + 1) * self.w];
-                            let mut ix = ox0 * self.stride + kx - self.padding;
-                            for d in &mut row[oy * ow + ox0..oy * ow + ox1] {
-                                *d = src_row[ix];
-                                ix += self.stride;
-                            }
-                        }
-                    }
-                }
-            });
+        let (kk, plane, l) = (self.c * self.k * self.k, self.c * self.h * self.w, oh * ow);
+        let mut out = vec![0f32; b * kk * l];
+        for (bi, dst) in out.chunks_mut(kk * l).enumerate() {
+            self.im2col_rows(&x[bi * plane..(bi + 1) * plane], 0, oh, dst);
+        }
         Ok((
             candle_core::CpuStorage::F32(out),
-            candle_core::Shape::from((b, self.c * k * k, l)),
-        ))
-    }
-
-    fn bwd(
-        &self,
-        _arg: &Tensor,
-        _res: &Tensor,
-        grad_res: &Tensor,
-    ) -> candle_core::Result<Option<Tensor>> {
-        Ok(Some(
-            grad_res.contiguous()?.apply_op1_no_bwd(&Col2Im(*self))?,
+            candle_core::Shape::from((b, kk, l)),
         ))
     }
 }
