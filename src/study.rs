@@ -226,29 +226,28 @@ pub fn run_study(
             "a study needs at least one model, one sequence and one seed".into(),
         ));
     }
-    let load = |seed: u64| -> Result<Vec<ModelRunner>, StudyError> {
-        cfg.models
-            .iter()
-            .map(|p| {
-                ModelRunner::load(p, seed).map_err(|e| StudyError::Run {
-                    context: format!("loading {}", p.display()),
-                    source: e,
-                })
+    // Loaded once; every run starts them afresh with `reset` (zero state, the seed's noise).
+    let mut runners = cfg
+        .models
+        .iter()
+        .map(|p| {
+            ModelRunner::load(p, cfg.seeds[0]).map_err(|e| StudyError::Run {
+                context: format!("loading {}", p.display()),
+                source: e,
             })
-            .collect()
-    };
-    let first = load(cfg.seeds[0])?;
-    let task = first[0].config().task;
-    if let Some(m) = first.iter().find(|m| m.config().task != task) {
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let task = runners[0].config().task;
+    if let Some(m) = runners.iter().find(|m| m.config().task != task) {
         return Err(StudyError::Config(format!(
             "{} is a {} model, {} is {}: a study compares models of one task",
             m.name,
             m.config().task.name(),
-            first[0].name,
+            runners[0].name,
             task.name()
         )));
     }
-    let models: Vec<StudyModel> = first
+    let models: Vec<StudyModel> = runners
         .iter()
         .zip(&cfg.models)
         .map(|(m, p)| StudyModel {
@@ -272,17 +271,27 @@ pub fn run_study(
         kitti.lengths_m = l.clone();
     }
     let mut runs = Vec::with_capacity(total);
+    let sequences = cfg
+        .sequences
+        .iter()
+        .map(|spec| {
+            open_sequence(spec, &OpenOptions::default()).map_err(|e| StudyError::Run {
+                context: format!("opening {spec}"),
+                source: e.into(),
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     for &seed in &cfg.seeds {
-        for spec in &cfg.sequences {
-            let seq =
-                open_sequence(spec, &OpenOptions::default()).map_err(|e| StudyError::Run {
-                    context: format!("opening {spec}"),
-                    source: e.into(),
-                })?;
+        for (spec, seq) in cfg.sequences.iter().zip(&sequences) {
             for set in &cfg.test_sets {
                 let label = format!("seed {seed}, {spec}, {}", set.name());
                 let degradation = set.config(seed, seq.frame_count())?;
-                let mut runners = load(seed)?;
+                for r in runners.iter_mut() {
+                    r.reset(seed).map_err(|e| StudyError::Run {
+                        context: label.clone(),
+                        source: e,
+                    })?;
+                }
                 let results = run(seq.as_ref(), &mut runners, degradation.clone(), |_| {})
                     .map_err(|e| StudyError::Run {
                         context: label.clone(),
