@@ -2,11 +2,11 @@
 //! rerun-sdk==0.36.3`, done by `.ci/run`): it verifies, and holds the entity paths, timelines'
 //! row counts and series the pipeline computed.
 
-use selectfusion::analysis::model_metrics;
-use selectfusion::data::open_sequence;
+use selectfusion::analysis::{ModelMetrics, model_metrics};
+use selectfusion::data::{Sequence, open_sequence};
 use selectfusion::degrade::DegradeConfig;
 use selectfusion::eval::KittiConfig;
-use selectfusion::pipeline::{ModelRunner, run};
+use selectfusion::pipeline::{FrameResult, ModelRunner, run};
 use selectfusion::record;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -25,24 +25,64 @@ fn rerun_cli(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr)
 }
 
+/// A run of the shipped `models` over `spec` under `cfg`, ready to be recorded.
+struct Run {
+    seq: Box<dyn Sequence>,
+    runners: Vec<ModelRunner>,
+    results: Vec<FrameResult>,
+    cfg: DegradeConfig,
+}
+
+impl Run {
+    fn new(models: &[&str], spec: &str, cfg: DegradeConfig) -> Self {
+        let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+        let mut runners: Vec<ModelRunner> = models
+            .iter()
+            .map(|m| ModelRunner::load(&dir.join(format!("{m}.safetensors")), 0).unwrap())
+            .collect();
+        let seq = open_sequence(spec, &Default::default()).unwrap();
+        let results = run(seq.as_ref(), &mut runners, cfg.clone(), |_| {}).unwrap();
+        Self {
+            seq,
+            runners,
+            results,
+            cfg,
+        }
+    }
+
+    /// Records the run to `sink`.
+    fn write(
+        &self,
+        sink: record::RecordSink,
+        metrics: &[ModelMetrics],
+    ) -> Result<(), record::RecordError> {
+        record::write_run(
+            &sink,
+            &record::RunContext {
+                sequence_name: "test",
+                calibration: &self.seq.info().calibration,
+                degrade: &self.cfg,
+                metrics,
+                inference_seed: 0,
+            },
+            &self.results,
+            &self.runners,
+        )
+    }
+}
+
 #[test]
 fn recording_verifies_and_holds_what_the_pipeline_computed() {
-    let models = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
-    let mut runners: Vec<ModelRunner> = ["vio-vision", "vio-hard"]
-        .iter()
-        .map(|m| ModelRunner::load(&models.join(format!("{m}.safetensors")), 0).unwrap())
-        .collect();
-    let seq = open_sequence(
+    let recorded = Run::new(
+        &["vio-vision", "vio-hard"],
         "synthetic:driving?seed=103&frames=31&width=192&height=64&lidar=0",
-        &Default::default(),
-    )
-    .unwrap();
-    let cfg = DegradeConfig::parse_cli("missing-image=1@10-12", 0).unwrap();
-    let results = run(seq.as_ref(), &mut runners, cfg.clone(), |_| {}).unwrap();
+        DegradeConfig::parse_cli("missing-image=1@10-12", 0).unwrap(),
+    );
+    let results = &recorded.results;
     assert_eq!(results.len(), 30);
     let metrics = model_metrics(
-        &results,
-        &runners,
+        results,
+        &recorded.runners,
         &KittiConfig {
             lengths_m: vec![10.0],
             ..Default::default()
@@ -50,19 +90,9 @@ fn recording_verifies_and_holds_what_the_pipeline_computed() {
     );
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.rrd");
-    record::write_run(
-        &record::RecordSink::File(path.clone()),
-        &record::RunContext {
-            sequence_name: "test",
-            calibration: &seq.info().calibration,
-            degrade: &cfg,
-            metrics: &metrics,
-            inference_seed: 0,
-        },
-        &results,
-        &runners,
-    )
-    .unwrap();
+    recorded
+        .write(record::RecordSink::File(path.clone()), &metrics)
+        .unwrap();
     assert!(!dir.path().join("run.rrd.tmp").exists());
     let p = path.to_str().unwrap();
     assert!(rerun_cli(&["rrd", "verify", p]).contains("verified without error"));
@@ -166,30 +196,16 @@ fn recording_verifies_and_holds_what_the_pipeline_computed() {
 
 #[test]
 fn lidar_runs_record_point_clouds_every_other_frame() {
-    let models = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
-    let mut runners = vec![ModelRunner::load(&models.join("lvo-hard.safetensors"), 0).unwrap()];
-    let seq = open_sequence(
+    let recorded = Run::new(
+        &["lvo-hard"],
         "synthetic:driving?seed=103&frames=11&width=192&height=64",
-        &Default::default(),
-    )
-    .unwrap();
-    let cfg = DegradeConfig::clean(0);
-    let results = run(seq.as_ref(), &mut runners, cfg.clone(), |_| {}).unwrap();
+        DegradeConfig::clean(0),
+    );
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("lvo.rrd");
-    record::write_run(
-        &record::RecordSink::File(path.clone()),
-        &record::RunContext {
-            sequence_name: "lvo",
-            calibration: &seq.info().calibration,
-            degrade: &cfg,
-            metrics: &[],
-            inference_seed: 0,
-        },
-        &results,
-        &runners,
-    )
-    .unwrap();
+    recorded
+        .write(record::RecordSink::File(path.clone()), &[])
+        .unwrap();
     let p = path.to_str().unwrap();
     assert!(rerun_cli(&["rrd", "verify", p]).contains("verified without error"));
     let rows = rows_per_entity(&rerun_cli(&["rrd", "print", p]));
@@ -285,27 +301,12 @@ fn streams_to_a_running_viewer() {
         }
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
-    let models = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
-    let mut runners = vec![ModelRunner::load(&models.join("vio-hard.safetensors"), 0).unwrap()];
-    let seq = open_sequence(
+    let recorded = Run::new(
+        &["vio-hard"],
         "synthetic:driving?seed=103&frames=6&width=192&height=64&lidar=0",
-        &Default::default(),
-    )
-    .unwrap();
-    let cfg = DegradeConfig::clean(0);
-    let results = run(seq.as_ref(), &mut runners, cfg.clone(), |_| {}).unwrap();
-    let sent = record::write_run(
-        &record::RecordSink::Connect(url),
-        &record::RunContext {
-            sequence_name: "stream",
-            calibration: &seq.info().calibration,
-            degrade: &cfg,
-            metrics: &[],
-            inference_seed: 0,
-        },
-        &results,
-        &runners,
+        DegradeConfig::clean(0),
     );
+    let sent = recorded.write(record::RecordSink::Connect(url), &[]);
     let _ = server.kill();
     let _ = server.wait();
     sent.unwrap();
