@@ -4,8 +4,10 @@
 use crate::data::{DataError, FramePair, ImuWindowConfig, PairingConfig, Sequence};
 use crate::degrade::{Applied, DegradeConfig, DegradedPairs};
 use crate::geometry::Pose;
-use crate::model::input::{output_pose, pair_inputs};
-use crate::model::{ForwardContext, Modality, ModelConfig, SelectFusion, Task, TemporalState};
+use crate::model::input::{modality_input, output_pose};
+use crate::model::{
+    ForwardContext, Modality, ModelConfig, ModelInputs, SelectFusion, Task, TemporalState,
+};
 use crate::rng::rng_for;
 use crate::sensors::RangeProjection;
 use candle_core::Device;
@@ -267,71 +269,69 @@ fn step_models(
     proj: &RangeProjection,
     device: &Device,
 ) -> Result<FrameResult, PipelineError> {
-    {
-        let mut frames = Vec::with_capacity(models.len());
-        // Encoder features of this pair, shared by models with the same encoder (inference is
-        // deterministic up to the fusion, so sharing changes no result).
-        let mut features: Vec<((Modality, u64), candle_core::Tensor)> = Vec::new();
-        for m in models.iter_mut() {
-            let mut inputs = pair_inputs(&dp.pair, m.model.config(), proj, device)?;
-            for key in &m.encoder_keys {
-                let f = match features.iter().find(|(k, _)| k == key) {
-                    Some((_, f)) => f.clone(),
-                    None => {
-                        let Some(x) = inputs.get(key.0) else {
-                            continue;
-                        };
-                        let mut ctx = ForwardContext {
-                            train: false,
-                            temperature: 1.0,
-                            rng: &mut m.rng,
-                        };
-                        let f = m.model.encode_modality(key.0, x, &mut ctx)?.detach();
-                        features.push((*key, f.clone()));
-                        f
-                    }
-                };
-                inputs.cached.push((key.0, f));
-            }
-            let temperature = m.model.config().temperature;
-            let mut ctx = ForwardContext {
-                train: false,
-                temperature,
-                rng: &mut m.rng,
+    let mut frames = Vec::with_capacity(models.len());
+    // Encoder features of this pair, shared by models with the same encoder (inference is
+    // deterministic up to the fusion, so sharing changes no result).
+    let mut features: Vec<((Modality, u64), candle_core::Tensor)> = Vec::new();
+    for m in models.iter_mut() {
+        // Every modality goes through the cache: its raw input is prepared and encoded only by
+        // the first model with that encoder.
+        let mut inputs = ModelInputs::default();
+        for key in &m.encoder_keys {
+            let f = match features.iter().find(|(k, _)| k == key) {
+                Some((_, f)) => f.clone(),
+                None => {
+                    let x = modality_input(&dp.pair, m.model.config(), key.0, proj, device)?;
+                    let mut ctx = ForwardContext {
+                        train: false,
+                        temperature: 1.0,
+                        rng: &mut m.rng,
+                    };
+                    let f = m.model.encode_modality(key.0, &x, &mut ctx)?.detach();
+                    features.push((*key, f.clone()));
+                    f
+                }
             };
-            let step = m.model.step(&inputs, &m.state, &mut ctx)?;
-            m.state = step.state;
-            let v: Vec<f32> = step.pose.flatten_all()?.to_vec1()?;
-            let start = m
-                .world_from_body
-                .or(dp.pair.world_from_prev)
-                .unwrap_or_else(Pose::identity);
-            let task = m.model.config().task;
-            let out = output_pose(&v, task).unwrap_or_else(Pose::identity);
-            // Odometry integrates the relative motion; relocalization regresses the pose itself.
-            let (rel, world_from_body) = match task {
-                Task::Reloc => (start.inverse() * out, out),
-                _ => (out, start * out),
-            };
-            m.world_from_body = Some(world_from_body);
-            let (selection_rates, mask) = match &step.masks {
-                Some(masks) => (
-                    masks.selection_rates()?.into_iter().next(),
-                    Some(masks.full.flatten_all()?.to_vec1()?),
-                ),
-                None => (None, None),
-            };
-            frames.push(ModelFrame {
-                prev_from_curr: rel,
-                world_from_body,
-                selection_rates,
-                mask,
-            });
+            inputs.cached.push((key.0, f));
         }
-        Ok(FrameResult {
-            pair: dp.pair,
-            applied: dp.applied,
-            models: frames,
-        })
+        let temperature = m.model.config().temperature;
+        let mut ctx = ForwardContext {
+            train: false,
+            temperature,
+            rng: &mut m.rng,
+        };
+        let step = m.model.step(&inputs, &m.state, &mut ctx)?;
+        m.state = step.state;
+        let v: Vec<f32> = step.pose.flatten_all()?.to_vec1()?;
+        let start = m
+            .world_from_body
+            .or(dp.pair.world_from_prev)
+            .unwrap_or_else(Pose::identity);
+        let task = m.model.config().task;
+        let out = output_pose(&v, task).unwrap_or_else(Pose::identity);
+        // Odometry integrates the relative motion; relocalization regresses the pose itself.
+        let (rel, world_from_body) = match task {
+            Task::Reloc => (start.inverse() * out, out),
+            _ => (out, start * out),
+        };
+        m.world_from_body = Some(world_from_body);
+        let (selection_rates, mask) = match &step.masks {
+            Some(masks) => (
+                masks.selection_rates()?.into_iter().next(),
+                Some(masks.full.flatten_all()?.to_vec1()?),
+            ),
+            None => (None, None),
+        };
+        frames.push(ModelFrame {
+            prev_from_curr: rel,
+            world_from_body,
+            selection_rates,
+            mask,
+        });
     }
+    Ok(FrameResult {
+        pair: dp.pair,
+        applied: dp.applied,
+        models: frames,
+    })
 }

@@ -117,58 +117,50 @@ pub fn depth_input(d: &DepthImage, cfg: &ModelConfig, device: &Device) -> Result
     Ok(Tensor::from_vec(v, (1, 1, h, w), device)?)
 }
 
-/// The network inputs of one frame pair for `cfg`'s modalities (visual, inertial, lidar), each
-/// with a leading batch dimension of 1.
+/// The network input of modality `m` for one frame pair, with a leading batch dimension of 1.
+pub fn modality_input(
+    pair: &crate::data::FramePair,
+    cfg: &ModelConfig,
+    m: super::Modality,
+    lidar_projection: &RangeProjection,
+    device: &Device,
+) -> Result<Tensor> {
+    use super::Modality;
+    let missing = |what: &str| ModelError::Input {
+        input: m.name(),
+        message: format!("frame {} has no {what}", pair.curr.index),
+    };
+    match m {
+        Modality::Visual => match (pair.prev.image.as_ref(), pair.curr.image.as_ref()) {
+            (Some(a), Some(b)) => visual_input(a, b, cfg, device),
+            _ => Err(missing("image")),
+        },
+        Modality::Inertial => imu_input(&pair.imu_window, cfg, device),
+        Modality::Lidar => match (pair.prev.lidar.as_ref(), pair.curr.lidar.as_ref()) {
+            (Some(a), Some(b)) => lidar_input(a, b, lidar_projection, cfg, device),
+            _ => Err(missing("LIDAR scan")),
+        },
+        Modality::Rgb => match pair.curr.image.as_ref() {
+            Some(img) => rgb_input(img, cfg, device),
+            None => Err(missing("image")),
+        },
+        Modality::Depth => match pair.curr.depth.as_ref() {
+            Some(d) => depth_input(d, cfg, device),
+            None => Err(missing("depth")),
+        },
+    }
+}
+
+/// The network inputs of one frame pair for all of `cfg`'s modalities.
 pub fn pair_inputs(
     pair: &crate::data::FramePair,
     cfg: &ModelConfig,
     lidar_projection: &RangeProjection,
     device: &Device,
 ) -> Result<super::ModelInputs> {
-    use super::Modality;
     let mut out = super::ModelInputs::default();
     for m in cfg.modalities() {
-        match m {
-            Modality::Visual => {
-                let (Some(a), Some(b)) = (pair.prev.image.as_ref(), pair.curr.image.as_ref())
-                else {
-                    return Err(ModelError::Input {
-                        input: "visual",
-                        message: format!("frame {} has no image", pair.curr.index),
-                    });
-                };
-                out.visual = Some(visual_input(a, b, cfg, device)?);
-            }
-            Modality::Inertial => out.inertial = Some(imu_input(&pair.imu_window, cfg, device)?),
-            Modality::Lidar => {
-                let (Some(a), Some(b)) = (pair.prev.lidar.as_ref(), pair.curr.lidar.as_ref())
-                else {
-                    return Err(ModelError::Input {
-                        input: "lidar",
-                        message: format!("frame {} has no LIDAR scan", pair.curr.index),
-                    });
-                };
-                out.lidar = Some(lidar_input(a, b, lidar_projection, cfg, device)?);
-            }
-            Modality::Rgb => {
-                let Some(img) = pair.curr.image.as_ref() else {
-                    return Err(ModelError::Input {
-                        input: "rgb",
-                        message: format!("frame {} has no image", pair.curr.index),
-                    });
-                };
-                out.rgb = Some(rgb_input(img, cfg, device)?);
-            }
-            Modality::Depth => {
-                let Some(d) = pair.curr.depth.as_ref() else {
-                    return Err(ModelError::Input {
-                        input: "depth",
-                        message: format!("frame {} has no depth", pair.curr.index),
-                    });
-                };
-                out.depth = Some(depth_input(d, cfg, device)?);
-            }
-        }
+        out.set(m, modality_input(pair, cfg, m, lidar_projection, device)?);
     }
     Ok(out)
 }

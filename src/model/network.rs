@@ -32,6 +32,17 @@ pub struct ModelInputs {
 }
 
 impl ModelInputs {
+    /// Sets the raw input of a modality.
+    pub fn set(&mut self, m: Modality, x: Tensor) {
+        match m {
+            Modality::Visual => self.visual = Some(x),
+            Modality::Inertial => self.inertial = Some(x),
+            Modality::Lidar => self.lidar = Some(x),
+            Modality::Rgb => self.rgb = Some(x),
+            Modality::Depth => self.depth = Some(x),
+        }
+    }
+
     /// The raw input of a modality.
     pub fn get(&self, m: Modality) -> Option<&Tensor> {
         match m {

@@ -4,7 +4,7 @@
 use super::{Result, TrainError};
 use crate::data::{OpenOptions, PairingConfig, open_sequence};
 use crate::degrade::{DegradeConfig, DegradedPairs};
-use crate::model::input::{pair_inputs, task_target};
+use crate::model::input::{modality_input, task_target};
 use crate::model::{Modality, ModelConfig, ModelInputs};
 use crate::sensors::RangeProjection;
 use candle_core::{Device, Tensor};
@@ -38,13 +38,7 @@ impl Dataset {
                 inputs.cached.push((*m, v));
                 continue;
             }
-            match m {
-                Modality::Visual => inputs.visual = Some(v),
-                Modality::Inertial => inputs.inertial = Some(v),
-                Modality::Lidar => inputs.lidar = Some(v),
-                Modality::Rgb => inputs.rgb = Some(v),
-                Modality::Depth => inputs.depth = Some(v),
-            }
+            inputs.set(*m, v);
         }
         Ok((inputs, self.targets.index_select(&idx, 0)?))
     }
@@ -95,19 +89,8 @@ pub fn build_dataset(
             let Some(target) = task_target(&p, cfg) else {
                 continue;
             };
-            let inputs = pair_inputs(&p, cfg, &proj, device)?;
-            for (k, m) in cfg.modalities().iter().enumerate() {
-                let x = match m {
-                    Modality::Visual => inputs.visual.clone(),
-                    Modality::Inertial => inputs.inertial.clone(),
-                    Modality::Lidar => inputs.lidar.clone(),
-                    Modality::Rgb => inputs.rgb.clone(),
-                    Modality::Depth => inputs.depth.clone(),
-                };
-                per[k].push(x.ok_or_else(|| TrainError::File {
-                    path: spec.into(),
-                    message: format!("no {} input", m.name()),
-                })?);
+            for (k, m) in cfg.modalities().into_iter().enumerate() {
+                per[k].push(modality_input(&p, cfg, m, &proj, device)?);
             }
             targets.extend(target);
             n += 1;
