@@ -1,6 +1,6 @@
 //! Where the paper FlowNetS's time goes (run: `cargo bench --bench conv_layers`): each of its
 //! ten convolutions at 256x512, batch 1, with the im2col + gemm kernel, next to candle's matmul
-//! alone at the same gemm shape, measured side by side in one run (best of 3 after a warm-up).
+//! alone at the same gemm shape, measured side by side in one run (best of 5 after a warm-up).
 
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{VarBuilder, VarMap};
@@ -23,7 +23,7 @@ const LAYERS: [(usize, usize, usize, usize); 10] = [
 
 fn best_ms(f: impl Fn() -> Tensor) -> f64 {
     let _ = f();
-    (0..3)
+    (0..5)
         .map(|_| {
             let t = Instant::now();
             std::hint::black_box(f());
@@ -52,6 +52,12 @@ fn main() {
             bias: true,
         };
         let conv = Conv2dLayer::new(spec, ConvImpl::Im2colGemm, vb).expect("conv");
+        // As in the encoder: LeakyReLU(0.1) fused after every layer but the last.
+        let conv = if i < 9 {
+            conv.with_leaky_relu(0.1)
+        } else {
+            conv
+        };
         let (oh, ow) = conv.output_hw(h, w);
         let x = Tensor::randn(0f32, 1.0, (1, ci, h, w), &d).expect("input");
         let a = Tensor::randn(0f32, 1.0, (co, ci * k * k), &d).expect("weights");

@@ -5,6 +5,7 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use selectfusion::model::conv::ConvImpl;
+use selectfusion::model::flownet::FlowNetEncoder;
 use selectfusion::model::{
     ForwardContext, Fusion, Modality, ModelConfig, ModelInputs, ModelKind, Preset, SelectFusion,
     Task,
@@ -75,7 +76,8 @@ impl Case {
         case
     }
 
-    /// Times `iters` streaming steps; records the per-step mean of this round.
+    /// Times `iters` streaming steps after one untimed step (which brings this model's weights
+    /// back into cache after the other cases ran); records the per-step mean of this round.
     fn run(&mut self, iters: usize) {
         let temperature = self.model.config().temperature;
         let mut ctx = ForwardContext {
@@ -83,8 +85,11 @@ impl Case {
             temperature,
             rng: &mut self.rng,
         };
-        let start = Instant::now();
-        for _ in 0..iters {
+        let mut start = Instant::now();
+        for i in 0..=iters {
+            if i == 1 {
+                start = Instant::now();
+            }
             let out = self
                 .model
                 .step(&self.inputs, &self.state, &mut ctx)
@@ -120,7 +125,7 @@ fn main() {
     );
     println!("| preset | model | ms / frame (median of rounds) | vs direct | peak RSS so far |");
     println!("|---|---|---|---|---|");
-    for (preset, rounds, iters) in [(Preset::Compact, 9, 40), (Preset::Paper, 5, 2)] {
+    for (preset, rounds, iters) in [(Preset::Compact, 9, 40), (Preset::Paper, 5, 3)] {
         let kinds = [
             ("vio-vision", ModelKind::Single(Modality::Visual)),
             ("vio-direct", ModelKind::Fused(Fusion::Direct)),
@@ -156,9 +161,42 @@ fn main() {
         "measured candle f32 matmul (512x4608 @ 4608x512) on this machine: {measured_gflops:.0} GFLOP/s -> roofline {:.0} ms",
         gflop / measured_gflops * 1e3
     );
-    println!("\n| conv implementation | vio-vision (paper) ms / frame | x roofline |");
-    println!("|---|---|---|");
+    println!(
+        "\n| conv implementation | FlowNetS encoder (paper) ms / frame pair | x roofline (250 GFLOP/s / measured gemm) | vio-vision (paper) ms / frame |"
+    );
+    println!("|---|---|---|---|");
     let imps = [ConvImpl::Candle, ConvImpl::Im2colGemm];
+    let encoders: Vec<FlowNetEncoder> = imps
+        .iter()
+        .map(|imp| {
+            let mut cfg = paper.flownet.clone();
+            cfg.conv_impl = *imp;
+            let varmap = VarMap::new();
+            let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+            FlowNetEncoder::new(&cfg, vb.pp("flownet"), vb.pp("fc_flownet")).expect("encoder")
+        })
+        .collect();
+    let f = &paper.flownet;
+    let x = Tensor::randn(
+        0f32,
+        1.0,
+        (1, f.in_channels, f.height, f.width),
+        &Device::Cpu,
+    )
+    .expect("tensor");
+    // Each encoder in its own block of steps (one run, one after the other): steps interleaved
+    // with candle's conv, whose buffers and 4x longer steps flush the caches, measured our
+    // encoder 108 ms instead of 99 ms.
+    let mut encoder_rounds = vec![Vec::new(); imps.len()];
+    for (enc, rounds) in encoders.iter().zip(encoder_rounds.iter_mut()) {
+        let _ = enc.forward(&x).expect("forward"); // warm-up
+        for _ in 0..7 {
+            let start = Instant::now();
+            std::hint::black_box(enc.forward(&x).expect("forward"));
+            rounds.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    drop(encoders);
     let cfgs: Vec<ModelConfig> = imps
         .iter()
         .map(|imp| {
@@ -166,13 +204,15 @@ fn main() {
             paper.clone()
         })
         .collect();
-    let times = measure(&cfgs, 5, 2);
-    for (imp, t) in imps.iter().zip(times) {
+    let times = measure(&cfgs, 5, 3);
+    for ((imp, t), mut rounds) in imps.iter().zip(times).zip(encoder_rounds) {
+        rounds.sort_by(f64::total_cmp);
+        let enc = rounds[rounds.len() / 2];
         let vs = gflop / measured_gflops * 1e3;
         println!(
-            "| {imp:?} | {t:.0} | {:.2} (vs 250 GFLOP/s) / {:.2} (vs measured gemm) |",
-            t / roofline_ms,
-            t / vs
+            "| {imp:?} | {enc:.0} | {:.2} / {:.2} | {t:.0} |",
+            enc / roofline_ms,
+            enc / vs
         );
     }
 }

@@ -131,7 +131,13 @@ impl FlowNetEncoder {
                 padding: (k - 1) / 2,
                 bias: true,
             };
-            convs.push(Conv2dLayer::new(spec, cfg.conv_impl, vb_i)?);
+            let conv = Conv2dLayer::new(spec, cfg.conv_impl, vb_i)?;
+            // LeakyReLU after every conv but the last unless `activate_last`, fused into it.
+            convs.push(if i < 9 || cfg.activate_last {
+                conv.with_leaky_relu(LEAKY_SLOPE)
+            } else {
+                conv
+            });
             c_in = cfg.widths[i];
         }
         let fc = candle_nn::linear(cfg.flat_dim(), cfg.feature_dim, fc_vb.pp("fc").pp("0"))?;
@@ -145,11 +151,8 @@ impl FlowNetEncoder {
     /// The conv stack only: `(B, C, H, W) -> (B, C6, h6, w6)`.
     pub fn conv_features(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
         let mut x = xs.clone();
-        for (i, conv) in self.convs.iter().enumerate() {
+        for conv in &self.convs {
             x = conv.forward(&x)?;
-            if i < 9 || self.cfg.activate_last {
-                x = candle_nn::ops::leaky_relu(&x, LEAKY_SLOPE)?;
-            }
         }
         Ok(x)
     }
