@@ -33,6 +33,8 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         freeze: Vec::new(),
         out_dir: out.to_path_buf(),
         hard_logits: Default::default(),
+        hard_keep_bias: None,
+        learning_rate_end: None,
     }
 }
 
@@ -101,4 +103,44 @@ fn interrupted_run_leaves_a_checkpoint_and_frozen_encoders_stay_put() {
         let d = selectfusion::model::max_abs_diff(&a[name], &b[name]).unwrap();
         assert_eq!(d, 0.0, "{name} is frozen");
     }
+}
+
+#[test]
+fn cosine_learning_rate_and_keep_bias_initialisation() {
+    let stop = AtomicBool::new(false);
+    // Cosine decay: the logged rate falls every epoch and ends near `learning_rate_end`.
+    let dir = tempfile::tempdir().unwrap();
+    let mut r = recipe(ModelKind::Single(Modality::Inertial), dir.path(), 4);
+    r.learning_rate_end = Some(1e-5);
+    let out = train(&r, false, &stop).unwrap();
+    let rates: Vec<f64> = out.log.epochs.iter().map(|e| e.learning_rate).collect();
+    assert!(rates.windows(2).all(|w| w[1] < w[0]), "{rates:?}");
+    assert!(rates[0] < 1e-3 && rates[0] > 5e-4, "{rates:?}");
+    assert!((rates[3] - 1e-5).abs() < 1e-5, "{rates:?}");
+    // Keep bias: the hard mask's last layer starts with keep scores at the bias, drop at 0
+    // (one epoch at a negligible learning rate leaves them there).
+    let dir = tempfile::tempdir().unwrap();
+    let mut r = recipe(ModelKind::Fused(Fusion::Hard), dir.path(), 1);
+    r.learning_rate = 1e-12;
+    r.hard_keep_bias = Some(3.0);
+    let out = train(&r, false, &stop).unwrap();
+    let tensors = candle_core::safetensors::load(&out.weights, &candle_core::Device::Cpu).unwrap();
+    let (_, bias) = tensors
+        .iter()
+        .find(|(k, _)| k.ends_with("hard_mask.fc.2.bias"))
+        .expect("hard mask bias");
+    let v: Vec<f32> = bias.to_vec1().unwrap();
+    assert!(v.len() >= 2 && v.len().is_multiple_of(2));
+    for pair in v.chunks(2) {
+        assert!(
+            pair[0].abs() < 1e-6 && (pair[1] - 3.0).abs() < 1e-6,
+            "{pair:?}"
+        );
+    }
+    // Asking for it without a hard mask is an error naming the option.
+    let dir = tempfile::tempdir().unwrap();
+    let mut r = recipe(ModelKind::Fused(Fusion::Soft), dir.path(), 1);
+    r.hard_keep_bias = Some(1.0);
+    let err = train(&r, false, &stop).unwrap_err().to_string();
+    assert!(err.contains("hard_keep_bias"), "{err}");
 }

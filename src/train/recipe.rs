@@ -83,6 +83,10 @@ pub struct Recipe {
     pub window_stride: usize,
     /// Adam learning rate (paper 1e-4; no weight decay).
     pub learning_rate: f64,
+    /// With a value, the learning rate follows a cosine from `learning_rate` at the first step
+    /// down to this at the last step of the last epoch; none: constant (the paper).
+    #[serde(default)]
+    pub learning_rate_end: Option<f64>,
     /// Temperature schedule (hard fusion).
     pub temperature: TemperatureSchedule,
     /// Seed of initialisation, batching order, dropout and Gumbel noise.
@@ -101,6 +105,12 @@ pub struct Recipe {
     /// Hard-mask class scores (default: the authors' ReLU scores).
     #[serde(default)]
     pub hard_logits: crate::model::HardLogits,
+    /// Initial bias of the hard mask's "keep" score in its last layer (the "drop" bias starts
+    /// at 0), so training starts from keep rates of about `sigmoid(bias)` instead of 50%: with
+    /// ReLU scores a positive keep score also keeps its gradient alive. None: the default
+    /// initialisation (as the authors).
+    #[serde(default)]
+    pub hard_keep_bias: Option<f64>,
 }
 
 fn one() -> usize {

@@ -30,6 +30,9 @@ pub struct EpochLog {
     pub seconds: f64,
     /// Training frame pairs per second.
     pub pairs_per_s: f64,
+    /// Learning rate at the epoch's end.
+    #[serde(default)]
+    pub learning_rate: f64,
 }
 
 /// The training log written beside the weights.
@@ -198,6 +201,38 @@ fn bar(len: u64, prefix: String) -> ProgressBar {
     pb
 }
 
+/// Sets the hard mask's last-layer bias to `keep_bias` for every "keep" score and 0 for every
+/// "drop" score (scores are laid out `(feature, class)`, class [`KEEP_CLASS`] keeps).
+fn init_hard_keep_bias(varmap: &VarMap, keep_bias: f64, out: &Path) -> Result<()> {
+    use crate::model::fusion::KEEP_CLASS;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| file_err(out, "lock poisoned"))?;
+    let Some(var) = data
+        .iter()
+        .find(|(k, _)| k.ends_with("hard_mask.fc.2.bias"))
+        .map(|(_, v)| v)
+    else {
+        return Err(file_err(
+            out,
+            "hard_keep_bias is set but the model has no hard mask",
+        ));
+    };
+    let n = var.elem_count();
+    let values: Vec<f32> = (0..n)
+        .map(|i| {
+            if i % 2 == KEEP_CLASS {
+                keep_bias as f32
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    var.set(&Tensor::from_vec(values, n, var.device())?)?;
+    Ok(())
+}
+
 /// Runs a recipe. With `resume`, continues from `<out_dir>/<name>.last.safetensors`. Setting
 /// `stop` (Ctrl-C) ends the run after the current step with a saved last checkpoint.
 pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOutcome> {
@@ -214,6 +249,9 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
     let varmap = VarMap::new();
     let model = SelectFusion::new(&cfg, VarBuilder::from_varmap(&varmap, DType::F32, &device))?;
     seeded_init(&varmap, recipe.seed)?;
+    if let Some(bias) = recipe.hard_keep_bias {
+        init_hard_keep_bias(&varmap, bias, &best_path)?;
+    }
     for init in recipe.init_from.iter().chain(&recipe.init_also) {
         let n = copy_matching(&varmap, init, &device)?;
         eprintln!("initialised {n} tensors from {}", init.display());
@@ -305,8 +343,18 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         );
         let (mut sum, mut count) = (0.0, 0usize);
         let mut temperature = cfg.temperature;
+        let mut learning_rate = recipe.learning_rate;
         for (i, ids) in order.chunks(recipe.batch.max(1)).enumerate() {
             temperature = recipe.temperature.at(epoch, recipe.epochs, i, iters);
+            if let Some(end) = recipe.learning_rate_end {
+                let progress = (epoch * iters + i) as f64
+                    / (recipe.epochs * iters).saturating_sub(1).max(1) as f64;
+                learning_rate = end
+                    + 0.5
+                        * (recipe.learning_rate - end)
+                        * (1.0 + (std::f64::consts::PI * progress).cos());
+                opt.set_learning_rate(learning_rate);
+            }
             let (inputs, target) = train_set.batch(ids, t)?;
             let mut ctx = ForwardContext {
                 train: true,
@@ -344,6 +392,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
             temperature,
             seconds,
             pairs_per_s: (count * recipe.batch * t) as f64 / seconds,
+            learning_rate,
         };
         eprintln!(
             "{} epoch {}: train {:.5} val {:.5} tau {:.3} ({:.0} s, {:.0} pairs/s)",
