@@ -395,9 +395,12 @@ impl ConvGemm {
         // Through the activation: the output's sign is the pre-activation's (slope > 0).
         let grad = match self.leaky_slope {
             Some(slope) => {
+                // 1 where y >= 0, slope elsewhere.
+                let slope = slope as f64;
                 let factor = y
                     .ge(0f32)?
-                    .where_cond(&y.ones_like()?, &(y.ones_like()? * slope as f64)?)?;
+                    .to_dtype(y.dtype())?
+                    .affine(1.0 - slope, slope)?;
                 (grad * factor)?
             }
             None => grad.clone(),
@@ -505,8 +508,8 @@ impl candle_core::CustomOp1 for Im2Col {
         let (oh, ow) = self.out_hw();
         let (kk, plane, l) = (self.c * self.k * self.k, self.c * self.h * self.w, oh * ow);
         let mut out = vec![0f32; b * kk * l];
+        let mut buf = Vec::new();
         for (bi, dst) in out.chunks_mut(kk * l).enumerate() {
-            let mut buf = Vec::new();
             let split = self.split_columns(&x[bi * plane..(bi + 1) * plane], &mut buf);
             self.im2col_rows(split, 0, oh, dst);
         }
