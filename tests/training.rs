@@ -34,6 +34,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         out_dir: out.to_path_buf(),
         hard_logits: Default::default(),
         hard_keep_bias: None,
+        mask_penalty: None,
         learning_rate_end: None,
     }
 }
@@ -143,4 +144,43 @@ fn cosine_learning_rate_and_keep_bias_initialisation() {
     r.hard_keep_bias = Some(1.0);
     let err = train(&r, false, &stop).unwrap_err().to_string();
     assert!(err.contains("hard_keep_bias"), "{err}");
+}
+
+#[test]
+fn mask_penalty_lowers_the_kept_fraction() {
+    let stop = AtomicBool::new(false);
+    let kept = |penalty: Option<f64>| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = recipe(ModelKind::Fused(Fusion::Soft), dir.path(), 5);
+        r.mask_penalty = penalty;
+        let out = train(&r, false, &stop).unwrap();
+        let means: Vec<f64> = out
+            .log
+            .epochs
+            .iter()
+            .map(|e| e.mask_mean.expect("a soft model logs its mask mean"))
+            .collect();
+        assert!(means.iter().all(|m| (0.0..=1.0).contains(m)), "{means:?}");
+        means[4]
+    };
+    // The pose loss of this tiny untrained model is ~10: a weight of 100 makes the cost of
+    // kept features dominate the mask's gradient.
+    let (free, penalised) = (kept(None), kept(Some(100.0)));
+    assert!(
+        penalised < free - 0.2,
+        "mean mask {penalised} with the penalty vs {free} without"
+    );
+    // A model without a mask has nothing to penalise.
+    let dir = tempfile::tempdir().unwrap();
+    let mut r = recipe(ModelKind::Fused(Fusion::Direct), dir.path(), 1);
+    r.mask_penalty = Some(0.1);
+    let err = train(&r, false, &stop).unwrap_err().to_string();
+    assert!(err.contains("mask_penalty"), "{err}");
+    let out = train(
+        &recipe(ModelKind::Fused(Fusion::Direct), dir.path(), 1),
+        false,
+        &stop,
+    )
+    .unwrap();
+    assert!(out.log.epochs[0].mask_mean.is_none());
 }

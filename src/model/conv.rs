@@ -46,6 +46,9 @@ pub struct Conv2dLayer {
     /// Slope of the LeakyReLU applied to the output (none: linear output).
     leaky_slope: Option<f32>,
     imp: ConvImpl,
+    /// Column-buffer size of the im2col kernel in floats ([`CONV_CHUNK_FLOATS`]; smaller in
+    /// tests).
+    chunk_floats: usize,
 }
 
 impl Conv2dLayer {
@@ -86,6 +89,7 @@ impl Conv2dLayer {
             padding,
             leaky_slope: None,
             imp,
+            chunk_floats: CONV_CHUNK_FLOATS,
         })
     }
 
@@ -119,7 +123,7 @@ impl Conv2dLayer {
         let op = ConvGemm {
             geo,
             c_out: self.weight.dim(0)?,
-            chunk_floats: CONV_CHUNK_FLOATS,
+            chunk_floats: self.chunk_floats,
             leaky_slope: self.leaky_slope,
         };
         let (x, weight) = (x.contiguous()?, self.weight.contiguous()?);
@@ -141,8 +145,9 @@ impl Conv2dLayer {
     }
 }
 
-/// im2col as a candle custom op: `(B, C, H, W) -> (B, C*k*k, oh*ow)`, rows ordered
-/// `(c, ky, kx)` like the weight ([`ConvGemm`]'s backward; its adjoint is [`Col2Im`]).
+/// The im2col geometry of one convolution: an image `(C, H, W)` to columns
+/// `(C*k*k, oh*ow)`, rows ordered `(c, ky, kx)` like the weight, and back (the adjoint,
+/// [`Im2Col::col2im_rows`], for the backward pass).
 #[derive(Debug, Clone, Copy)]
 struct Im2Col {
     k: usize,
@@ -192,7 +197,12 @@ impl Im2Col {
     /// side, so building the columns is one slice copy per (channel, kernel cell, output row).
     /// At stride 1 this is the image itself; otherwise it is written into `buf` (grown as
     /// needed, cells past a row's end left as they are: they are never read).
-    fn split_columns<'a>(&self, src: &'a [f32], buf: &'a mut Vec<f32>) -> &'a [f32] {
+    fn split_columns<'a>(
+        &self,
+        src: &'a [f32],
+        buf: &'a mut Vec<f32>,
+        parallel: bool,
+    ) -> &'a [f32] {
         use rayon::prelude::*;
         let s = self.stride;
         if s == 1 {
@@ -204,54 +214,102 @@ impl Im2Col {
             buf.resize(n, 0.0);
         }
         let out = &mut buf[..n];
-        out.par_chunks_mut(s * wq)
-            .zip(src.par_chunks(w))
-            .for_each(|(dst, row)| {
-                for (j, group) in row.chunks(s).enumerate() {
-                    for (phase, v) in group.iter().enumerate() {
-                        dst[phase * wq + j] = *v;
-                    }
+        let split_row = |(dst, row): (&mut [f32], &[f32])| {
+            for (j, group) in row.chunks(s).enumerate() {
+                for (phase, v) in group.iter().enumerate() {
+                    dst[phase * wq + j] = *v;
                 }
-            });
+            }
+        };
+        if parallel {
+            out.par_chunks_mut(s * wq)
+                .zip(src.par_chunks(w))
+                .for_each(split_row);
+        } else {
+            out.chunks_mut(s * wq)
+                .zip(src.chunks(w))
+                .for_each(split_row);
+        }
         out
     }
 
     /// The columns of output rows `r0..r1` of one image into `dst`, laid out
     /// `(C * k * k, (r1 - r0) * ow)` (padding cells zero); `split` is the image's
     /// [`Im2Col::split_columns`].
-    fn im2col_rows(&self, split: &[f32], r0: usize, r1: usize, dst: &mut [f32]) {
+    fn im2col_rows(&self, split: &[f32], r0: usize, r1: usize, dst: &mut [f32], parallel: bool) {
         use rayon::prelude::*;
         let (_, ow) = self.out_hw();
         let (k, s, wq, lc) = (self.k, self.stride, self.phase_width(), (r1 - r0) * ow);
         let plane = self.h * s * wq;
-        dst.par_chunks_mut(k * k * lc)
-            .enumerate()
-            .for_each(|(c, block)| {
-                let src = &split[c * plane..(c + 1) * plane];
-                for ky in 0..k {
-                    for kx in 0..k {
-                        let row = &mut block[(ky * k + kx) * lc..(ky * k + kx + 1) * lc];
-                        let (ox0, ox1) = self.valid_ox(kx, ow);
-                        // Input column of ox0 and where it sits in its phase row.
-                        let ix0 = (ox0 * s + kx).saturating_sub(self.padding);
-                        let (phase, j0) = (ix0 % s, ix0 / s);
-                        for oy in r0..r1 {
-                            // Every cell is written once: padding zeros, then the input.
-                            let out_row = &mut row[(oy - r0) * ow..(oy - r0 + 1) * ow];
-                            let Some(iy) = self.input_row(ky, oy) else {
-                                out_row.fill(0.0);
-                                continue;
-                            };
-                            out_row[..ox0].fill(0.0);
-                            out_row[ox1..].fill(0.0);
-                            if ox1 > ox0 {
-                                let start = (iy * s + phase) * wq + j0;
-                                out_row[ox0..ox1].copy_from_slice(&src[start..start + (ox1 - ox0)]);
-                            }
+        let channel = |(c, block): (usize, &mut [f32])| {
+            let src = &split[c * plane..(c + 1) * plane];
+            for ky in 0..k {
+                for kx in 0..k {
+                    let row = &mut block[(ky * k + kx) * lc..(ky * k + kx + 1) * lc];
+                    let (ox0, ox1) = self.valid_ox(kx, ow);
+                    // Input column of ox0 and where it sits in its phase row.
+                    let ix0 = (ox0 * s + kx).saturating_sub(self.padding);
+                    let (phase, j0) = (ix0 % s, ix0 / s);
+                    for oy in r0..r1 {
+                        // Every cell is written once: padding zeros, then the input.
+                        let out_row = &mut row[(oy - r0) * ow..(oy - r0 + 1) * ow];
+                        let Some(iy) = self.input_row(ky, oy) else {
+                            out_row.fill(0.0);
+                            continue;
+                        };
+                        out_row[..ox0].fill(0.0);
+                        out_row[ox1..].fill(0.0);
+                        if ox1 > ox0 {
+                            let start = (iy * s + phase) * wq + j0;
+                            out_row[ox0..ox1].copy_from_slice(&src[start..start + (ox1 - ox0)]);
                         }
                     }
                 }
-            });
+            }
+        };
+        if parallel {
+            dst.par_chunks_mut(k * k * lc).enumerate().for_each(channel);
+        } else {
+            dst.chunks_mut(k * k * lc).enumerate().for_each(channel);
+        }
+    }
+
+    /// The adjoint of [`Im2Col::im2col_rows`]: adds the column gradients `cols` of output rows
+    /// `r0..r1` (laid out as `im2col_rows` writes them) onto one image's gradient `dst`
+    /// `(C, H, W)`.
+    fn col2im_rows(&self, cols: &[f32], r0: usize, r1: usize, dst: &mut [f32], parallel: bool) {
+        use rayon::prelude::*;
+        let (_, ow) = self.out_hw();
+        let (k, lc) = (self.k, (r1 - r0) * ow);
+        let channel = |(block, plane): (&[f32], &mut [f32])| {
+            for ky in 0..k {
+                for kx in 0..k {
+                    let row = &block[(ky * k + kx) * lc..(ky * k + kx + 1) * lc];
+                    let (ox0, ox1) = self.valid_ox(kx, ow);
+                    for oy in r0..r1 {
+                        let Some(iy) = self.input_row(ky, oy) else {
+                            continue;
+                        };
+                        let dst_row = &mut plane[iy * self.w..(iy + 1) * self.w];
+                        let mut ix = ox0 * self.stride + kx - self.padding;
+                        for v in &row[(oy - r0) * ow + ox0..(oy - r0) * ow + ox1] {
+                            dst_row[ix] += v;
+                            ix += self.stride;
+                        }
+                    }
+                }
+            }
+        };
+        let plane = self.h * self.w;
+        if parallel {
+            cols.par_chunks(k * k * lc)
+                .zip(dst.par_chunks_mut(plane))
+                .for_each(channel);
+        } else {
+            cols.chunks(k * k * lc)
+                .zip(dst.chunks_mut(plane))
+                .for_each(channel);
+        }
     }
 }
 
@@ -267,6 +325,8 @@ thread_local! {
     static COLUMNS: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
     /// [`ConvGemm`]'s phase-split input ([`Im2Col::split_columns`]), kept the same way.
     static SPLIT: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+    /// The backward pass's column gradients, kept the same way.
+    static COLUMN_GRADIENTS: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
 }
 
 /// `conv2d(x, w) (+ bias) (-> LeakyReLU)` as im2col of as many output rows as fit in
@@ -274,8 +334,9 @@ thread_local! {
 /// calls, each chunk multiplied by the weights with `gemm` straight into its slice of the
 /// output, then biased and activated in place while it is in cache.
 /// Two inputs `(x, w)` as a [`candle_core::CustomOp2`], three `(x, w, bias)` as a
-/// [`candle_core::CustomOp3`]. The backward pass goes through [`Im2Col`], [`Col2Im`] and
-/// matmuls.
+/// [`candle_core::CustomOp3`]. Images run one per thread in a training batch (sequential
+/// gemms) or one at a time with the gemm over all threads ([`ConvGemm::per_image`]); the
+/// backward pass is gemms on strided views of the same per-thread columns, then col2im.
 #[derive(Debug, Clone, Copy)]
 struct ConvGemm {
     geo: Im2Col,
@@ -287,16 +348,32 @@ struct ConvGemm {
 }
 
 impl ConvGemm {
-    fn forward(
-        &self,
-        x: &[f32],
-        w: &[f32],
-        bias: Option<&[f32]>,
-        b: usize,
-    ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
+    /// Output rows per column chunk (every row at once when the image's columns fit).
+    fn chunk_rows(&self) -> usize {
         let g = &self.geo;
         let (oh, ow) = g.out_hw();
-        let (l, kk, plane) = (oh * ow, g.c * g.k * g.k, g.c * g.h * g.w);
+        (self.chunk_floats / (g.c * g.k * g.k * ow).max(1)).clamp(1, oh.max(1))
+    }
+
+    /// Whether a batch runs one image per thread with sequential gemms instead of one image at
+    /// a time with each gemm spread over the threads: a training batch of a compact model has
+    /// many images whose gemms are too small to split well; inference (one image) splits the
+    /// gemm.
+    fn per_image(b: usize) -> bool {
+        let threads = rayon::current_num_threads();
+        threads > 1 && b >= 2 * threads
+    }
+
+    fn parallelism(parallel: bool) -> gemm::Parallelism {
+        if parallel {
+            gemm::Parallelism::Rayon(rayon::current_num_threads())
+        } else {
+            gemm::Parallelism::None
+        }
+    }
+
+    fn check(&self, w: &[f32], bias: Option<&[f32]>) -> candle_core::Result<()> {
+        let kk = self.geo.c * self.geo.k * self.geo.k;
         if w.len() != self.c_out * kk {
             candle_core::bail!(
                 "conv weights have {} values, expected {}",
@@ -311,111 +388,322 @@ impl ConvGemm {
                 self.c_out
             );
         }
-        let rows = (self.chunk_floats / (kk * ow).max(1)).clamp(1, oh.max(1));
+        Ok(())
+    }
+
+    fn forward(
+        &self,
+        x: &[f32],
+        w: &[f32],
+        bias: Option<&[f32]>,
+        b: usize,
+    ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        use rayon::prelude::*;
+        self.check(w, bias)?;
+        let g = &self.geo;
+        let (oh, ow) = g.out_hw();
+        let (l, plane) = (oh * ow, g.c * g.h * g.w);
         let mut out = vec![0f32; b * self.c_out * l];
-        let (mut cols, mut split_buf) = (COLUMNS.take(), SPLIT.take());
-        if cols.len() < kk * rows * ow {
-            cols = vec![0f32; kk * rows * ow];
+        let per_image = Self::per_image(b);
+        let image = |(bi, image_out): (usize, &mut [f32])| {
+            self.forward_image(
+                &x[bi * plane..(bi + 1) * plane],
+                w,
+                bias,
+                image_out,
+                !per_image,
+            )
+        };
+        if per_image {
+            out.par_chunks_mut(self.c_out * l)
+                .enumerate()
+                .for_each(image);
+        } else {
+            out.chunks_mut(self.c_out * l).enumerate().for_each(image);
         }
-        let threads = rayon::current_num_threads();
-        for bi in 0..b {
-            let split = g.split_columns(&x[bi * plane..(bi + 1) * plane], &mut split_buf);
-            let image_out = &mut out[bi * self.c_out * l..(bi + 1) * self.c_out * l];
-            for r0 in (0..oh).step_by(rows) {
-                let r1 = (r0 + rows).min(oh);
-                let lc = (r1 - r0) * ow;
-                g.im2col_rows(split, r0, r1, &mut cols[..kk * lc]);
-                let dst = &mut image_out[r0 * ow..];
-                // dst (c_out x lc, row stride l) = w (c_out x kk) * cols (kk x lc).
-                // SAFETY: every index the gemm touches is inside `dst`, `w` and `cols`:
-                // rows < c_out with stride l (dst holds (c_out - 1) * l + lc from its start),
-                // w is c_out * kk, cols is at least kk * lc.
-                unsafe {
-                    gemm::gemm(
-                        self.c_out,
-                        lc,
-                        kk,
-                        dst.as_mut_ptr(),
-                        1,
-                        l as isize,
-                        false,
-                        w.as_ptr(),
-                        1,
-                        kk as isize,
-                        cols.as_ptr(),
-                        1,
-                        lc as isize,
-                        1.0,
-                        1.0,
-                        false,
-                        false,
-                        false,
-                        gemm::Parallelism::Rayon(threads),
-                    );
-                }
-                // Epilogue while the chunk is in cache: bias, then the activation (slope 1:
-                // none). Sequential: measured 0.7-0.9 ms for conv1's 2 M values where a rayon
-                // pass right after the gemm took 4.4 ms.
-                if bias.is_some() || self.leaky_slope.is_some() {
-                    let slope = self.leaky_slope.unwrap_or(1.0);
-                    image_out
-                        .chunks_mut(l)
-                        .enumerate()
-                        .for_each(|(co, channel)| {
-                            let b = bias.map_or(0.0, |b| b[co]);
-                            // A select, not a branch: it vectorises and never mispredicts.
-                            for v in &mut channel[r0 * ow..r0 * ow + lc] {
-                                let y = *v + b;
-                                *v = if y < 0.0 { y * slope } else { y };
-                            }
-                        });
-                }
-            }
-        }
-        COLUMNS.set(cols);
-        SPLIT.set(split_buf);
         Ok((
             candle_core::CpuStorage::F32(out),
             candle_core::Shape::from((b, self.c_out, oh, ow)),
         ))
     }
 
-    /// Gradients `(dx, dw, dbias)` from the output `y` and its gradient.
+    /// One image `x` `(C, H, W)` into `out` `(c_out, oh * ow)`; `parallel`: spread the column
+    /// building and the gemm over the threads.
+    fn forward_image(
+        &self,
+        x: &[f32],
+        w: &[f32],
+        bias: Option<&[f32]>,
+        out: &mut [f32],
+        parallel: bool,
+    ) {
+        let g = &self.geo;
+        let (oh, ow) = g.out_hw();
+        let (l, kk, rows) = (oh * ow, g.c * g.k * g.k, self.chunk_rows());
+        let (mut cols, mut split_buf) = (COLUMNS.take(), SPLIT.take());
+        if cols.len() < kk * rows * ow {
+            cols = vec![0f32; kk * rows * ow];
+        }
+        let split = g.split_columns(x, &mut split_buf, parallel);
+        for r0 in (0..oh).step_by(rows) {
+            let r1 = (r0 + rows).min(oh);
+            let lc = (r1 - r0) * ow;
+            g.im2col_rows(split, r0, r1, &mut cols[..kk * lc], parallel);
+            let dst = &mut out[r0 * ow..];
+            // dst (c_out x lc, row stride l) = w (c_out x kk) * cols (kk x lc).
+            // SAFETY: every index the gemm touches is inside `dst`, `w` and `cols`:
+            // rows < c_out with stride l (dst holds (c_out - 1) * l + lc from its start),
+            // w is c_out * kk, cols is at least kk * lc.
+            unsafe {
+                gemm::gemm(
+                    self.c_out,
+                    lc,
+                    kk,
+                    dst.as_mut_ptr(),
+                    1,
+                    l as isize,
+                    false,
+                    w.as_ptr(),
+                    1,
+                    kk as isize,
+                    cols.as_ptr(),
+                    1,
+                    lc as isize,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    Self::parallelism(parallel),
+                );
+            }
+            // Epilogue while the chunk is in cache: bias, then the activation (slope 1:
+            // none). Sequential: measured 0.7-0.9 ms for conv1's 2 M values where a rayon
+            // pass right after the gemm took 4.4 ms.
+            if bias.is_some() || self.leaky_slope.is_some() {
+                let slope = self.leaky_slope.unwrap_or(1.0);
+                out.chunks_mut(l).enumerate().for_each(|(co, channel)| {
+                    let b = bias.map_or(0.0, |b| b[co]);
+                    // A select, not a branch: it vectorises and never mispredicts.
+                    for v in &mut channel[r0 * ow..r0 * ow + lc] {
+                        let y = *v + b;
+                        *v = if y < 0.0 { y * slope } else { y };
+                    }
+                });
+            }
+        }
+        COLUMNS.set(cols);
+        SPLIT.set(split_buf);
+    }
+
+    /// Gradients `(dx, dw, dbias)` from the input `x`, weights `w`, output `y` and the
+    /// output's gradient, for a batch of `b` images. Per image: its columns again (im2col
+    /// into the per-thread buffer), `dw += gy * cols^T` and `dcols = w^T * gy` as gemms on
+    /// strided views (no transposed copies), then col2im of `dcols` into `dx`.
     fn backward(
+        &self,
+        x: &[f32],
+        w: &[f32],
+        y: &[f32],
+        grad: &[f32],
+        b: usize,
+    ) -> candle_core::Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
+        use rayon::prelude::*;
+        self.check(w, None)?;
+        let g = &self.geo;
+        let (oh, ow) = g.out_hw();
+        let (l, kk, plane) = (oh * ow, g.c * g.k * g.k, g.c * g.h * g.w);
+        let n = b * self.c_out * l;
+        if x.len() != b * plane || y.len() != n || grad.len() != n {
+            candle_core::bail!(
+                "conv backward: input {} / output {} / gradient {} values for {b} images",
+                x.len(),
+                y.len(),
+                grad.len()
+            );
+        }
+        // Through the activation: the output's sign is the pre-activation's (slope > 0).
+        let gy: std::borrow::Cow<[f32]> = match self.leaky_slope {
+            Some(slope) => grad
+                .iter()
+                .zip(y)
+                .map(|(g, y)| if *y < 0.0 { g * slope } else { *g })
+                .collect(),
+            None => grad.into(),
+        };
+        let mut dbias = vec![0f32; self.c_out];
+        for (i, channel) in gy.chunks(l).enumerate() {
+            dbias[i % self.c_out] += channel.iter().sum::<f32>();
+        }
+        let mut dx = vec![0f32; b * plane];
+        let nw = self.c_out * kk;
+        let image = |dw: &mut [f32], bi: usize, dx_b: &mut [f32], parallel: bool| {
+            let gy_b = &gy[bi * self.c_out * l..(bi + 1) * self.c_out * l];
+            self.backward_image(
+                &x[bi * plane..(bi + 1) * plane],
+                w,
+                gy_b,
+                dx_b,
+                dw,
+                parallel,
+            );
+        };
+        let dw = if Self::per_image(b) {
+            dx.par_chunks_mut(plane)
+                .enumerate()
+                .fold(
+                    || vec![0f32; nw],
+                    |mut dw, (bi, dx_b)| {
+                        image(&mut dw, bi, dx_b, false);
+                        dw
+                    },
+                )
+                .reduce(
+                    || vec![0f32; nw],
+                    |mut a, b| {
+                        a.iter_mut().zip(&b).for_each(|(a, b)| *a += b);
+                        a
+                    },
+                )
+        } else {
+            let mut dw = vec![0f32; nw];
+            for (bi, dx_b) in dx.chunks_mut(plane).enumerate() {
+                image(&mut dw, bi, dx_b, true);
+            }
+            dw
+        };
+        Ok((dx, dw, dbias))
+    }
+
+    /// One image's share of [`ConvGemm::backward`]: adds its weight gradient to `dw`
+    /// `(c_out, kk)` and writes its input gradient into `dx` `(C, H, W)` from its input `x` and
+    /// its output gradient after the activation `gy` `(c_out, oh * ow)`.
+    fn backward_image(
+        &self,
+        x: &[f32],
+        w: &[f32],
+        gy: &[f32],
+        dx: &mut [f32],
+        dw: &mut [f32],
+        parallel: bool,
+    ) {
+        let g = &self.geo;
+        let (oh, ow) = g.out_hw();
+        let (l, kk, rows) = (oh * ow, g.c * g.k * g.k, self.chunk_rows());
+        let (mut cols, mut split_buf, mut dcols) =
+            (COLUMNS.take(), SPLIT.take(), COLUMN_GRADIENTS.take());
+        if cols.len() < kk * rows * ow {
+            cols = vec![0f32; kk * rows * ow];
+        }
+        if dcols.len() < kk * rows * ow {
+            dcols = vec![0f32; kk * rows * ow];
+        }
+        let split = g.split_columns(x, &mut split_buf, parallel);
+        for r0 in (0..oh).step_by(rows) {
+            let r1 = (r0 + rows).min(oh);
+            let lc = (r1 - r0) * ow;
+            g.im2col_rows(split, r0, r1, &mut cols[..kk * lc], parallel);
+            let gy_rows = &gy[r0 * ow..];
+            // SAFETY (both gemms): gy_rows is read at co * l + j for co < c_out, j < lc
+            // (lc <= l - r0 * ow, so inside its (c_out - 1) * l + l - r0 * ow values); cols and
+            // dcols hold at least kk * lc values, read / written at i * lc + j (i < kk,
+            // j < lc); dw and w hold c_out * kk values at co * kk + i.
+            unsafe {
+                // dw (c_out x kk) += gy_rows (c_out x lc, row stride l) * cols^T (lc x kk).
+                gemm::gemm(
+                    self.c_out,
+                    kk,
+                    lc,
+                    dw.as_mut_ptr(),
+                    1,
+                    kk as isize,
+                    true,
+                    gy_rows.as_ptr(),
+                    1,
+                    l as isize,
+                    cols.as_ptr(),
+                    lc as isize,
+                    1,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    Self::parallelism(parallel),
+                );
+                // dcols (kk x lc) = w^T (kk x c_out) * gy_rows (c_out x lc).
+                gemm::gemm(
+                    kk,
+                    lc,
+                    self.c_out,
+                    dcols.as_mut_ptr(),
+                    1,
+                    lc as isize,
+                    false,
+                    w.as_ptr(),
+                    kk as isize,
+                    1,
+                    gy_rows.as_ptr(),
+                    1,
+                    l as isize,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    Self::parallelism(parallel),
+                );
+            }
+            g.col2im_rows(&dcols[..kk * lc], r0, r1, dx, parallel);
+        }
+        COLUMNS.set(cols);
+        SPLIT.set(split_buf);
+        COLUMN_GRADIENTS.set(dcols);
+    }
+
+    /// [`ConvGemm::backward`] on tensors (the op's `bwd`).
+    fn backward_tensors(
         &self,
         x: &Tensor,
         w: &Tensor,
         y: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Tensor, Tensor, Tensor)> {
-        let g = &self.geo;
+        let (x, w, y, grad) = (
+            x.contiguous()?,
+            w.contiguous()?,
+            y.contiguous()?,
+            grad.contiguous()?,
+        );
         let b = x.dim(0)?;
-        let (oh, ow) = g.out_hw();
-        let kk = g.c * g.k * g.k;
-        // Through the activation: the output's sign is the pre-activation's (slope > 0).
-        let grad = match self.leaky_slope {
-            Some(slope) => {
-                // 1 where y >= 0, slope elsewhere.
-                let slope = slope as f64;
-                let factor = y
-                    .ge(0f32)?
-                    .to_dtype(y.dtype())?
-                    .affine(1.0 - slope, slope)?;
-                (grad * factor)?
-            }
-            None => grad.clone(),
-        };
-        let cols = x.contiguous()?.apply_op1_no_bwd(g)?; // (B, kk, L)
-        let dy = grad.contiguous()?.reshape((b, self.c_out, oh * ow))?;
-        let dbias = dy.sum(2)?.sum(0)?;
-        let wmat = w.reshape((self.c_out, kk))?;
-        let dw = dy
-            .matmul(&cols.transpose(1, 2)?.contiguous()?)?
-            .sum(0)?
-            .reshape(w.dims())?;
-        let dcols = wmat.t()?.contiguous()?.broadcast_matmul(&dy)?;
-        let dx = dcols.contiguous()?.apply_op1_no_bwd(&Col2Im(*g))?;
-        Ok((dx, dw, dbias))
+        let (sx, lx) = x.storage_and_layout();
+        let (sw, lw) = w.storage_and_layout();
+        let (sy, ly) = y.storage_and_layout();
+        let (sg, lg) = grad.storage_and_layout();
+        let (dx, dw, dbias) = self.backward(
+            cpu_f32(&sx, lx)?,
+            cpu_f32(&sw, lw)?,
+            cpu_f32(&sy, ly)?,
+            cpu_f32(&sg, lg)?,
+            b,
+        )?;
+        let device = x.device();
+        Ok((
+            Tensor::from_vec(dx, x.dims(), device)?,
+            Tensor::from_vec(dw, w.dims(), device)?,
+            Tensor::from_vec(dbias, self.c_out, device)?,
+        ))
+    }
+}
+
+/// The values of a contiguous CPU f32 tensor's storage.
+fn cpu_f32<'a>(
+    storage: &'a candle_core::Storage,
+    layout: &candle_core::Layout,
+) -> candle_core::Result<&'a [f32]> {
+    match storage {
+        candle_core::Storage::Cpu(cpu) => f32_slice(cpu, layout),
+        _ => candle_core::bail!("the im2col convolution runs on the CPU only"),
     }
 }
 
@@ -441,7 +729,7 @@ impl candle_core::CustomOp2 for ConvGemm {
         res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
-        let (dx, dw, _) = self.backward(x, w, res, grad)?;
+        let (dx, dw, _) = self.backward_tensors(x, w, res, grad)?;
         Ok((Some(dx), Some(dw)))
     }
 }
@@ -477,7 +765,7 @@ impl candle_core::CustomOp3 for ConvGemm {
         res: &Tensor,
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let (dx, dw, dbias) = self.backward(x, w, res, grad)?;
+        let (dx, dw, dbias) = self.backward_tensors(x, w, res, grad)?;
         Ok((Some(dx), Some(dw), Some(dbias)))
     }
 }
@@ -490,80 +778,6 @@ fn f32_slice<'a>(
     match layout.contiguous_offsets() {
         Some((a, b)) => Ok(&data[a..b]),
         None => candle_core::bail!("im2col/col2im need a contiguous input"),
-    }
-}
-
-impl candle_core::CustomOp1 for Im2Col {
-    fn name(&self) -> &'static str {
-        "im2col"
-    }
-
-    fn cpu_fwd(
-        &self,
-        storage: &candle_core::CpuStorage,
-        layout: &candle_core::Layout,
-    ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
-        let x = f32_slice(storage, layout)?;
-        let b = layout.dims()[0];
-        let (oh, ow) = self.out_hw();
-        let (kk, plane, l) = (self.c * self.k * self.k, self.c * self.h * self.w, oh * ow);
-        let mut out = vec![0f32; b * kk * l];
-        let mut buf = Vec::new();
-        for (bi, dst) in out.chunks_mut(kk * l).enumerate() {
-            let split = self.split_columns(&x[bi * plane..(bi + 1) * plane], &mut buf);
-            self.im2col_rows(split, 0, oh, dst);
-        }
-        Ok((
-            candle_core::CpuStorage::F32(out),
-            candle_core::Shape::from((b, kk, l)),
-        ))
-    }
-}
-
-/// The adjoint of [`Im2Col`]: sums column gradients back onto the input grid.
-struct Col2Im(Im2Col);
-
-impl candle_core::CustomOp1 for Col2Im {
-    fn name(&self) -> &'static str {
-        "col2im"
-    }
-
-    fn cpu_fwd(
-        &self,
-        storage: &candle_core::CpuStorage,
-        layout: &candle_core::Layout,
-    ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
-        use rayon::prelude::*;
-        let op = &self.0;
-        let g = f32_slice(storage, layout)?;
-        let b = layout.dims()[0];
-        let (oh, ow) = op.out_hw();
-        let (k, plane, l) = (op.k, op.h * op.w, oh * ow);
-        let mut out = vec![0f32; b * op.c * plane];
-        out.par_chunks_mut(plane).enumerate().for_each(|(bc, dst)| {
-            let block = &g[bc * k * k * l..(bc + 1) * k * k * l];
-            for ky in 0..k {
-                for kx in 0..k {
-                    let row = &block[(ky * k + kx) * l..(ky * k + kx + 1) * l];
-                    let (ox0, ox1) = op.valid_ox(kx, ow);
-                    for oy in 0..oh {
-                        let Some(iy) = op.input_row(ky, oy) else {
-                            continue;
-                        };
-                        let dst_row = &mut dst[iy * op.w..(iy + 1) * op.w];
-                        let mut ix = ox0 * op.stride + kx - op.padding;
-                        for v in &row[oy * ow + ox0..oy * ow + ox1] {
-                            dst_row[ix] += v;
-                            ix += op.stride;
-                        }
-                    }
-                }
-            }
-        });
-        Ok((
-            candle_core::CpuStorage::F32(out),
-            candle_core::Shape::from((b, op.c, op.h, op.w)),
-        ))
     }
 }
 
@@ -662,46 +876,71 @@ mod tests {
     #[test]
     fn im2col_backward_matches_candle_conv_gradients() {
         let d = Device::Cpu;
-        let x =
-            candle_core::Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 3, 11, 9), &d).unwrap())
+        // Batches of 2 (one image at a time, gemms over the threads) and 6 (one image per
+        // thread where there are several), strides 1-3, kernels 1-7, whole-image and
+        // one-row column chunks, with and without bias and activation.
+        for (batch, k, stride, padding, bias, slope, rows) in [
+            (2, 5, 2, 2, true, Some(0.1), 100),
+            (6, 5, 2, 2, true, Some(0.1), 100),
+            (6, 3, 1, 1, false, None, 100),
+            (2, 7, 2, 3, true, Some(0.2), 1),
+            (6, 3, 3, 1, true, None, 2),
+            (6, 1, 1, 0, false, Some(0.1), 1),
+        ] {
+            // Sizes where (size + 2 * padding - k) divides by the stride: candle's own conv2d
+            // gradient (the reference) has the wrong input shape otherwise.
+            let (h, w) = if stride == 3 { (10, 10) } else { (11, 9) };
+            let x = candle_core::Var::from_tensor(
+                &Tensor::randn(0f32, 1.0, (batch, 3, h, w), &d).unwrap(),
+            )
+            .unwrap();
+            let varmap = candle_nn::VarMap::new();
+            let vb = VarBuilder::from_varmap(&varmap, DType::F32, &d);
+            let mut a = Conv2dLayer::new(
+                ConvSpec {
+                    c_in: 3,
+                    c_out: 4,
+                    k,
+                    stride,
+                    padding,
+                    bias,
+                },
+                ConvImpl::Im2colGemm,
+                vb,
+            )
+            .unwrap();
+            if let Some(slope) = slope {
+                a = a.with_leaky_relu(slope);
+            }
+            a.chunk_floats = 3 * k * k * a.output_hw(h, w).1 * rows;
+            let b = Conv2dLayer {
+                imp: ConvImpl::Candle,
+                ..a.clone()
+            };
+            let (oh, ow) = a.output_hw(h, w);
+            let weight = Tensor::randn(0f32, 1.0, (batch, 4, oh, ow), &d).unwrap();
+            let ga = (a.forward(x.as_tensor()).unwrap() * &weight)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
                 .unwrap();
-        let varmap = candle_nn::VarMap::new();
-        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &d);
-        let a = Conv2dLayer::new(
-            ConvSpec {
-                c_in: 3,
-                c_out: 4,
-                k: 5,
-                stride: 2,
-                padding: 2,
-                bias: true,
-            },
-            ConvImpl::Im2colGemm,
-            vb,
-        )
-        .unwrap()
-        .with_leaky_relu(0.1);
-        let b = Conv2dLayer {
-            imp: ConvImpl::Candle,
-            ..a.clone()
-        };
-        let w = Tensor::randn(0f32, 1.0, (2, 4, 6, 5), &d).unwrap();
-        let ga = (a.forward(x.as_tensor()).unwrap() * &w)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
-        let gb = (b.forward(x.as_tensor()).unwrap() * &w)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
-        let bias = a.bias.as_ref().unwrap();
-        for t in [x.as_tensor(), &a.weight, bias] {
-            let diff = crate::model::max_abs_diff(ga.get(t).unwrap(), gb.get(t).unwrap()).unwrap();
-            assert!(diff < 1e-3, "{diff}");
+            let gb = (b.forward(x.as_tensor()).unwrap() * &weight)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let mut checked = vec![x.as_tensor(), &a.weight];
+            checked.extend(a.bias.as_ref());
+            for t in checked {
+                let diff =
+                    crate::model::max_abs_diff(ga.get(t).unwrap(), gb.get(t).unwrap()).unwrap();
+                assert!(
+                    diff < 1e-3,
+                    "batch {batch} k{k} s{stride} rows {rows}: {diff}"
+                );
+            }
         }
     }
 }

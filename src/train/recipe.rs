@@ -111,6 +111,12 @@ pub struct Recipe {
     /// initialisation (as the authors).
     #[serde(default)]
     pub hard_keep_bias: Option<f64>,
+    /// Weight of a cost on the mean mask value (the fraction of features kept, hard; the mean
+    /// weight, soft) added to the pose loss: features are then kept only where they lower the
+    /// pose loss by more than they cost, as the usage penalty of the follow-up adaptive
+    /// visual-modality selection work. None: no penalty (the paper and the authors' code).
+    #[serde(default)]
+    pub mask_penalty: Option<f64>,
 }
 
 fn one() -> usize {

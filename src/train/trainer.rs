@@ -33,6 +33,9 @@ pub struct EpochLog {
     /// Learning rate at the epoch's end.
     #[serde(default)]
     pub learning_rate: f64,
+    /// Mean mask value over the epoch's training samples (fused models with a mask).
+    #[serde(default)]
+    pub mask_mean: Option<f64>,
 }
 
 /// The training log written beside the weights.
@@ -341,7 +344,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
             iters as u64,
             format!("{} epoch {}/{}", recipe.name, epoch + 1, recipe.epochs),
         );
-        let (mut sum, mut count) = (0.0, 0usize);
+        let (mut sum, mut count, mut mask_sum) = (0.0, 0usize, 0.0);
         let mut temperature = cfg.temperature;
         let mut learning_rate = recipe.learning_rate;
         for (i, ids) in order.chunks(recipe.batch.max(1)).enumerate() {
@@ -368,9 +371,26 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
                 &model.zero_state(ids.len())?,
                 &mut ctx,
             )?;
-            let loss = loss_of(&cfg, &out.pose, &target.reshape(out.pose.dims())?)?;
+            let pose_loss = loss_of(&cfg, &out.pose, &target.reshape(out.pose.dims())?)?;
+            let mask_mean = match &out.masks {
+                Some(m) => Some(m.full.mean_all()?),
+                None => None,
+            };
+            let loss = match (&mask_mean, recipe.mask_penalty) {
+                (Some(mean), Some(weight)) => (&pose_loss + (mean * weight)?)?,
+                (None, Some(_)) => {
+                    return Err(file_err(
+                        &best_path,
+                        "mask_penalty is set but the model has no mask",
+                    ));
+                }
+                _ => pose_loss.clone(),
+            };
             opt.backward_step(&loss)?;
-            sum += loss.to_scalar::<f32>()? as f64;
+            sum += pose_loss.to_scalar::<f32>()? as f64;
+            if let Some(mean) = mask_mean {
+                mask_sum += mean.to_scalar::<f32>()? as f64;
+            }
             count += 1;
             pb.set_position(i as u64 + 1);
             pb.set_message(format!(
@@ -393,14 +413,18 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
             seconds,
             pairs_per_s: (count * recipe.batch * t) as f64 / seconds,
             learning_rate,
+            mask_mean: cfg.kind.has_mask().then(|| mask_sum / count.max(1) as f64),
         };
         eprintln!(
-            "{} epoch {}: train {:.5} val {:.5} tau {:.3} ({:.0} s, {:.0} pairs/s)",
+            "{} epoch {}: train {:.5} val {:.5} tau {:.3}{} ({:.0} s, {:.0} pairs/s)",
             recipe.name,
             epoch + 1,
             e.train_loss,
             e.val_loss,
             e.temperature,
+            e.mask_mean
+                .map(|m| format!(" kept {:.0}%", 100.0 * m))
+                .unwrap_or_default(),
             e.seconds,
             e.pairs_per_s
         );
