@@ -184,3 +184,17 @@ fn mask_penalty_lowers_the_kept_fraction() {
     .unwrap();
     assert!(out.log.epochs[0].mask_mean.is_none());
 }
+
+/// The conv op's backward sums over a batch's images on several threads; the weights still
+/// repeat bit for bit.
+#[test]
+fn vision_training_repeats_exactly() {
+    let stop = AtomicBool::new(false);
+    let weights = || {
+        let dir = tempfile::tempdir().unwrap();
+        let r = recipe(ModelKind::Single(Modality::Visual), dir.path(), 2);
+        let out = train(&r, false, &stop).unwrap();
+        std::fs::read(&out.weights).unwrap()
+    };
+    assert!(weights() == weights(), "two runs of one recipe gave different weights");
+}

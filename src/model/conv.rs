@@ -313,6 +313,11 @@ impl Im2Col {
     }
 }
 
+/// Runs of images whose weight gradients [`ConvGemm::backward`] sums separately (then in run
+/// order): enough to keep every thread of a small machine busy, fixed so the sums do not depend
+/// on the thread count.
+const DW_GROUPS: usize = 8;
+
 /// Largest column buffer of [`ConvGemm`], in floats (64 MB). Measured on the paper FlowNetS
 /// (2 cores, buffer kept between calls): one gemm per layer is fastest (conv stack 96 ms with
 /// whole-layer columns vs 103 ms with 8 MB chunks and 121 ms with 2 MB chunks), so chunking
@@ -537,41 +542,47 @@ impl ConvGemm {
         }
         let mut dx = vec![0f32; b * plane];
         let nw = self.c_out * kk;
-        let image = |dw: &mut [f32], bi: usize, dx_b: &mut [f32], parallel: bool| {
-            let gy_b = &gy[bi * self.c_out * l..(bi + 1) * self.c_out * l];
-            self.backward_image(
-                &x[bi * plane..(bi + 1) * plane],
-                w,
-                gy_b,
-                dx_b,
-                dw,
-                parallel,
-            );
-        };
-        let dw = if Self::per_image(b) {
-            dx.par_chunks_mut(plane)
-                .enumerate()
-                .fold(
-                    || vec![0f32; nw],
-                    |mut dw, (bi, dx_b)| {
-                        image(&mut dw, bi, dx_b, false);
-                        dw
-                    },
-                )
-                .reduce(
-                    || vec![0f32; nw],
-                    |mut a, b| {
-                        a.iter_mut().zip(&b).for_each(|(a, b)| *a += b);
-                        a
-                    },
-                )
-        } else {
-            let mut dw = vec![0f32; nw];
-            for (bi, dx_b) in dx.chunks_mut(plane).enumerate() {
-                image(&mut dw, bi, dx_b, true);
+        // The weight gradient is summed in a fixed order whatever the threads: images in
+        // `groups` contiguous runs, each run's images in order into its own partial, then the
+        // partials in run order (a work-stealing reduction would change the float sums between
+        // runs, and training must repeat exactly by seed).
+        let groups = b.clamp(1, DW_GROUPS);
+        let per_image = Self::per_image(b);
+        let mut partials = vec![0f32; groups * nw];
+        let mut runs: Vec<(&mut [f32], &mut [f32], usize)> = Vec::with_capacity(groups);
+        {
+            let (mut dx_rest, mut first) = (&mut dx[..], 0);
+            for (gi, partial) in partials.chunks_mut(nw).enumerate() {
+                let end = (gi + 1) * b / groups;
+                let (run, rest) = dx_rest.split_at_mut((end - first) * plane);
+                runs.push((partial, run, first));
+                dx_rest = rest;
+                first = end;
             }
-            dw
+        }
+        let run = |(partial, dx_run, first): (&mut [f32], &mut [f32], usize), parallel: bool| {
+            for (i, dx_b) in dx_run.chunks_mut(plane).enumerate() {
+                let bi = first + i;
+                let gy_b = &gy[bi * self.c_out * l..(bi + 1) * self.c_out * l];
+                self.backward_image(
+                    &x[bi * plane..(bi + 1) * plane],
+                    w,
+                    gy_b,
+                    dx_b,
+                    partial,
+                    parallel,
+                );
+            }
         };
+        if per_image {
+            runs.into_par_iter().for_each(|r| run(r, false));
+        } else {
+            runs.into_iter().for_each(|r| run(r, true));
+        }
+        let mut dw = vec![0f32; nw];
+        for partial in partials.chunks(nw) {
+            dw.iter_mut().zip(partial).for_each(|(a, b)| *a += b);
+        }
         Ok((dx, dw, dbias))
     }
 
