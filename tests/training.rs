@@ -196,5 +196,8 @@ fn vision_training_repeats_exactly() {
         let out = train(&r, false, &stop).unwrap();
         std::fs::read(&out.weights).unwrap()
     };
-    assert!(weights() == weights(), "two runs of one recipe gave different weights");
+    assert!(
+        weights() == weights(),
+        "two runs of one recipe gave different weights"
+    );
 }
