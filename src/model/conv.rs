@@ -313,6 +313,55 @@ impl Im2Col {
     }
 }
 
+/// A strided f32 matrix view for [`gemm_f32`]: pointer, row stride, column stride (elements).
+type View<T> = (T, isize, isize);
+
+/// `dst (m x n) = [dst +] lhs (m x k) * rhs (k x n)` with `gemm` on strided views
+/// (`accumulate`: add to `dst` instead of overwriting it); `parallel`: over all threads.
+///
+/// # Safety
+/// Every element `ptr + i * row_stride + j * col_stride` of the three views inside their
+/// shapes must be valid (and `dst`'s writable, not overlapping the inputs).
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_f32(
+    (m, n, k): (usize, usize, usize),
+    dst: View<*mut f32>,
+    accumulate: bool,
+    lhs: View<*const f32>,
+    rhs: View<*const f32>,
+    parallel: bool,
+) {
+    let parallelism = if parallel {
+        gemm::Parallelism::Rayon(rayon::current_num_threads())
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: the caller's contract (gemm takes column stride, then row stride).
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.0,
+            dst.2,
+            dst.1,
+            accumulate,
+            lhs.0,
+            lhs.2,
+            lhs.1,
+            rhs.0,
+            rhs.2,
+            rhs.1,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+    }
+}
+
 /// Runs of images whose weight gradients [`ConvGemm::backward`] sums separately (then in run
 /// order): enough to keep every thread of a small machine busy, fixed so the sums do not depend
 /// on the thread count.
@@ -367,14 +416,6 @@ impl ConvGemm {
     fn per_image(b: usize) -> bool {
         let threads = rayon::current_num_threads();
         threads > 1 && b >= 2 * threads
-    }
-
-    fn parallelism(parallel: bool) -> gemm::Parallelism {
-        if parallel {
-            gemm::Parallelism::Rayon(rayon::current_num_threads())
-        } else {
-            gemm::Parallelism::None
-        }
     }
 
     fn check(&self, w: &[f32], bias: Option<&[f32]>) -> candle_core::Result<()> {
@@ -460,26 +501,13 @@ impl ConvGemm {
             // rows < c_out with stride l (dst holds (c_out - 1) * l + lc from its start),
             // w is c_out * kk, cols is at least kk * lc.
             unsafe {
-                gemm::gemm(
-                    self.c_out,
-                    lc,
-                    kk,
-                    dst.as_mut_ptr(),
-                    1,
-                    l as isize,
+                gemm_f32(
+                    (self.c_out, lc, kk),
+                    (dst.as_mut_ptr(), l as isize, 1),
                     false,
-                    w.as_ptr(),
-                    1,
-                    kk as isize,
-                    cols.as_ptr(),
-                    1,
-                    lc as isize,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    Self::parallelism(parallel),
+                    (w.as_ptr(), kk as isize, 1),
+                    (cols.as_ptr(), lc as isize, 1),
+                    parallel,
                 );
             }
             // Epilogue while the chunk is in cache: bias, then the activation (slope 1:
@@ -621,48 +649,22 @@ impl ConvGemm {
             // j < lc); dw and w hold c_out * kk values at co * kk + i.
             unsafe {
                 // dw (c_out x kk) += gy_rows (c_out x lc, row stride l) * cols^T (lc x kk).
-                gemm::gemm(
-                    self.c_out,
-                    kk,
-                    lc,
-                    dw.as_mut_ptr(),
-                    1,
-                    kk as isize,
+                gemm_f32(
+                    (self.c_out, kk, lc),
+                    (dw.as_mut_ptr(), kk as isize, 1),
                     true,
-                    gy_rows.as_ptr(),
-                    1,
-                    l as isize,
-                    cols.as_ptr(),
-                    lc as isize,
-                    1,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    Self::parallelism(parallel),
+                    (gy_rows.as_ptr(), l as isize, 1),
+                    (cols.as_ptr(), 1, lc as isize),
+                    parallel,
                 );
                 // dcols (kk x lc) = w^T (kk x c_out) * gy_rows (c_out x lc).
-                gemm::gemm(
-                    kk,
-                    lc,
-                    self.c_out,
-                    dcols.as_mut_ptr(),
-                    1,
-                    lc as isize,
+                gemm_f32(
+                    (kk, lc, self.c_out),
+                    (dcols.as_mut_ptr(), lc as isize, 1),
                     false,
-                    w.as_ptr(),
-                    kk as isize,
-                    1,
-                    gy_rows.as_ptr(),
-                    1,
-                    l as isize,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    Self::parallelism(parallel),
+                    (w.as_ptr(), 1, kk as isize),
+                    (gy_rows.as_ptr(), l as isize, 1),
+                    parallel,
                 );
             }
             g.col2im_rows(&dcols[..kk * lc], r0, r1, dx, parallel);
