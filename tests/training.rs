@@ -35,6 +35,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         hard_logits: Default::default(),
         hard_keep_bias: None,
         mask_penalty: None,
+        window_translation_weight: None,
         learning_rate_end: None,
     }
 }
@@ -200,4 +201,35 @@ fn vision_training_repeats_exactly() {
         weights() == weights(),
         "two runs of one recipe gave different weights"
     );
+}
+
+#[test]
+fn window_translation_loss_is_added_for_odometry_only() {
+    let stop = AtomicBool::new(false);
+    let dir = tempfile::tempdir().unwrap();
+    let plain = train(
+        &recipe(ModelKind::Single(Modality::Inertial), dir.path(), 1),
+        false,
+        &stop,
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut r = recipe(ModelKind::Single(Modality::Inertial), dir.path(), 1);
+    r.window_translation_weight = Some(1.0);
+    let windowed = train(&r, false, &stop).unwrap();
+    assert!(
+        windowed.log.epochs[0].train_loss > plain.log.epochs[0].train_loss,
+        "{} vs {}",
+        windowed.log.epochs[0].train_loss,
+        plain.log.epochs[0].train_loss
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let mut r = recipe(ModelKind::Single(Modality::Rgb), dir.path(), 1);
+    r.task = selectfusion::model::Task::Reloc;
+    r.data.train = vec!["synthetic:room?seed=1&take=0&frames=11&width=64&height=64".into()];
+    r.data.validation = vec!["synthetic:room?seed=1&take=1&frames=6&width=64&height=64".into()];
+    r.data.augment = String::new();
+    r.window_translation_weight = Some(1.0);
+    let err = train(&r, false, &stop).unwrap_err().to_string();
+    assert!(err.contains("window_translation_weight"), "{err}");
 }

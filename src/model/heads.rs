@@ -68,6 +68,15 @@ pub fn odometry_loss(
     t + (r * rotation_weight)?
 }
 
+/// Mean squared error of the translation summed over each window, `(b, t, 6)` poses: a
+/// per-pair bias adds up over a window where per-pair noise partly cancels, so this weighs a
+/// systematic speed error more than the per-pair loss does (an option of ours).
+pub fn window_translation_loss(pred: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
+    let p = pred.narrow(D::Minus1, 0, 3)?.sum(1)?;
+    let t = target.narrow(D::Minus1, 0, 3)?.sum(1)?;
+    candle_nn::loss::mse(&p, &t)
+}
+
 /// Relocalization loss `L1(p) + w * L1(q_gt - q / |q|)` over `(.., 7)` (mean absolute error).
 pub fn relocalization_loss(
     pred: &Tensor,
@@ -86,4 +95,34 @@ pub fn relocalization_loss(
     let qn = q.broadcast_div(&norm)?;
     let ql = (target.narrow(D::Minus1, 3, 4)? - qn)?.abs()?.mean_all()?;
     p + (ql * quaternion_weight)?
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn window_translation_loss_adds_up_a_bias_over_the_window() {
+        let d = Device::Cpu;
+        // Two windows of 5 pairs; the prediction is 0.1 m too far forward on every pair of the
+        // first window and exact on the second: summed error (0.5, 0, 0) and (0, 0, 0).
+        let target = Tensor::rand(-1f32, 1.0, (2, 5, 6), &d).unwrap();
+        let mut bias = vec![0f32; 2 * 5 * 6];
+        for k in 0..5 {
+            bias[k * 6] = 0.1;
+        }
+        let pred = (&target + Tensor::from_vec(bias, (2, 5, 6), &d).unwrap()).unwrap();
+        let window = window_translation_loss(&pred, &target)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!((window - 0.25 / 6.0).abs() < 1e-6, "{window}");
+        // The per-pair loss sees 0.01 on one coordinate of half the pairs.
+        let pair = odometry_loss(&pred, &target, 100.0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!((pair - 0.01 / 6.0).abs() < 1e-6, "{pair}");
+    }
 }

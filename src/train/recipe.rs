@@ -117,6 +117,11 @@ pub struct Recipe {
     /// visual-modality selection work. None: no penalty (the paper and the authors' code).
     #[serde(default)]
     pub mask_penalty: Option<f64>,
+    /// Weight of the error of the translation summed over each training window
+    /// ([`crate::model::heads::window_translation_loss`]) added to the per-pair loss (odometry
+    /// only). None: the per-pair loss alone (the paper).
+    #[serde(default)]
+    pub window_translation_weight: Option<f64>,
 }
 
 fn one() -> usize {

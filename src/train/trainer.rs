@@ -2,7 +2,7 @@
 
 use super::{Dataset, Recipe, Result, TrainError, build_dataset};
 use crate::degrade::DegradeConfig;
-use crate::model::heads::{odometry_loss, relocalization_loss};
+use crate::model::heads::{odometry_loss, relocalization_loss, window_translation_loss};
 use crate::model::{ForwardContext, Modality, ModelConfig, SelectFusion, Task, save_model};
 use crate::rng::rng_for;
 use candle_core::{DType, Device, Tensor};
@@ -371,7 +371,18 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
                 &model.zero_state(ids.len())?,
                 &mut ctx,
             )?;
-            let pose_loss = loss_of(&cfg, &out.pose, &target.reshape(out.pose.dims())?)?;
+            let target = target.reshape(out.pose.dims())?;
+            let mut pose_loss = loss_of(&cfg, &out.pose, &target)?;
+            if let Some(weight) = recipe.window_translation_weight {
+                if cfg.task == Task::Reloc {
+                    return Err(file_err(
+                        &best_path,
+                        "window_translation_weight is for odometry, not relocalization",
+                    ));
+                }
+                let window = window_translation_loss(&out.pose, &target)?;
+                pose_loss = (pose_loss + (window * weight)?)?;
+            }
             let mask_mean = match &out.masks {
                 Some(m) => Some(m.full.mean_all()?),
                 None => None,
