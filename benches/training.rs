@@ -1,8 +1,8 @@
 //! Training throughput of the compact vision-only VIO model, the most expensive shipped recipe
 //! per pair (run: `cargo bench --bench training`): one optimiser step (forward over windows,
 //! the paper's loss, backward, Adam) on a batch of 8 windows of 5 frame pairs at 64x192, with
-//! our im2col + gemm convolution and with candle's conv2d, side by side in one run (median of
-//! interleaved rounds after a warm-up step each).
+//! our im2col + gemm convolution and with candle's conv2d, side by side in one run (median step
+//! over interleaved rounds, each round starting with an untimed step).
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Optimizer, VarBuilder, VarMap};
@@ -105,9 +105,15 @@ fn main() {
         Case::new("candle's conv2d", ConvImpl::Candle),
         Case::new("ours (ConvGemm, default)", ConvImpl::Im2colGemm),
     ];
-    for _ in 0..9 {
+    // Rounds of one untimed step (the other case's allocations and weights leave this one's
+    // memory cold), then three timed steps, per case.
+    for _ in 0..5 {
         for c in cases.iter_mut() {
             c.step();
+            c.step_ms.pop();
+            for _ in 0..3 {
+                c.step();
+            }
         }
     }
     println!("| conv implementation | ms / step | pairs / s | vs candle |");
