@@ -483,23 +483,15 @@ impl ConvGemm {
         out: &mut [f32],
         parallel: bool,
     ) {
-        let g = &self.geo;
-        let (oh, ow) = g.out_hw();
-        let (l, kk, rows) = (oh * ow, g.c * g.k * g.k, self.chunk_rows());
-        let (mut cols, mut split_buf) = (COLUMNS.take(), SPLIT.take());
-        if cols.len() < kk * rows * ow {
-            cols = vec![0f32; kk * rows * ow];
-        }
-        let split = g.split_columns(x, &mut split_buf, parallel);
-        for r0 in (0..oh).step_by(rows) {
-            let r1 = (r0 + rows).min(oh);
+        let (oh, ow) = self.geo.out_hw();
+        let (l, kk) = (oh * ow, self.geo.c * self.geo.k * self.geo.k);
+        self.column_chunks(x, parallel, |r0, r1, cols| {
             let lc = (r1 - r0) * ow;
-            g.im2col_rows(split, r0, r1, &mut cols[..kk * lc], parallel);
             let dst = &mut out[r0 * ow..];
             // dst (c_out x lc, row stride l) = w (c_out x kk) * cols (kk x lc).
             // SAFETY: every index the gemm touches is inside `dst`, `w` and `cols`:
             // rows < c_out with stride l (dst holds (c_out - 1) * l + lc from its start),
-            // w is c_out * kk, cols is at least kk * lc.
+            // w is c_out * kk, cols is kk * lc.
             unsafe {
                 gemm_f32(
                     (self.c_out, lc, kk),
@@ -524,6 +516,26 @@ impl ConvGemm {
                     }
                 });
             }
+        });
+    }
+
+    /// One image's columns `(C*k*k, rows * ow)`, as many output rows at a time as fit in the
+    /// per-thread buffer ([`ConvGemm::chunk_rows`]): calls `f(r0, r1, cols)` for each chunk of
+    /// output rows `r0..r1`. The buffers stay allocated per thread.
+    fn column_chunks(&self, x: &[f32], parallel: bool, mut f: impl FnMut(usize, usize, &[f32])) {
+        let g = &self.geo;
+        let (oh, ow) = g.out_hw();
+        let (kk, rows) = (g.c * g.k * g.k, self.chunk_rows());
+        let (mut cols, mut split_buf) = (COLUMNS.take(), SPLIT.take());
+        if cols.len() < kk * rows * ow {
+            cols = vec![0f32; kk * rows * ow];
+        }
+        let split = g.split_columns(x, &mut split_buf, parallel);
+        for r0 in (0..oh).step_by(rows) {
+            let r1 = (r0 + rows).min(oh);
+            let lc = (r1 - r0) * ow;
+            g.im2col_rows(split, r0, r1, &mut cols[..kk * lc], parallel);
+            f(r0, r1, &cols[..kk * lc]);
         }
         COLUMNS.set(cols);
         SPLIT.set(split_buf);
@@ -628,24 +640,17 @@ impl ConvGemm {
     ) {
         let g = &self.geo;
         let (oh, ow) = g.out_hw();
-        let (l, kk, rows) = (oh * ow, g.c * g.k * g.k, self.chunk_rows());
-        let (mut cols, mut split_buf, mut dcols) =
-            (COLUMNS.take(), SPLIT.take(), COLUMN_GRADIENTS.take());
-        if cols.len() < kk * rows * ow {
-            cols = vec![0f32; kk * rows * ow];
+        let (l, kk) = (oh * ow, g.c * g.k * g.k);
+        let mut dcols = COLUMN_GRADIENTS.take();
+        if dcols.len() < kk * self.chunk_rows() * ow {
+            dcols = vec![0f32; kk * self.chunk_rows() * ow];
         }
-        if dcols.len() < kk * rows * ow {
-            dcols = vec![0f32; kk * rows * ow];
-        }
-        let split = g.split_columns(x, &mut split_buf, parallel);
-        for r0 in (0..oh).step_by(rows) {
-            let r1 = (r0 + rows).min(oh);
+        self.column_chunks(x, parallel, |r0, r1, cols| {
             let lc = (r1 - r0) * ow;
-            g.im2col_rows(split, r0, r1, &mut cols[..kk * lc], parallel);
             let gy_rows = &gy[r0 * ow..];
             // SAFETY (both gemms): gy_rows is read at co * l + j for co < c_out, j < lc
-            // (lc <= l - r0 * ow, so inside its (c_out - 1) * l + l - r0 * ow values); cols and
-            // dcols hold at least kk * lc values, read / written at i * lc + j (i < kk,
+            // (lc <= l - r0 * ow, so inside its (c_out - 1) * l + l - r0 * ow values); cols holds
+            // kk * lc values and dcols at least as many, read / written at i * lc + j (i < kk,
             // j < lc); dw and w hold c_out * kk values at co * kk + i.
             unsafe {
                 // dw (c_out x kk) += gy_rows (c_out x lc, row stride l) * cols^T (lc x kk).
@@ -668,9 +673,7 @@ impl ConvGemm {
                 );
             }
             g.col2im_rows(&dcols[..kk * lc], r0, r1, dx, parallel);
-        }
-        COLUMNS.set(cols);
-        SPLIT.set(split_buf);
+        });
         COLUMN_GRADIENTS.set(dcols);
     }
 
