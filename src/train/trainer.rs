@@ -255,6 +255,18 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
     if let Some(bias) = recipe.hard_keep_bias {
         init_hard_keep_bias(&varmap, bias, &best_path)?;
     }
+    if recipe.mask_penalty.is_some() && !cfg.kind.has_mask() {
+        return Err(file_err(
+            &best_path,
+            "mask_penalty is set but the model has no mask",
+        ));
+    }
+    if recipe.window_translation_weight.is_some() && cfg.task == Task::Reloc {
+        return Err(file_err(
+            &best_path,
+            "window_translation_weight is for odometry, not relocalization",
+        ));
+    }
     for init in recipe.init_from.iter().chain(&recipe.init_also) {
         let n = copy_matching(&varmap, init, &device)?;
         eprintln!("initialised {n} tensors from {}", init.display());
@@ -374,12 +386,6 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
             let target = target.reshape(out.pose.dims())?;
             let mut pose_loss = loss_of(&cfg, &out.pose, &target)?;
             if let Some(weight) = recipe.window_translation_weight {
-                if cfg.task == Task::Reloc {
-                    return Err(file_err(
-                        &best_path,
-                        "window_translation_weight is for odometry, not relocalization",
-                    ));
-                }
                 let window = window_translation_loss(&out.pose, &target)?;
                 pose_loss = (pose_loss + (window * weight)?)?;
             }
@@ -389,12 +395,6 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
             };
             let loss = match (&mask_mean, recipe.mask_penalty) {
                 (Some(mean), Some(weight)) => (&pose_loss + (mean * weight)?)?,
-                (None, Some(_)) => {
-                    return Err(file_err(
-                        &best_path,
-                        "mask_penalty is set but the model has no mask",
-                    ));
-                }
                 _ => pose_loss.clone(),
             };
             opt.backward_step(&loss)?;
