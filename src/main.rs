@@ -10,7 +10,7 @@ use selectfusion::degrade::{BlurModel, DegradeConfig, TemporalModel};
 use selectfusion::eval::{
     Alignment, EvalConfig, KittiConfig, RpeDelta, TrajectoryFormat, evaluate, read_trajectory,
 };
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Learned selective sensor fusion (SelectFusion, TNNLS 2022): generate and inspect sensor
 /// sequences for visual-inertial, LIDAR-visual and RGB-depth state estimation.
@@ -285,6 +285,12 @@ enum Command {
         /// Write the metrics as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Write each model's estimated trajectory and the ground truth as TUM files
+        /// (`seq<N>-<model>.tum`, `seq<N>-groundtruth.tum`, N = the sequence's position in
+        /// the list, from 0; models of equal names get `-<position>` appended) into this
+        /// folder, for evo or plots.
+        #[arg(long)]
+        trajectories: Option<PathBuf>,
     },
     /// Run models over one (degraded) stream in lock-step and save everything to a Rerun
     /// recording (or stream it to a new or running viewer): trajectories, poses, the camera
@@ -645,11 +651,16 @@ fn main() -> Result<()> {
             degrade,
             seed,
             json,
+            trajectories,
         } => {
             let cfg = degrade.config()?;
             let kitti = KittiConfig::default();
             let mut all = Vec::new();
-            for spec in &sequences {
+            if let Some(dir) = &trajectories {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+            }
+            for (seq_index, spec) in sequences.iter().enumerate() {
                 let seq = open_sequence(spec, &OpenOptions::default())
                     .with_context(|| format!("opening {spec}"))?;
                 let mut runners = models
@@ -665,6 +676,9 @@ fn main() -> Result<()> {
                         pb.set_position(r.pair.curr.index as u64)
                     })?;
                 pb.finish_and_clear();
+                if let Some(dir) = &trajectories {
+                    write_run_trajectories(dir, seq_index, &results, &runners)?;
+                }
                 let metrics = selectfusion::analysis::model_metrics(&results, &runners, &kitti);
                 let baselines = selectfusion::analysis::baseline_metrics(&results, &kitti);
                 println!("{spec}");
@@ -1121,4 +1135,21 @@ fn print_summary(s: &SequenceSummary, seq: &dyn selectfusion::data::Sequence) {
             t.x, t.y, t.z
         );
     }
+}
+
+/// Writes the trajectories of one evaluated run (ground truth and every model's estimate) as
+/// `<dir>/seq<N>-<name>.tum`.
+fn write_run_trajectories(
+    dir: &Path,
+    seq_index: usize,
+    results: &[selectfusion::pipeline::FrameResult],
+    runners: &[selectfusion::pipeline::ModelRunner],
+) -> Result<()> {
+    use selectfusion::eval::{TrajectoryFormat, write_trajectory};
+    for (name, traj) in selectfusion::analysis::run_trajectories(results, runners) {
+        let path = dir.join(format!("seq{seq_index}-{name}.tum"));
+        write_trajectory(&path, &traj, TrajectoryFormat::Tum)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
 }

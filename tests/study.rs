@@ -107,3 +107,63 @@ fn study_writes_the_paper_tables_with_spreads_and_mask_response() {
     let again = run_study(&cfg, |_, _, _| {}).unwrap();
     assert_eq!(again.markdown(), result.markdown());
 }
+
+/// `evaluate --trajectories`: the run's trajectories written as TUM files and read back give the
+/// metrics the run reported (the files hold what was measured), with one pose per frame.
+#[test]
+fn run_trajectories_round_trip_through_tum_with_the_reported_metrics() {
+    use selectfusion::analysis::{model_metrics, run_trajectories, trajectory_metrics};
+    use selectfusion::eval::{KittiConfig, TrajectoryFormat, read_trajectory, write_trajectory};
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models/vio-imu.safetensors");
+    // The same model twice: equal names get their list position appended.
+    let mut runners: Vec<_> = (0..2)
+        .map(|_| selectfusion::pipeline::ModelRunner::load(&path, 0).unwrap())
+        .collect();
+    let seq = selectfusion::data::open_sequence(
+        "synthetic:driving?seed=103&frames=60&width=192&height=64&lidar=0",
+        &Default::default(),
+    )
+    .unwrap();
+    let results = selectfusion::pipeline::run(
+        seq.as_ref(),
+        &mut runners,
+        selectfusion::degrade::DegradeConfig::clean(0),
+        |_| {},
+    )
+    .unwrap();
+    let trajectories = run_trajectories(&results, &runners);
+    let names: Vec<&str> = trajectories.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["groundtruth", "vio-imu-0", "vio-imu-1"]);
+    let dir = tempfile::tempdir().unwrap();
+    let mut back = Vec::new();
+    for (name, traj) in &trajectories {
+        assert_eq!(traj.len(), 60, "{name}: one pose per frame");
+        let file = dir.path().join(format!("{name}.tum"));
+        write_trajectory(&file, traj, TrajectoryFormat::Tum).unwrap();
+        let read = read_trajectory(&file, TrajectoryFormat::Tum, None).unwrap();
+        assert_eq!(read.times_ns, traj.times_ns, "{name}: timestamps survive");
+        back.push(read);
+    }
+    let times = back[0].times_ns.as_ref().unwrap();
+    assert!(times.windows(2).all(|w| w[1] > w[0]));
+    assert_eq!(
+        back[1].poses[0], back[0].poses[0],
+        "estimates start at the ground truth"
+    );
+    let kitti = KittiConfig {
+        lengths_m: vec![10.0, 20.0, 40.0],
+        ..Default::default()
+    };
+    let reported = model_metrics(&results, &runners, &kitti);
+    let (t, r, a) = trajectory_metrics(&back[0].poses, &back[1].poses, &kitti);
+    let close = |x: f64, y: f64| (x - y).abs() <= 1e-6 * y.abs().max(1.0);
+    assert!(
+        close(t.unwrap(), reported[0].t_rel_percent().unwrap()),
+        "t_rel {t:?}"
+    );
+    assert!(
+        close(r.unwrap(), reported[0].r_rel_deg_per_100m().unwrap()),
+        "r_rel {r:?}"
+    );
+    assert!(close(a, reported[0].ate_m().unwrap()), "ATE {a}");
+}

@@ -36,6 +36,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         hard_keep_bias: None,
         mask_penalty: None,
         window_translation_weight: None,
+        carry_state: None,
         learning_rate_end: None,
     }
 }
@@ -232,4 +233,27 @@ fn window_translation_loss_is_added_for_odometry_only() {
     r.window_translation_weight = Some(1.0);
     let err = train(&r, false, &stop).unwrap_err().to_string();
     assert!(err.contains("window_translation_weight"), "{err}");
+}
+
+#[test]
+fn carried_state_trains_through_runs_of_windows_reproducibly() {
+    let stop = AtomicBool::new(false);
+    let weights = |carry: Option<usize>| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = recipe(ModelKind::Single(Modality::Inertial), dir.path(), 2);
+        r.carry_state = carry;
+        let out = train(&r, false, &stop).unwrap();
+        assert!(out.log.epochs.iter().all(|e| e.val_loss.is_finite()));
+        std::fs::read(&out.weights).unwrap()
+    };
+    let carried = weights(Some(2));
+    assert_eq!(carried, weights(Some(2)), "same seed, same weights");
+    assert_ne!(carried, weights(None), "the carried state changes training");
+    // Runs of windows need windows that follow each other.
+    let dir = tempfile::tempdir().unwrap();
+    let mut r = recipe(ModelKind::Single(Modality::Inertial), dir.path(), 1);
+    r.carry_state = Some(2);
+    r.window_stride = 1;
+    let err = train(&r, false, &stop).unwrap_err().to_string();
+    assert!(err.contains("carry_state"), "{err}");
 }

@@ -134,6 +134,43 @@ pub fn reference_poses(results: &[FrameResult]) -> Option<Vec<Pose>> {
     Some(v)
 }
 
+/// The trajectories of a run as files hold them, frame times attached: the ground truth
+/// (named `groundtruth`, when the sequence has one), then every model's estimate under its name
+/// (models of equal names get `-<position>` appended). Estimates start at the ground-truth
+/// pose of the first frame, as the metrics align them; relocalization estimates are the
+/// regressed poses.
+pub fn run_trajectories(
+    results: &[FrameResult],
+    models: &[ModelRunner],
+) -> Vec<(String, crate::eval::Trajectory)> {
+    let Some(first) = results.first() else {
+        return Vec::new();
+    };
+    let mut times_ns = vec![first.pair.prev.t_ns];
+    times_ns.extend(results.iter().map(|r| r.pair.curr.t_ns));
+    let traj = |poses: Vec<Pose>| crate::eval::Trajectory {
+        times_ns: Some(times_ns.clone()),
+        poses,
+    };
+    let reference = reference_poses(results);
+    let start = reference.as_ref().map_or_else(Pose::identity, |r| r[0]);
+    let mut out = Vec::new();
+    if let Some(reference) = reference {
+        out.push(("groundtruth".to_string(), traj(reference)));
+    }
+    for (i, m) in models.iter().enumerate() {
+        let mut poses = vec![start];
+        poses.extend(results.iter().map(|r| r.models[i].world_from_body));
+        let name = if models.iter().filter(|o| o.name == m.name).count() > 1 {
+            format!("{}-{i}", m.name)
+        } else {
+            m.name.clone()
+        };
+        out.push((name, traj(poses)));
+    }
+    out
+}
+
 /// Trajectory metrics of an estimate (same length as `reference`).
 pub fn trajectory_metrics(
     reference: &[Pose],

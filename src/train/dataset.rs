@@ -17,6 +17,8 @@ pub struct Dataset {
     pub targets: Tensor,
     /// Start index of every window of `sequence_length` consecutive pairs.
     pub windows: Vec<usize>,
+    /// The sequence (index into the split's list) of every window.
+    pub window_sequences: Vec<usize>,
     /// Pairs.
     pub len: usize,
     /// Modalities whose inputs were replaced by cached features.
@@ -41,6 +43,24 @@ impl Dataset {
             inputs.set(*m, v);
         }
         Ok((inputs, self.targets.index_select(&idx, 0)?))
+    }
+
+    /// Runs of `run` consecutive windows of one sequence (each window starting where the one
+    /// before ends; needs windows every `t` pairs), the first `skip` windows of every sequence
+    /// left out; a sequence's last windows that make no whole run are left out.
+    pub fn window_runs(&self, run: usize, skip: usize) -> Vec<Vec<usize>> {
+        let mut runs = Vec::new();
+        let mut i = 0;
+        while i < self.windows.len() {
+            let si = self.window_sequences[i];
+            let end = (i..self.windows.len())
+                .find(|&k| self.window_sequences[k] != si)
+                .unwrap_or(self.windows.len());
+            let seq = &self.windows[(i + skip).min(end)..end];
+            runs.extend(seq.chunks_exact(run.max(1)).map(|c| c.to_vec()));
+            i = end;
+        }
+        runs
     }
 
     /// Replaces a modality's raw inputs by cached `(N, d)` features.
@@ -70,6 +90,7 @@ pub fn build_dataset(
     let mut per: Vec<Vec<Tensor>> = vec![Vec::new(); cfg.modalities().len()];
     let mut targets = Vec::new();
     let mut windows = Vec::new();
+    let mut window_sequences = Vec::new();
     let pairing = PairingConfig {
         imu_window: crate::data::ImuWindowConfig {
             samples: cfg.imu.window,
@@ -96,11 +117,13 @@ pub fn build_dataset(
             n += 1;
             progress(n);
         }
+        let before = windows.len();
         windows.extend(
             (start..(n + 1).saturating_sub(t))
                 .step_by(stride.max(1))
                 .filter(|w| w + t <= n),
         );
+        window_sequences.resize(windows.len().max(before), si);
     }
     if n == 0 {
         return Err(TrainError::File {
@@ -123,7 +146,33 @@ pub fn build_dataset(
         inputs,
         targets: Tensor::from_vec(targets, (n, width), device)?,
         windows,
+        window_sequences,
         len: n,
         cached: Vec::new(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn window_runs_stay_inside_one_sequence() {
+        let data = Dataset {
+            inputs: Vec::new(),
+            targets: Tensor::zeros((35, 6), candle_core::DType::F32, &Device::Cpu).unwrap(),
+            // Sequence 0: pairs 0..20, sequence 1: pairs 20..35, windows of 5 pairs.
+            windows: vec![0, 5, 10, 15, 20, 25, 30],
+            window_sequences: vec![0, 0, 0, 0, 1, 1, 1],
+            len: 35,
+            cached: Vec::new(),
+        };
+        assert_eq!(
+            data.window_runs(2, 0),
+            vec![vec![0, 5], vec![10, 15], vec![20, 25]]
+        );
+        assert_eq!(data.window_runs(2, 1), vec![vec![5, 10], vec![25, 30]]);
+        assert_eq!(data.window_runs(1, 0).concat(), data.windows);
+        assert!(data.window_runs(5, 0).is_empty());
+    }
 }

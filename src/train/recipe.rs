@@ -122,6 +122,14 @@ pub struct Recipe {
     /// only). None: the per-pair loss alone (the paper).
     #[serde(default)]
     pub window_translation_weight: Option<f64>,
+    /// Truncated backpropagation through time: training windows are taken in runs of this many
+    /// consecutive windows of one sequence, and the temporal state at the end of one window
+    /// (cut from the graph) starts the next, so the temporal model learns to use a state older
+    /// than one window, as streaming inference does; validation streams each sequence the same
+    /// way. Needs `window_stride == sequence_length`. None: every window starts from a zero
+    /// state (the authors' code).
+    #[serde(default)]
+    pub carry_state: Option<usize>,
 }
 
 fn one() -> usize {

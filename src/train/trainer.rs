@@ -3,7 +3,9 @@
 use super::{Dataset, Recipe, Result, TrainError, build_dataset};
 use crate::degrade::DegradeConfig;
 use crate::model::heads::{odometry_loss, relocalization_loss, window_translation_loss};
-use crate::model::{ForwardContext, Modality, ModelConfig, SelectFusion, Task, save_model};
+use crate::model::{
+    ForwardContext, Modality, ModelConfig, SelectFusion, Task, TemporalState, save_model,
+};
 use crate::rng::rng_for;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Optimizer, VarBuilder, VarMap};
@@ -144,29 +146,91 @@ fn validate(
     data: &Dataset,
     t: usize,
     batch: usize,
+    carry_state: bool,
     seed: u64,
 ) -> Result<f64> {
     let mut rng = rng_for(seed, "validation", 0);
     let (mut sum, mut n) = (0.0, 0);
-    for ids in data.windows.chunks(batch.max(1)) {
-        let (inputs, target) = data.batch(ids, t)?;
+    // With a carried state every sequence is one stream of consecutive windows (batch 1),
+    // otherwise every window starts from a zero state.
+    let groups: Vec<Vec<usize>> = if carry_state {
+        (0..data.windows.len()).map(|k| vec![k]).collect()
+    } else {
+        (0..data.windows.len())
+            .collect::<Vec<_>>()
+            .chunks(batch.max(1))
+            .map(|c| c.to_vec())
+            .collect()
+    };
+    let mut state: Option<TemporalState> = None;
+    for group in &groups {
+        let ids: Vec<usize> = group.iter().map(|&k| data.windows[k]).collect();
+        let (inputs, target) = data.batch(&ids, t)?;
         let mut ctx = ForwardContext {
             train: false,
             temperature: cfg.temperature,
             rng: &mut rng,
         };
-        let out = model.forward_window(
-            &inputs,
-            ids.len(),
-            t,
-            &model.zero_state(ids.len())?,
-            &mut ctx,
-        )?;
+        // A carried state continues only from the window just before, in the same sequence.
+        let k = group[0];
+        let follows = k > 0
+            && data.window_sequences[k] == data.window_sequences[k - 1]
+            && data.windows[k] == data.windows[k - 1] + t;
+        let init = match &state {
+            Some(s) if carry_state && follows => s.clone(),
+            _ => model.zero_state(ids.len())?,
+        };
+        let out = model.forward_window(&inputs, ids.len(), t, &init, &mut ctx)?;
+        state = Some(out.state.detach());
         let target = target.reshape(out.pose.dims())?;
         sum += loss_of(cfg, &out.pose, &target)?.to_scalar::<f32>()? as f64 * ids.len() as f64;
         n += ids.len();
     }
     Ok(sum / n.max(1) as f64)
+}
+
+/// One optimiser step of an epoch: its windows, and whether they start from a zero state (or
+/// from the state the step before left).
+struct PlannedStep {
+    ids: Vec<usize>,
+    fresh: bool,
+}
+
+/// The steps of one epoch: shuffled batches of windows, or with `carry_state` shuffled groups
+/// of `batch` runs of consecutive windows, stepped through in lock-step (the first windows of
+/// every sequence skipped at random, so runs start at different places each epoch).
+fn epoch_plan(data: &Dataset, recipe: &Recipe, epoch: usize) -> Vec<PlannedStep> {
+    let batch = recipe.batch.max(1);
+    let mut rng = rng_for(recipe.seed, "batch-order", epoch as u64);
+    match recipe.carry_state {
+        None => {
+            let mut order = data.windows.clone();
+            order.shuffle(&mut rng);
+            order
+                .chunks(batch)
+                .map(|c| PlannedStep {
+                    ids: c.to_vec(),
+                    fresh: true,
+                })
+                .collect()
+        }
+        Some(run) => {
+            let run = run.max(1);
+            let skip = rng.random_range(0..run);
+            let mut runs = data.window_runs(run, skip);
+            runs.shuffle(&mut rng);
+            let mut plan = Vec::new();
+            for group in runs.chunks(batch) {
+                for j in 0..run {
+                    plan.push(PlannedStep {
+                        ids: group.iter().map(|r| r[j]).collect(),
+                        fresh: j == 0,
+                    });
+                }
+            }
+            plan
+        }
+    }
 }
 
 /// Encodes a frozen modality for every sample once.
@@ -261,6 +325,17 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
             "mask_penalty is set but the model has no mask",
         ));
     }
+    if let Some(run) = recipe.carry_state
+        && (run == 0 || recipe.window_stride != recipe.sequence_length)
+    {
+        return Err(file_err(
+            &best_path,
+            format!(
+                "carry_state = {run} needs a positive run length and window_stride == sequence_length (windows {} pairs every {})",
+                recipe.sequence_length, recipe.window_stride
+            ),
+        ));
+    }
     if recipe.window_translation_weight.is_some() && cfg.task == Task::Reloc {
         return Err(file_err(
             &best_path,
@@ -345,12 +420,21 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         ..Default::default()
     };
     let mut opt = candle_nn::AdamW::new(vars, params)?;
-    let iters = train_set.windows.len().div_ceil(recipe.batch.max(1));
     let mut best = log.best;
     for epoch in log.epochs.len()..recipe.epochs {
         let start = Instant::now();
-        let mut order = train_set.windows.clone();
-        order.shuffle(&mut rng_for(recipe.seed, "batch-order", epoch as u64));
+        let plan = epoch_plan(&train_set, recipe, epoch);
+        if plan.is_empty() {
+            return Err(file_err(
+                &best_path,
+                format!(
+                    "no training windows (carry_state {:?}, {} windows)",
+                    recipe.carry_state,
+                    train_set.windows.len()
+                ),
+            ));
+        }
+        let iters = plan.len();
         let mut rng = rng_for(recipe.seed, "train-noise", epoch as u64);
         let pb = bar(
             iters as u64,
@@ -359,7 +443,10 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         let (mut sum, mut count, mut mask_sum) = (0.0, 0usize, 0.0);
         let mut temperature = cfg.temperature;
         let mut learning_rate = recipe.learning_rate;
-        for (i, ids) in order.chunks(recipe.batch.max(1)).enumerate() {
+        let mut state: Option<TemporalState> = None;
+        let mut pairs = 0usize;
+        for (i, step) in plan.iter().enumerate() {
+            let ids = &step.ids[..];
             temperature = recipe.temperature.at(epoch, recipe.epochs, i, iters);
             if let Some(end) = recipe.learning_rate_end {
                 let progress = (epoch * iters + i) as f64
@@ -376,13 +463,15 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
                 temperature,
                 rng: &mut rng,
             };
-            let out = model.forward_window(
-                &inputs,
-                ids.len(),
-                t,
-                &model.zero_state(ids.len())?,
-                &mut ctx,
-            )?;
+            let init = match (&state, step.fresh) {
+                (Some(s), false) => s.clone(),
+                _ => model.zero_state(ids.len())?,
+            };
+            let out = model.forward_window(&inputs, ids.len(), t, &init, &mut ctx)?;
+            if recipe.carry_state.is_some() {
+                state = Some(out.state.detach());
+            }
+            pairs += ids.len() * t;
             let target = target.reshape(out.pose.dims())?;
             let mut pose_loss = loss_of(&cfg, &out.pose, &target)?;
             if let Some(weight) = recipe.window_translation_weight {
@@ -414,7 +503,15 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         }
         pb.finish_and_clear();
         let interrupted = stop.load(Ordering::SeqCst);
-        let val_loss = validate(&model, &cfg, &val_set, t, recipe.batch, recipe.seed)?;
+        let val_loss = validate(
+            &model,
+            &cfg,
+            &val_set,
+            t,
+            recipe.batch,
+            recipe.carry_state.is_some(),
+            recipe.seed,
+        )?;
         let seconds = start.elapsed().as_secs_f64();
         let e = EpochLog {
             epoch,
@@ -422,7 +519,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
             val_loss,
             temperature,
             seconds,
-            pairs_per_s: (count * recipe.batch * t) as f64 / seconds,
+            pairs_per_s: pairs as f64 / seconds,
             learning_rate,
             mask_mean: cfg.kind.has_mask().then(|| mask_sum / count.max(1) as f64),
         };
