@@ -37,6 +37,9 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         mask_penalty: None,
         window_translation_weight: None,
         carry_state: None,
+        conv_init: Default::default(),
+        reverse_sequences: false,
+        flow_pretrain: None,
         learning_rate_end: None,
     }
 }
@@ -256,4 +259,129 @@ fn carried_state_trains_through_runs_of_windows_reproducibly() {
     r.window_stride = 1;
     let err = train(&r, false, &stop).unwrap_err().to_string();
     assert!(err.contains("carry_state"), "{err}");
+}
+
+#[test]
+fn sequences_played_backwards_carry_the_inverse_motion() {
+    use selectfusion::degrade::DegradeConfig;
+    use selectfusion::geometry::pose_from_translation_euler;
+    use selectfusion::model::ModelConfig;
+    let cfg = ModelConfig::preset(Preset::Compact, Task::Vio, ModelKind::Fused(Fusion::Hard));
+    let specs = ["synthetic:driving?seed=31&frames=21&width=192&height=64&lidar=0".to_string()];
+    let dev = candle_core::Device::Cpu;
+    let build = |reverse| {
+        let clean = DegradeConfig::clean(0);
+        selectfusion::train::build_dataset(&specs, &cfg, &clean, 5, 5, reverse, &dev, |_| {})
+            .unwrap()
+    };
+    let (fwd, both) = (build(false), build(true));
+    assert_eq!(both.len, 2 * fwd.len);
+    // Windows stay inside one copy: 4 forward, 4 backward, each its own stream.
+    assert_eq!(both.windows, [0, 5, 10, 15, 20, 25, 30, 35]);
+    assert_eq!(both.window_sequences, [0, 0, 0, 0, 1, 1, 1, 1]);
+    let targets: Vec<Vec<f32>> = both.targets.to_vec2().unwrap();
+    let n = fwd.len;
+    for i in 0..n {
+        // Pair i played backwards sits at 2n - 1 - i; the two motions compose to identity.
+        let pose =
+            |v: &[f32]| pose_from_translation_euler(&[0, 1, 2, 3, 4, 5].map(|k| v[k] as f64));
+        let round = pose(&targets[i]) * pose(&targets[2 * n - 1 - i]);
+        assert!(
+            round.translation.vector.norm() < 1e-5,
+            "pair {i}: {round:?}"
+        );
+        assert!(round.rotation.angle() < 1e-5, "pair {i}");
+    }
+    let inputs = |d: &selectfusion::train::Dataset, m: Modality| {
+        d.inputs.iter().find(|(k, _)| *k == m).unwrap().1.clone()
+    };
+    // The image pair swaps its frames; the IMU window runs backwards with negated rates.
+    let (img_f, img_b) = (
+        inputs(&fwd, Modality::Visual),
+        inputs(&both, Modality::Visual),
+    );
+    let first = img_f.narrow(0, 0, 1).unwrap();
+    let last = img_b.narrow(0, 2 * n - 1, 1).unwrap();
+    let swapped = |x: &candle_core::Tensor| {
+        candle_core::Tensor::cat(&[x.narrow(1, 3, 3).unwrap(), x.narrow(1, 0, 3).unwrap()], 1)
+            .unwrap()
+    };
+    assert_eq!(
+        selectfusion::model::max_abs_diff(&swapped(&first), &last).unwrap(),
+        0.0
+    );
+    let imu_f: Vec<Vec<f32>> = inputs(&fwd, Modality::Inertial)
+        .get(0)
+        .unwrap()
+        .to_vec2()
+        .unwrap();
+    let imu_b: Vec<Vec<f32>> = inputs(&both, Modality::Inertial)
+        .get(2 * n - 1)
+        .unwrap()
+        .to_vec2()
+        .unwrap();
+    let w = imu_f.len();
+    for j in 0..w {
+        for c in 0..6 {
+            let sign = if c < 3 { 1.0 } else { -1.0 };
+            assert_eq!(imu_b[w - 1 - j][c], sign * imu_f[j][c]);
+        }
+    }
+    // Single-frame inputs have no backwards.
+    let x = candle_core::Tensor::zeros((1, 3, 4, 4), candle_core::DType::F32, &dev).unwrap();
+    assert!(selectfusion::train::reversed_input(Modality::Rgb, &x).is_err());
+}
+
+#[test]
+fn flow_pretraining_teaches_the_visual_encoder_and_needs_one() {
+    use selectfusion::train::flow::FlowPretrain;
+    let stop = AtomicBool::new(false);
+    let dir = tempfile::tempdir().unwrap();
+    let mut r = recipe(ModelKind::Single(Modality::Visual), dir.path(), 1);
+    r.flow_pretrain = Some(FlowPretrain {
+        epochs: 3,
+        learning_rate: 1e-3,
+        layers: vec!["conv4_1".into(), "conv3_1".into()],
+    });
+    let out = train(&r, false, &stop).unwrap();
+    let flow = &out.log.flow_epochs;
+    assert_eq!(flow.len(), 3);
+    assert!(
+        flow[2].train_loss < flow[0].train_loss,
+        "flow loss falls: {flow:?}"
+    );
+    assert!(flow[2].zero_flow_epe_px > 0.3, "the drive moves: {flow:?}");
+    // The pose epochs start from the flow-trained encoder: its weights differ from a run
+    // without pre-training.
+    let dir2 = tempfile::tempdir().unwrap();
+    let plain = train(
+        &recipe(ModelKind::Single(Modality::Visual), dir2.path(), 1),
+        false,
+        &stop,
+    )
+    .unwrap();
+    let a = candle_core::safetensors::load(&out.weights, &candle_core::Device::Cpu).unwrap();
+    let b = candle_core::safetensors::load(&plain.weights, &candle_core::Device::Cpu).unwrap();
+    let d = selectfusion::model::max_abs_diff(
+        &a["flownet.conv1.0.weight"],
+        &b["flownet.conv1.0.weight"],
+    )
+    .unwrap();
+    assert!(d > 0.0);
+    assert!(
+        !a.keys().any(|k| k.starts_with("flow_head")),
+        "heads are not saved"
+    );
+    // Unknown layers and models without images are errors that say so.
+    r.flow_pretrain.as_mut().unwrap().layers = vec!["conv9".into()];
+    let err = train(&r, false, &stop).unwrap_err().to_string();
+    assert!(err.contains("conv9"), "{err}");
+    let mut imu = recipe(ModelKind::Single(Modality::Inertial), dir.path(), 1);
+    imu.flow_pretrain = Some(FlowPretrain {
+        epochs: 1,
+        learning_rate: 1e-3,
+        layers: vec!["conv3_1".into()],
+    });
+    let err = train(&imu, false, &stop).unwrap_err().to_string();
+    assert!(err.contains("visual"), "{err}");
 }

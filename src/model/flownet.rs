@@ -157,6 +157,26 @@ impl FlowNetEncoder {
         Ok(x)
     }
 
+    /// The outputs of the convolutions at `taps` (indices into [`LAYER_NAMES`], ascending),
+    /// running the stack only as far as the last of them.
+    pub fn conv_taps(&self, xs: &Tensor, taps: &[usize]) -> candle_core::Result<Vec<Tensor>> {
+        let last = taps.iter().copied().max().unwrap_or(0);
+        let mut out = Vec::with_capacity(taps.len());
+        let mut x = xs.clone();
+        for (i, conv) in self.convs.iter().enumerate().take(last + 1) {
+            x = conv.forward(&x)?;
+            if taps.contains(&i) {
+                out.push(x.clone());
+            }
+        }
+        Ok(out)
+    }
+
+    /// Total stride of the convolutions up to layer `i` (0-based).
+    pub fn stride_at(i: usize) -> usize {
+        STRIDES.iter().take(i + 1).product()
+    }
+
     /// `(B, C, H, W) -> (B, feature_dim)`.
     pub fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
         let f = self.conv_features(xs)?;

@@ -207,6 +207,14 @@ impl SelectFusion {
         &self.cfg
     }
 
+    /// The FlowNetS encoder of an image-pair modality (visual, LIDAR), when the model has it.
+    pub fn flownet(&self, m: Modality) -> Option<&FlowNetEncoder> {
+        self.encoders.iter().find_map(|(k, e)| match e {
+            Encoder::FlowNet(f) if *k == m => Some(f),
+            _ => None,
+        })
+    }
+
     /// Zero recurrent state for a batch.
     pub fn zero_state(&self, batch: usize) -> Result<TemporalState> {
         Ok(self.temporal.zero_state(batch)?)

@@ -17,7 +17,7 @@ pub struct Dataset {
     pub targets: Tensor,
     /// Start index of every window of `sequence_length` consecutive pairs.
     pub windows: Vec<usize>,
-    /// The sequence (index into the split's list) of every window.
+    /// The stream of every window: each sequence, and its backward copy, is a stream of its own.
     pub window_sequences: Vec<usize>,
     /// Pairs.
     pub len: usize,
@@ -76,14 +76,47 @@ impl Dataset {
     }
 }
 
+/// A pair's input played backwards (the later frame first): stacked frames swap their halves,
+/// an IMU window runs in reverse with the angular rates negated (the specific force at each
+/// instant is the same forwards and backwards).
+pub fn reversed_input(m: Modality, x: &Tensor) -> Result<Tensor> {
+    Ok(match m {
+        Modality::Visual | Modality::Lidar => {
+            let c = x.dim(1)? / 2;
+            Tensor::cat(&[x.narrow(1, c, c)?, x.narrow(1, 0, c)?], 1)?
+        }
+        Modality::Inertial => {
+            let n = x.dim(1)?;
+            let idx: Vec<u32> = (0..n as u32).rev().collect();
+            let x = x.index_select(&Tensor::new(idx.as_slice(), x.device())?, 1)?;
+            let sign = Tensor::new(&[1f32, 1.0, 1.0, -1.0, -1.0, -1.0], x.device())?;
+            x.broadcast_mul(&sign)?
+        }
+        Modality::Rgb | Modality::Depth => {
+            return Err(TrainError::File {
+                path: m.name().into(),
+                message: "sequences played backwards are for odometry (image pairs, IMU), not single frames".into(),
+            });
+        }
+    })
+}
+
+/// The stream id after the last one used (forward and backward copies are streams of their own).
+fn window_sequences_next(v: &[usize]) -> usize {
+    v.last().map_or(0, |l| l + 1)
+}
+
 /// Reads every pair of `sequences` (degraded with `augment`), in windows of `t` pairs starting
-/// every `stride` pairs.
+/// every `stride` pairs; with `reverse`, every sequence is also played backwards (the pairs in
+/// reverse order, each from its later to its earlier frame, with the inverse motion as target).
+#[allow(clippy::too_many_arguments)]
 pub fn build_dataset(
     sequences: &[String],
     cfg: &ModelConfig,
     augment: &DegradeConfig,
     t: usize,
     stride: usize,
+    reverse: bool,
     device: &Device,
     mut progress: impl FnMut(usize),
 ) -> Result<Dataset> {
@@ -105,6 +138,7 @@ pub fn build_dataset(
         let mut aug = augment.clone();
         aug.seed = crate::rng::derive_seed(augment.seed, "augment", si as u64);
         let start = n;
+        let mut reversed_targets = Vec::new();
         for pair in DegradedPairs::new(seq.as_ref(), aug, pairing) {
             let p = pair?.pair;
             let Some(target) = task_target(&p, cfg) else {
@@ -113,17 +147,45 @@ pub fn build_dataset(
             for (k, m) in cfg.modalities().into_iter().enumerate() {
                 per[k].push(modality_input(&p, cfg, m, &proj, device)?);
             }
+            if reverse {
+                let back = crate::data::FramePair {
+                    index: p.index,
+                    prev: p.curr.clone(),
+                    curr: p.prev.clone(),
+                    imu_window: Vec::new(),
+                    world_from_prev: p.world_from_curr,
+                    world_from_curr: p.world_from_prev,
+                };
+                reversed_targets.push(task_target(&back, cfg).unwrap_or_else(|| target.clone()));
+            }
             targets.extend(target);
             n += 1;
             progress(n);
         }
-        let before = windows.len();
-        windows.extend(
-            (start..(n + 1).saturating_sub(t))
-                .step_by(stride.max(1))
-                .filter(|w| w + t <= n),
-        );
-        window_sequences.resize(windows.len().max(before), si);
+        let mut blocks = vec![(start, n)];
+        if reverse {
+            let forward = start..n;
+            for (k, m) in cfg.modalities().into_iter().enumerate() {
+                for i in forward.clone().rev() {
+                    let x = reversed_input(m, &per[k][i])?;
+                    per[k].push(x);
+                }
+            }
+            for target in reversed_targets.into_iter().rev() {
+                targets.extend(target);
+            }
+            blocks.push((n, n + (n - start)));
+            n += n - start;
+        }
+        // Windows never cross from a sequence into its backward copy (or the next sequence).
+        for (a, b) in blocks {
+            windows.extend(
+                (a..(b + 1).saturating_sub(t))
+                    .step_by(stride.max(1))
+                    .filter(|w| w + t <= b),
+            );
+            window_sequences.resize(windows.len(), window_sequences_next(&window_sequences));
+        }
     }
     if n == 0 {
         return Err(TrainError::File {

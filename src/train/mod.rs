@@ -3,11 +3,12 @@
 //! visual encoder: pre-train it in the vision-only model, then cache its features).
 
 mod dataset;
+pub mod flow;
 mod recipe;
 mod trainer;
 
-pub use dataset::{Dataset, build_dataset};
-pub use recipe::{DataSpec, Recipe, TemperatureSchedule};
+pub use dataset::{Dataset, build_dataset, reversed_input};
+pub use recipe::{ConvInit, DataSpec, Recipe, TemperatureSchedule};
 pub use trainer::{TrainOutcome, train};
 
 use std::path::PathBuf;

@@ -58,6 +58,19 @@ impl TemperatureSchedule {
     }
 }
 
+/// Initialisation of convolution weights.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ConvInit {
+    /// Xavier-uniform (the authors' `init_weights`; their FlowNetS is pre-trained, so it
+    /// never trains from this).
+    #[default]
+    Xavier,
+    /// He (Kaiming) uniform for LeakyReLU(0.1), `U(-b, b)` with `b = sqrt(6 / ((1 + 0.1^2)
+    /// fan_in))`: keeps the activation scale through a deep stack without normalisation.
+    Kaiming,
+}
+
 /// A training recipe.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -130,6 +143,18 @@ pub struct Recipe {
     /// state (the authors' code).
     #[serde(default)]
     pub carry_state: Option<usize>,
+    /// Also train on every training sequence played backwards (odometry): the same images with
+    /// the opposite motion, so the motion cannot be read from the look of the scene alone (a
+    /// road ahead that looks fast) but only from how the two frames differ.
+    #[serde(default)]
+    pub reverse_sequences: bool,
+    /// Pre-train the visual encoder for optical flow before the pose epochs (the authors start
+    /// from a flow-trained FlowNetS); see [`super::flow`]. None: no pre-training.
+    #[serde(default)]
+    pub flow_pretrain: Option<super::flow::FlowPretrain>,
+    /// Initialisation of convolution weights (linear layers stay Xavier).
+    #[serde(default)]
+    pub conv_init: ConvInit,
 }
 
 fn one() -> usize {

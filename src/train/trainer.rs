@@ -1,6 +1,6 @@
 //! The optimiser loop.
 
-use super::{Dataset, Recipe, Result, TrainError, build_dataset};
+use super::{ConvInit, Dataset, Recipe, Result, TrainError, build_dataset};
 use crate::degrade::DegradeConfig;
 use crate::model::heads::{odometry_loss, relocalization_loss, window_translation_loss};
 use crate::model::{
@@ -53,6 +53,10 @@ pub struct TrainLog {
     pub data: (usize, usize, f64),
     /// Whether the run was interrupted (Ctrl-C) before its last epoch.
     pub interrupted: bool,
+    /// Flow pre-training epochs of the visual encoder (recipe `flow_pretrain`), before the
+    /// pose epochs.
+    #[serde(default)]
+    pub flow_epochs: Vec<super::flow::FlowEpochLog>,
 }
 
 /// What a run produced.
@@ -67,7 +71,7 @@ pub struct TrainOutcome {
 /// Seeded initialisation of every variable (candle's own initialisers draw from an unseedable
 /// generator): Xavier-uniform convolution and linear weights with zero biases (the authors'
 /// `init_weights`), PyTorch's `U(-1/sqrt(h), 1/sqrt(h))` for LSTMs, identity BatchNorm.
-fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
+pub(super) fn seeded_init(varmap: &VarMap, seed: u64, conv_init: ConvInit) -> Result<()> {
     let data = varmap.data().lock().map_err(|_| TrainError::File {
         path: "varmap".into(),
         message: "lock poisoned".into(),
@@ -96,7 +100,10 @@ fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
         } else {
             let receptive: usize = dims[2..].iter().product::<usize>().max(1);
             let (fan_in, fan_out) = (dims[1] * receptive, dims[0] * receptive);
-            let b = (6.0 / (fan_in + fan_out) as f32).sqrt();
+            let b = match (conv_init, dims.len()) {
+                (ConvInit::Kaiming, 4) => (6.0 / (1.01 * fan_in as f32)).sqrt(),
+                _ => (6.0 / (fan_in + fan_out) as f32).sqrt(),
+            };
             (0..n).map(|_| rng.random_range(-b..b)).collect()
         };
         var.set(&Tensor::from_vec(values, dims, var.device())?)?;
@@ -258,7 +265,7 @@ fn cache_features(model: &SelectFusion, data: &mut Dataset, m: Modality) -> Resu
     Ok(())
 }
 
-fn bar(len: u64, prefix: String) -> ProgressBar {
+pub(super) fn bar(len: u64, prefix: String) -> ProgressBar {
     let pb = ProgressBar::new(len);
     pb.set_style(
         ProgressStyle::with_template("{prefix} {bar:30} {pos}/{len} {msg} ETA {eta}")
@@ -315,7 +322,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
     let log_path = recipe.out_dir.join(format!("{}.log.json", recipe.name));
     let varmap = VarMap::new();
     let model = SelectFusion::new(&cfg, VarBuilder::from_varmap(&varmap, DType::F32, &device))?;
-    seeded_init(&varmap, recipe.seed)?;
+    seeded_init(&varmap, recipe.seed, recipe.conv_init)?;
     if let Some(bias) = recipe.hard_keep_bias {
         init_hard_keep_bias(&varmap, bias, &best_path)?;
     }
@@ -352,6 +359,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         best: None,
         data: (0, 0, 0.0),
         interrupted: false,
+        flow_epochs: Vec::new(),
     };
     if resume && last_path.is_file() {
         copy_matching(&varmap, &last_path, &device)?;
@@ -360,6 +368,12 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
             log.interrupted = false;
         }
         eprintln!("resuming after epoch {}", log.epochs.len());
+    }
+    // Flow pre-training; a resumed run whose checkpoint came after it keeps its weights.
+    if let Some(fp) = &recipe.flow_pretrain
+        && log.epochs.is_empty()
+    {
+        log.flow_epochs = super::flow::pretrain(&model, &varmap, recipe, fp, stop)?;
     }
     let t = recipe.sequence_length;
     let t0 = Instant::now();
@@ -375,6 +389,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         &augment,
         t,
         recipe.window_stride,
+        recipe.reverse_sequences,
         &device,
         |n| pb.set_position(n as u64),
     )?;
@@ -384,6 +399,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         &DegradeConfig::clean(recipe.seed),
         t,
         t,
+        false,
         &device,
         |n| pb.set_position(n as u64),
     )?;
