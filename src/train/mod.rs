@@ -1,6 +1,7 @@
 //! Training: recipes, datasets of frame-pair windows, the optimiser loop with checkpoints,
-//! resume, best-by-validation and a JSON log, and frozen cached encoders (the authors' frozen
-//! visual encoder: pre-train it in the vision-only model, then cache its features).
+//! resume, best-by-validation and a JSON log, optical-flow pre-training of the visual encoder
+//! ([`flow`]), and frozen cached encoders (the authors' frozen visual encoder: pre-train it in
+//! the vision-only model, then cache its features).
 
 mod dataset;
 pub mod flow;
