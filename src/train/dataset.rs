@@ -101,6 +101,17 @@ pub fn reversed_input(m: Modality, x: &Tensor) -> Result<Tensor> {
     })
 }
 
+/// The pairing a model trains on: every frame, IMU windows of the model's length.
+pub(super) fn model_pairing(cfg: &ModelConfig) -> PairingConfig {
+    PairingConfig {
+        imu_window: crate::data::ImuWindowConfig {
+            samples: cfg.imu.window,
+            ..Default::default()
+        },
+        ..Default::default()
+    }
+}
+
 /// The stream id after the last one used (forward and backward copies are streams of their own).
 fn window_sequences_next(v: &[usize]) -> usize {
     v.last().map_or(0, |l| l + 1)
@@ -124,13 +135,7 @@ pub fn build_dataset(
     let mut targets = Vec::new();
     let mut windows = Vec::new();
     let mut window_sequences = Vec::new();
-    let pairing = PairingConfig {
-        imu_window: crate::data::ImuWindowConfig {
-            samples: cfg.imu.window,
-            ..Default::default()
-        },
-        ..Default::default()
-    };
+    let pairing = model_pairing(cfg);
     let proj = RangeProjection::HDL32;
     let mut n = 0usize;
     for (si, spec) in sequences.iter().enumerate() {

@@ -232,15 +232,9 @@ fn flow_set(
     device: &candle_core::Device,
     mut progress: impl FnMut(usize),
 ) -> Result<FlowSet> {
-    use crate::data::{OpenOptions, PairingConfig, open_sequence};
+    use crate::data::{OpenOptions, open_sequence};
     let (h, w) = (cfg.flownet.height, cfg.flownet.width);
-    let pairing = PairingConfig {
-        imu_window: crate::data::ImuWindowConfig {
-            samples: cfg.imu.window,
-            ..Default::default()
-        },
-        ..Default::default()
-    };
+    let pairing = super::dataset::model_pairing(cfg);
     let proj = crate::sensors::RangeProjection::HDL32;
     let mut inputs = Vec::new();
     let mut targets: Vec<Vec<Tensor>> = vec![Vec::new(); taps.len()];
