@@ -193,3 +193,40 @@ fn shipped_reloc_models_run_and_regress_poses() {
         );
     }
 }
+
+/// The shipped vision model reads the motion from the two images, not the look of the road: with
+/// a frozen camera (both images of every pair the same) it predicts almost no motion, moving it
+/// predicts about the true speed. Measured on these 150 frames: 0.05 m per pair frozen, 1.02
+/// moving (true 0.96). The pose-trained encoder shipped before the flow pre-training predicted
+/// more motion for a frozen camera than the true one (0.86 vs 0.76 m on town 1).
+#[test]
+fn shipped_vision_model_sees_a_frozen_camera_stand_still() {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models/vio-vision.safetensors");
+    let spec = "synthetic:driving?seed=101&frames=150&width=192&height=64&lidar=0";
+    let seq = open_sequence(spec, &Default::default()).unwrap();
+    let mean_step = |degrade: DegradeConfig| {
+        let mut runners = vec![ModelRunner::load(&p, 0).unwrap()];
+        let results = run(seq.as_ref(), &mut runners, degrade, |_| {}).unwrap();
+        let n = results.len() as f64;
+        let predicted: f64 = results
+            .iter()
+            .map(|r| r.models[0].prev_from_curr.translation.vector.norm())
+            .sum();
+        let truth: f64 = results
+            .iter()
+            .filter_map(|r| r.pair.prev_from_curr())
+            .map(|m| m.translation.vector.norm())
+            .sum();
+        (predicted / n, truth / n)
+    };
+    let (moving, truth) = mean_step(DegradeConfig::clean(0));
+    let (frozen, _) = mean_step(DegradeConfig::parse_cli("frozen-frame=1", 0).unwrap());
+    assert!(
+        (moving / truth - 1.0).abs() < 0.3,
+        "moving: {moving:.3} m per pair vs true {truth:.3}"
+    );
+    assert!(
+        frozen < 0.25 * moving,
+        "frozen camera: {frozen:.3} m per pair vs {moving:.3} moving"
+    );
+}
