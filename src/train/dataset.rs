@@ -112,11 +112,6 @@ pub(super) fn model_pairing(cfg: &ModelConfig) -> PairingConfig {
     }
 }
 
-/// The stream id after the last one used (forward and backward copies are streams of their own).
-fn window_sequences_next(v: &[usize]) -> usize {
-    v.last().map_or(0, |l| l + 1)
-}
-
 /// Reads every pair of `sequences` (degraded with `augment`), in windows of `t` pairs starting
 /// every `stride` pairs; with `reverse`, every sequence is also played backwards (the pairs in
 /// reverse order, each from its later to its earlier frame, with the inverse motion as target).
@@ -135,6 +130,8 @@ pub fn build_dataset(
     let mut targets = Vec::new();
     let mut windows = Vec::new();
     let mut window_sequences = Vec::new();
+    // Stream id of the next block of windows (a sequence, or its backward copy).
+    let mut stream = 0usize;
     let pairing = model_pairing(cfg);
     let proj = RangeProjection::HDL32;
     let mut n = 0usize;
@@ -189,7 +186,8 @@ pub fn build_dataset(
                     .step_by(stride.max(1))
                     .filter(|w| w + t <= b),
             );
-            window_sequences.resize(windows.len(), window_sequences_next(&window_sequences));
+            window_sequences.resize(windows.len(), stream);
+            stream += 1;
         }
     }
     if n == 0 {

@@ -333,19 +333,8 @@ pub(super) fn pretrain(
         VarBuilder::from_varmap(&head_map, candle_core::DType::F32, &device).pp("flow_head"),
     )?;
     super::trainer::seeded_init(&head_map, recipe.seed, recipe.conv_init)?;
-    let mut vars: Vec<candle_core::Var> = {
-        let data = varmap.data().lock().map_err(|_| TrainError::File {
-            path: "varmap".into(),
-            message: "lock poisoned".into(),
-        })?;
-        let mut named: Vec<_> = data
-            .iter()
-            .filter(|(k, _)| k.starts_with("flownet."))
-            .collect();
-        named.sort_by(|a, b| a.0.cmp(b.0));
-        named.into_iter().map(|(_, v)| v.clone()).collect()
-    };
-    vars.extend(head_map.all_vars());
+    let mut vars = super::trainer::vars_where(varmap, |k| k.starts_with("flownet."))?;
+    vars.extend(super::trainer::vars_where(&head_map, |_| true)?);
     let mut opt = candle_nn::AdamW::new(
         vars,
         candle_nn::ParamsAdamW {

@@ -111,6 +111,24 @@ pub(super) fn seeded_init(varmap: &VarMap, seed: u64, conv_init: ConvInit) -> Re
     Ok(())
 }
 
+/// The F32 variables whose names `keep` accepts, in name order (a fixed order for the
+/// optimiser, so a run repeats bit for bit).
+pub(super) fn vars_where(
+    varmap: &VarMap,
+    keep: impl Fn(&str) -> bool,
+) -> Result<Vec<candle_core::Var>> {
+    let data = varmap.data().lock().map_err(|_| TrainError::File {
+        path: "varmap".into(),
+        message: "lock poisoned".into(),
+    })?;
+    let mut named: Vec<(&String, &candle_core::Var)> = data
+        .iter()
+        .filter(|(k, v)| keep(k) && v.dtype() == DType::F32)
+        .collect();
+    named.sort_by(|a, b| a.0.cmp(b.0));
+    Ok(named.into_iter().map(|(_, v)| v.clone()).collect())
+}
+
 fn copy_matching(varmap: &VarMap, path: &Path, device: &Device) -> Result<usize> {
     let tensors = crate::model::read_tensors(path, device)?;
     let data = varmap.data().lock().map_err(|_| TrainError::File {
@@ -160,26 +178,17 @@ fn validate(
     let (mut sum, mut n) = (0.0, 0);
     // With a carried state every sequence is one stream of consecutive windows (batch 1),
     // otherwise every window starts from a zero state.
-    let groups: Vec<Vec<usize>> = if carry_state {
-        (0..data.windows.len()).map(|k| vec![k]).collect()
-    } else {
-        (0..data.windows.len())
-            .collect::<Vec<_>>()
-            .chunks(batch.max(1))
-            .map(|c| c.to_vec())
-            .collect()
-    };
+    let per_step = if carry_state { 1 } else { batch.max(1) };
     let mut state: Option<TemporalState> = None;
-    for group in &groups {
-        let ids: Vec<usize> = group.iter().map(|&k| data.windows[k]).collect();
-        let (inputs, target) = data.batch(&ids, t)?;
+    for (g, ids) in data.windows.chunks(per_step).enumerate() {
+        let (inputs, target) = data.batch(ids, t)?;
         let mut ctx = ForwardContext {
             train: false,
             temperature: cfg.temperature,
             rng: &mut rng,
         };
         // A carried state continues only from the window just before, in the same sequence.
-        let k = group[0];
+        let k = g * per_step;
         let follows = k > 0
             && data.window_sequences[k] == data.window_sequences[k - 1]
             && data.windows[k] == data.windows[k - 1] + t;
@@ -414,22 +423,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         .iter()
         .flat_map(|m| m.encoder_prefixes().iter().copied())
         .collect();
-    let vars: Vec<candle_core::Var> = {
-        let data = varmap
-            .data()
-            .lock()
-            .map_err(|_| file_err(&best_path, "lock poisoned"))?;
-        let mut named: Vec<(&String, &candle_core::Var)> = data
-            .iter()
-            .filter(|(k, _)| !frozen.iter().any(|p| k.starts_with(p)))
-            .collect();
-        named.sort_by(|a, b| a.0.cmp(b.0));
-        named
-            .into_iter()
-            .map(|(_, v)| v.clone())
-            .filter(|v| v.dtype() == DType::F32)
-            .collect()
-    };
+    let vars = vars_where(&varmap, |k| !frozen.iter().any(|p| k.starts_with(p)))?;
     let params = candle_nn::ParamsAdamW {
         lr: recipe.learning_rate,
         weight_decay: 0.0,
