@@ -30,6 +30,7 @@ fn random_inputs(cfg: &ModelConfig, n: usize) -> ModelInputs {
         rgb: r(&[n, 3, cfg.rgb_resnet.height, cfg.rgb_resnet.width]),
         depth: r(&[n, 1, cfg.depth_resnet.height, cfg.depth_resnet.width]),
         cached: Vec::new(),
+        cached_trunk: Vec::new(),
     }
 }
 

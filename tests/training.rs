@@ -41,6 +41,8 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         reverse_sequences: false,
         flow_pretrain: None,
         learning_rate_end: None,
+        train_projection: false,
+        quaternion_loss: Default::default(),
     }
 }
 
@@ -109,6 +111,65 @@ fn interrupted_run_leaves_a_checkpoint_and_frozen_encoders_stay_put() {
         let d = selectfusion::model::max_abs_diff(&a[name], &b[name]).unwrap();
         assert_eq!(d, 0.0, "{name} is frozen");
     }
+    // With `train_projection` the convolutions stay put and the projection trains, from
+    // cached convolution features: the saved model gives the same poses run from raw images.
+    let mut p = recipe(ModelKind::Fused(Fusion::Direct), dir.path(), 2);
+    p.name = "p".into();
+    p.init_from = Some(vision.weights.clone());
+    p.freeze = vec![Modality::Visual];
+    p.train_projection = true;
+    let projected = train(&p, false, &stop).unwrap();
+    let c = candle_core::safetensors::load(&projected.weights, &candle_core::Device::Cpu).unwrap();
+    let conv = selectfusion::model::max_abs_diff(
+        &a["flownet.conv6_1.0.weight"],
+        &c["flownet.conv6_1.0.weight"],
+    )
+    .unwrap();
+    assert_eq!(conv, 0.0, "convolutions are frozen");
+    let fc = selectfusion::model::max_abs_diff(
+        &a["fc_flownet.fc.0.weight"],
+        &c["fc_flownet.fc.0.weight"],
+    )
+    .unwrap();
+    assert!(fc > 1e-4, "the projection trains: {fc}");
+    // The logged validation loss (cached features) is the loss of the saved weights run on
+    // raw inputs.
+    let device = candle_core::Device::Cpu;
+    let (model, _) = selectfusion::model::load_model(&projected.weights, &device).unwrap();
+    let cfg = model.config().clone();
+    let val = selectfusion::train::build_dataset(
+        &p.data.validation,
+        &cfg,
+        &selectfusion::degrade::DegradeConfig::clean(p.seed),
+        5,
+        5,
+        false,
+        &device,
+        |_| {},
+    )
+    .unwrap();
+    let (inputs, target) = val.batch(&val.windows, 5).unwrap();
+    let mut rng = selectfusion::rng::rng_for(0, "t", 0);
+    let mut ctx = selectfusion::model::ForwardContext {
+        train: false,
+        temperature: cfg.temperature,
+        rng: &mut rng,
+    };
+    let n = val.windows.len();
+    let out = model
+        .forward_window(&inputs, n, 5, &model.zero_state(n).unwrap(), &mut ctx)
+        .unwrap();
+    let target = target.reshape(out.pose.dims()).unwrap();
+    let loss =
+        selectfusion::model::heads::odometry_loss(&out.pose, &target, cfg.rotation_loss_weight)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap() as f64;
+    let logged = projected.log.best.map(|b| b.1).unwrap();
+    assert!(
+        (loss - logged).abs() < 1e-4 * logged.max(1.0),
+        "{loss} vs {logged}"
+    );
 }
 
 #[test]

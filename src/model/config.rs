@@ -57,6 +57,18 @@ impl Modality {
             Self::Depth => &["depth_resnet."],
         }
     }
+
+    /// Tensor-name prefix of the encoder's last linear layer (the projection to the feature
+    /// dimension), where it has one.
+    pub fn projection_prefix(self) -> Option<&'static str> {
+        match self {
+            Self::Visual => Some("fc_flownet."),
+            Self::Lidar => Some("fc_lidar_flownet."),
+            Self::Inertial => None,
+            Self::Rgb => Some("rgb_resnet.fc."),
+            Self::Depth => Some("depth_resnet.fc."),
+        }
+    }
 }
 
 impl Task {
@@ -130,6 +142,20 @@ pub enum HardLogits {
     Linear,
 }
 
+/// How the relocalization loss compares quaternions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QuaternionLoss {
+    /// `L1(q_gt - q / |q|)` with the target on the `qw >= 0` hemisphere (the paper). A heading
+    /// that crosses the hemisphere's edge (`qw = 0`, half a turn from the world's x axis for a
+    /// level camera) flips the target's sign, a jump the network cannot regress.
+    #[default]
+    Paper,
+    /// `min(L1(q_gt - q / |q|), L1(q_gt + q / |q|))` per pose: q and -q are the same rotation,
+    /// so the loss has no edge (an option of ours).
+    SignInvariant,
+}
+
 /// A named size preset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
@@ -173,6 +199,10 @@ pub struct ModelConfig {
     pub rotation_loss_weight: f64,
     /// Quaternion loss weight for relocalization (`L1(p) + w * L1(q)`; paper 10).
     pub quaternion_loss_weight: f64,
+    /// How the relocalization loss compares quaternions (configs written before this option
+    /// read as the paper's).
+    #[serde(default)]
+    pub quaternion_loss: QuaternionLoss,
     /// Seed of inference-time Gumbel noise.
     pub seed: u64,
 }
@@ -237,6 +267,7 @@ impl ModelConfig {
             hard_logits: HardLogits::Relu,
             rotation_loss_weight: 100.0,
             quaternion_loss_weight: 10.0,
+            quaternion_loss: QuaternionLoss::Paper,
             seed: 0,
         };
         cfg.temporal.input_dim = cfg.fused_dim();

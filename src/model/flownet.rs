@@ -179,8 +179,17 @@ impl FlowNetEncoder {
 
     /// `(B, C, H, W) -> (B, feature_dim)`.
     pub fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
-        let f = self.conv_features(xs)?;
-        self.fc.forward(&f.flatten_from(1)?)
+        self.project(&self.flat_features(xs)?)
+    }
+
+    /// The last convolution's output, flattened: `(B, C, H, W) -> (B, flat_dim)`.
+    pub fn flat_features(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
+        self.conv_features(xs)?.flatten_from(1)
+    }
+
+    /// The projection `fc`: `(B, flat_dim) -> (B, feature_dim)`.
+    pub fn project(&self, flat: &Tensor) -> candle_core::Result<Tensor> {
+        self.fc.forward(flat)
     }
 
     /// The config.

@@ -5,6 +5,8 @@
 use candle_core::{D, Module, Tensor};
 use candle_nn::{Linear, VarBuilder};
 
+use super::QuaternionLoss;
+
 /// `(.., hidden) -> (.., 6)`: `[tx, ty, tz, rx, ry, rz]`.
 #[derive(Debug, Clone)]
 pub struct RelativePoseHead {
@@ -77,11 +79,13 @@ pub fn window_translation_loss(pred: &Tensor, target: &Tensor) -> candle_core::R
     candle_nn::loss::mse(&p, &t)
 }
 
-/// Relocalization loss `L1(p) + w * L1(q_gt - q / |q|)` over `(.., 7)` (mean absolute error).
+/// Relocalization loss `L1(p) + w * L1(q_gt - q / |q|)` over `(.., 7)` (mean absolute error);
+/// [`QuaternionLoss::SignInvariant`] takes, per pose, the smaller of the errors to `q` and `-q`.
 pub fn relocalization_loss(
     pred: &Tensor,
     target: &Tensor,
     quaternion_weight: f64,
+    quaternion_loss: QuaternionLoss,
 ) -> candle_core::Result<Tensor> {
     let p = (pred.narrow(D::Minus1, 0, 3)? - target.narrow(D::Minus1, 0, 3)?)?
         .abs()?
@@ -93,7 +97,15 @@ pub fn relocalization_loss(
         .sqrt()?
         .clamp(1e-12, f64::MAX)?;
     let qn = q.broadcast_div(&norm)?;
-    let ql = (target.narrow(D::Minus1, 3, 4)? - qn)?.abs()?.mean_all()?;
+    let q_target = target.narrow(D::Minus1, 3, 4)?;
+    let ql = match quaternion_loss {
+        QuaternionLoss::Paper => (q_target - qn)?.abs()?.mean_all()?,
+        QuaternionLoss::SignInvariant => {
+            let same = (&q_target - &qn)?.abs()?.mean_keepdim(D::Minus1)?;
+            let flipped = (&q_target + &qn)?.abs()?.mean_keepdim(D::Minus1)?;
+            same.minimum(&flipped)?.mean_all()?
+        }
+    };
     p + (ql * quaternion_weight)?
 }
 
@@ -124,5 +136,55 @@ mod tests {
             .to_scalar::<f32>()
             .unwrap();
         assert!((pair - 0.01 / 6.0).abs() < 1e-6, "{pair}");
+    }
+
+    #[test]
+    fn sign_invariant_quaternion_loss_treats_q_and_minus_q_alike() {
+        let d = Device::Cpu;
+        // Two poses at the origin; the target quaternions are half a turn about z (qw = 0) and
+        // a quarter turn. The prediction is each target's negation, scaled by 2 (unnormalised):
+        // the same rotations.
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let target = Tensor::from_vec(
+            vec![
+                0f32, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, //
+                0.0, 0.0, 0.0, h, 0.0, 0.0, h,
+            ],
+            (2, 7),
+            &d,
+        )
+        .unwrap();
+        let pred = Tensor::from_vec(
+            vec![
+                0f32,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                -2.0, //
+                0.0,
+                0.0,
+                0.0,
+                -2.0 * h,
+                0.0,
+                0.0,
+                -2.0 * h,
+            ],
+            (2, 7),
+            &d,
+        )
+        .unwrap();
+        let loss = |mode| {
+            relocalization_loss(&pred, &target, 10.0, mode)
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+        };
+        assert!(loss(QuaternionLoss::SignInvariant).abs() < 1e-6);
+        // The paper's loss sees |1 - (-1)| = 2 on one of four components of the first pose and
+        // 1.414 on two of the second: mean (2 + 2.828) / 8 = 0.604, times 10.
+        let paper = loss(QuaternionLoss::Paper);
+        assert!((paper - 6.0355).abs() < 1e-3, "{paper}");
     }
 }

@@ -15,7 +15,9 @@ pub mod resnet;
 pub mod temporal;
 mod weights;
 
-pub use config::{HardInference, HardLogits, Modality, ModelConfig, ModelKind, Preset, Task};
+pub use config::{
+    HardInference, HardLogits, Modality, ModelConfig, ModelKind, Preset, QuaternionLoss, Task,
+};
 pub use fusion::{Fusion, FusionOutput, KEEP_CLASS};
 pub use network::ModelInputs;
 pub use network::{ForwardContext, ModalityMasks, SelectFusion, StepOutput};

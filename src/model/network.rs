@@ -29,6 +29,9 @@ pub struct ModelInputs {
     pub depth: Option<Tensor>,
     /// Precomputed `(N, d_m)` features of modalities whose encoder is skipped.
     pub cached: Vec<(Modality, Tensor)>,
+    /// Precomputed features before the encoder's projection ([`SelectFusion::encode_trunk`]):
+    /// only the projection runs (frozen encoders with a trained projection).
+    pub cached_trunk: Vec<(Modality, Tensor)>,
 }
 
 impl ModelInputs {
@@ -283,20 +286,45 @@ impl SelectFusion {
         x: &Tensor,
         ctx: &mut ForwardContext,
     ) -> Result<Tensor> {
-        let enc = self
-            .encoders
+        let trunk = self.encode_trunk(m, x, ctx)?;
+        self.project(m, &trunk)
+    }
+
+    fn encoder(&self, m: Modality) -> Result<&Encoder> {
+        self.encoders
             .iter()
             .find(|(k, _)| *k == m)
             .map(|(_, e)| e)
             .ok_or(ModelError::Input {
                 input: m.name(),
                 message: format!("the {} model has no {} encoder", self.cfg.name(), m.name()),
-            })?;
+            })
+    }
+
+    /// One modality's features before the encoder's projection (the flattened last
+    /// convolution of FlowNetS, the pooled ResNet features; the IMU encoder has no projection
+    /// and gives its output).
+    pub fn encode_trunk(
+        &self,
+        m: Modality,
+        x: &Tensor,
+        ctx: &mut ForwardContext,
+    ) -> Result<Tensor> {
+        let enc = self.encoder(m)?;
         self.check(m, x)?;
         Ok(match enc {
-            Encoder::FlowNet(e) => e.forward(x)?,
+            Encoder::FlowNet(e) => e.flat_features(x)?,
             Encoder::Imu(e) => e.forward(x, ctx.train.then_some(&mut *ctx.rng))?,
-            Encoder::ResNet(e) => e.forward_t(x, ctx.train)?,
+            Encoder::ResNet(e) => e.pooled_t(x, ctx.train)?,
+        })
+    }
+
+    /// The encoder's projection of [`Self::encode_trunk`] features: `(N, ..) -> (N, d_m)`.
+    pub fn project(&self, m: Modality, trunk: &Tensor) -> Result<Tensor> {
+        Ok(match self.encoder(m)? {
+            Encoder::FlowNet(e) => e.project(trunk)?,
+            Encoder::Imu(_) => trunk.clone(),
+            Encoder::ResNet(e) => e.project(trunk)?,
         })
     }
 
@@ -307,6 +335,10 @@ impl SelectFusion {
         for (m, _) in &self.encoders {
             if let Some((_, f)) = inputs.cached.iter().find(|(k, _)| k == m) {
                 feats.push(f.clone());
+                continue;
+            }
+            if let Some((_, f)) = inputs.cached_trunk.iter().find(|(k, _)| k == m) {
+                feats.push(self.project(*m, f)?);
                 continue;
             }
             let x = inputs.get(*m).ok_or(ModelError::Input {

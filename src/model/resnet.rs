@@ -176,6 +176,11 @@ impl ResNetEncoder {
 
     /// `(B, C, H, W) -> (B, d)`.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> candle_core::Result<Tensor> {
+        self.project(&self.pooled_t(x, train)?)
+    }
+
+    /// The average-pooled features before `fc`: `(B, C, H, W) -> (B, c_last)`.
+    pub fn pooled_t(&self, x: &Tensor, train: bool) -> candle_core::Result<Tensor> {
         let mut y = self.bn1.forward_t(&self.conv1.forward(x)?, train)?.relu()?;
         y = super::pool::MaxPool2d {
             kernel: 3,
@@ -188,9 +193,11 @@ impl ResNetEncoder {
                 y = block.forward_t(&y, train)?;
             }
         }
-        let pooled = y
-            .mean(candle_core::D::Minus1)?
-            .mean(candle_core::D::Minus1)?;
-        self.fc.forward(&pooled)
+        y.mean(candle_core::D::Minus1)?.mean(candle_core::D::Minus1)
+    }
+
+    /// `fc`: pooled features to the encoder's output, `(B, c_last) -> (B, d)`.
+    pub fn project(&self, pooled: &Tensor) -> candle_core::Result<Tensor> {
+        self.fc.forward(pooled)
     }
 }

@@ -23,6 +23,8 @@ pub struct Dataset {
     pub len: usize,
     /// Modalities whose inputs were replaced by cached features.
     pub cached: Vec<Modality>,
+    /// Of those, the ones cached before the encoder's projection.
+    pub cached_trunk: Vec<Modality>,
 }
 
 impl Dataset {
@@ -36,6 +38,10 @@ impl Dataset {
         let mut inputs = ModelInputs::default();
         for (m, x) in &self.inputs {
             let v = x.index_select(&idx, 0)?;
+            if self.cached_trunk.contains(m) {
+                inputs.cached_trunk.push((*m, v));
+                continue;
+            }
             if self.cached.contains(m) {
                 inputs.cached.push((*m, v));
                 continue;
@@ -63,8 +69,9 @@ impl Dataset {
         runs
     }
 
-    /// Replaces a modality's raw inputs by cached `(N, d)` features.
-    pub fn cache(&mut self, m: Modality, features: Tensor) {
+    /// Replaces a modality's raw inputs by cached `(N, d)` features: its encoder's output, or
+    /// with `trunk` the features before its projection.
+    pub fn cache(&mut self, m: Modality, features: Tensor, trunk: bool) {
         for (k, x) in self.inputs.iter_mut() {
             if *k == m {
                 *x = features.clone();
@@ -72,6 +79,9 @@ impl Dataset {
         }
         if !self.cached.contains(&m) {
             self.cached.push(m);
+        }
+        if trunk && !self.cached_trunk.contains(&m) {
+            self.cached_trunk.push(m);
         }
     }
 }
@@ -214,6 +224,7 @@ pub fn build_dataset(
         window_sequences,
         len: n,
         cached: Vec::new(),
+        cached_trunk: Vec::new(),
     })
 }
 
@@ -231,6 +242,7 @@ mod tests {
             window_sequences: vec![0, 0, 0, 0, 1, 1, 1],
             len: 35,
             cached: Vec::new(),
+            cached_trunk: Vec::new(),
         };
         assert_eq!(
             data.window_runs(2, 0),

@@ -152,6 +152,15 @@ pub struct Recipe {
     /// from a flow-trained FlowNetS); see [`super::flow`]. None: no pre-training.
     #[serde(default)]
     pub flow_pretrain: Option<super::flow::FlowPretrain>,
+    /// Keep the projection (last linear layer) of every frozen encoder trainable: its input is
+    /// cached instead of its output, so only the convolutions stay as they were. The authors
+    /// freeze FlowNetS's convolutions; a projection never trained (the flow pre-training does
+    /// not reach it) is a random one. False: frozen encoders are frozen whole.
+    #[serde(default)]
+    pub train_projection: bool,
+    /// How the relocalization loss compares quaternions (default: the paper's).
+    #[serde(default)]
+    pub quaternion_loss: crate::model::QuaternionLoss,
     /// Initialisation of convolution weights (linear layers stay Xavier).
     #[serde(default)]
     pub conv_init: ConvInit,

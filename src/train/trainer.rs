@@ -147,7 +147,12 @@ fn copy_matching(varmap: &VarMap, path: &Path, device: &Device) -> Result<usize>
 
 fn loss_of(cfg: &ModelConfig, pose: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
     match cfg.task {
-        Task::Reloc => relocalization_loss(pose, target, cfg.quaternion_loss_weight),
+        Task::Reloc => relocalization_loss(
+            pose,
+            target,
+            cfg.quaternion_loss_weight,
+            cfg.quaternion_loss,
+        ),
         _ => odometry_loss(pose, target, cfg.rotation_loss_weight),
     }
 }
@@ -249,8 +254,13 @@ fn epoch_plan(data: &Dataset, recipe: &Recipe, epoch: usize) -> Vec<PlannedStep>
     }
 }
 
-/// Encodes a frozen modality for every sample once.
-fn cache_features(model: &SelectFusion, data: &mut Dataset, m: Modality) -> Result<()> {
+/// Encodes a frozen modality for every sample once (with `trunk`, up to its projection).
+fn cache_features(
+    model: &SelectFusion,
+    data: &mut Dataset,
+    m: Modality,
+    trunk: bool,
+) -> Result<()> {
     let Some((_, x)) = data.inputs.iter().find(|(k, _)| *k == m).cloned() else {
         return Ok(());
     };
@@ -264,13 +274,15 @@ fn cache_features(model: &SelectFusion, data: &mut Dataset, m: Modality) -> Resu
             temperature: 1.0,
             rng: &mut rng,
         };
-        feats.push(
-            model
-                .encode_modality(m, &x.narrow(0, start, len)?, &mut ctx)?
-                .detach(),
-        );
+        let x = x.narrow(0, start, len)?;
+        let f = if trunk {
+            model.encode_trunk(m, &x, &mut ctx)?
+        } else {
+            model.encode_modality(m, &x, &mut ctx)?
+        };
+        feats.push(f.detach());
     }
-    data.cache(m, Tensor::cat(&feats, 0)?);
+    data.cache(m, Tensor::cat(&feats, 0)?, trunk);
     Ok(())
 }
 
@@ -322,6 +334,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
     let device = Device::Cpu;
     let mut cfg = ModelConfig::preset(recipe.preset, recipe.task, recipe.kind);
     cfg.hard_logits = recipe.hard_logits;
+    cfg.quaternion_loss = recipe.quaternion_loss;
     cfg.seed = recipe.seed;
     std::fs::create_dir_all(&recipe.out_dir).map_err(|e| file_err(&recipe.out_dir, e))?;
     let best_path = recipe.out_dir.join(format!("{}.safetensors", recipe.name));
@@ -414,8 +427,9 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
     )?;
     pb.finish_and_clear();
     for &m in &recipe.freeze {
-        cache_features(&model, &mut train_set, m)?;
-        cache_features(&model, &mut val_set, m)?;
+        let trunk = recipe.train_projection && m.projection_prefix().is_some();
+        cache_features(&model, &mut train_set, m, trunk)?;
+        cache_features(&model, &mut val_set, m, trunk)?;
     }
     log.data = (train_set.len, val_set.len, t0.elapsed().as_secs_f64());
     let frozen: Vec<&str> = recipe
@@ -423,7 +437,16 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         .iter()
         .flat_map(|m| m.encoder_prefixes().iter().copied())
         .collect();
-    let vars = vars_where(&varmap, |k| !frozen.iter().any(|p| k.starts_with(p)))?;
+    let trained_projections: Vec<&str> = recipe
+        .freeze
+        .iter()
+        .filter(|_| recipe.train_projection)
+        .filter_map(|m| m.projection_prefix())
+        .collect();
+    let vars = vars_where(&varmap, |k| {
+        !frozen.iter().any(|p| k.starts_with(p))
+            || trained_projections.iter().any(|p| k.starts_with(p))
+    })?;
     let params = candle_nn::ParamsAdamW {
         lr: recipe.learning_rate,
         weight_decay: 0.0,
