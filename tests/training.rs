@@ -42,6 +42,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         flow_pretrain: None,
         learning_rate_end: None,
         train_projection: false,
+        scene_coord_pretrain: None,
         quaternion_loss: Default::default(),
     }
 }
@@ -445,4 +446,47 @@ fn flow_pretraining_teaches_the_visual_encoder_and_needs_one() {
     });
     let err = train(&imu, false, &stop).unwrap_err().to_string();
     assert!(err.contains("visual"), "{err}");
+}
+
+#[test]
+fn scene_coordinate_pretraining_teaches_the_rgb_encoder_and_needs_one() {
+    use selectfusion::train::scene_coords::SceneCoordPretrain;
+    let stop = AtomicBool::new(false);
+    let dir = tempfile::tempdir().unwrap();
+    let mut r = recipe(ModelKind::Single(Modality::Rgb), dir.path(), 1);
+    r.task = Task::Reloc;
+    r.data.train = vec!["synthetic:room?seed=1&take=0&frames=41&width=64&height=64".into()];
+    r.data.validation = vec!["synthetic:room?seed=1&take=20&frames=21&width=64&height=64".into()];
+    r.data.augment = String::new();
+    r.quaternion_loss = selectfusion::model::QuaternionLoss::SignInvariant;
+    r.scene_coord_pretrain = Some(SceneCoordPretrain {
+        epochs: 4,
+        learning_rate: 1e-3,
+        stages: vec!["layer4".into(), "layer3".into()],
+    });
+    let out = train(&r, false, &stop).unwrap();
+    let sc = &out.log.scene_coord_epochs;
+    assert_eq!(sc.len(), 4);
+    assert!(sc[3].train_loss < sc[0].train_loss, "loss falls: {sc:?}");
+    assert!(
+        sc[3].mean_error_m > 0.3 && sc[3].val_error_m.is_finite(),
+        "{sc:?}"
+    );
+    let w = candle_core::safetensors::load(&out.weights, &candle_core::Device::Cpu).unwrap();
+    assert!(
+        !w.keys().any(|k| k.starts_with("scene_head")),
+        "heads are not saved"
+    );
+    // Unknown stages and models without a ResNet encoder are errors that say so.
+    r.scene_coord_pretrain.as_mut().unwrap().stages = vec!["layer9".into()];
+    let err = train(&r, false, &stop).unwrap_err().to_string();
+    assert!(err.contains("layer9"), "{err}");
+    let mut imu = recipe(ModelKind::Single(Modality::Inertial), dir.path(), 1);
+    imu.scene_coord_pretrain = Some(SceneCoordPretrain {
+        epochs: 1,
+        learning_rate: 1e-3,
+        stages: vec!["layer4".into()],
+    });
+    let err = train(&imu, false, &stop).unwrap_err().to_string();
+    assert!(err.contains("ResNet"), "{err}");
 }

@@ -218,6 +218,14 @@ impl SelectFusion {
         })
     }
 
+    /// The ResNet encoder of an RGB or depth modality, when the model has it.
+    pub fn resnet(&self, m: Modality) -> Option<&super::resnet::ResNetEncoder> {
+        self.encoders.iter().find_map(|(k, e)| match e {
+            Encoder::ResNet(r) if *k == m => Some(r),
+            _ => None,
+        })
+    }
+
     /// Zero recurrent state for a batch.
     pub fn zero_state(&self, batch: usize) -> Result<TemporalState> {
         Ok(self.temporal.zero_state(batch)?)

@@ -181,6 +181,20 @@ impl ResNetEncoder {
 
     /// The average-pooled features before `fc`: `(B, C, H, W) -> (B, c_last)`.
     pub fn pooled_t(&self, x: &Tensor, train: bool) -> candle_core::Result<Tensor> {
+        let y = self
+            .stage_taps_t(x, &[self.stages.len() - 1], train)?
+            .pop()
+            .expect("one tap");
+        y.mean(candle_core::D::Minus1)?.mean(candle_core::D::Minus1)
+    }
+
+    /// The outputs of stages `taps` (0-based: `layer1` is 0, ascending), `(B, c_i, h_i, w_i)`.
+    pub fn stage_taps_t(
+        &self,
+        x: &Tensor,
+        taps: &[usize],
+        train: bool,
+    ) -> candle_core::Result<Vec<Tensor>> {
         let mut y = self.bn1.forward_t(&self.conv1.forward(x)?, train)?.relu()?;
         y = super::pool::MaxPool2d {
             kernel: 3,
@@ -188,12 +202,23 @@ impl ResNetEncoder {
             padding: 1,
         }
         .forward(&y)?;
-        for stage in &self.stages {
+        let mut out = Vec::with_capacity(taps.len());
+        let last = taps.iter().copied().max().unwrap_or(0);
+        for (i, stage) in self.stages.iter().enumerate().take(last + 1) {
             for block in stage {
                 y = block.forward_t(&y, train)?;
             }
+            if taps.contains(&i) {
+                out.push(y.clone());
+            }
         }
-        y.mean(candle_core::D::Minus1)?.mean(candle_core::D::Minus1)
+        Ok(out)
+    }
+
+    /// Total stride of stage `i` (0-based): the stem's 4, doubled by every stage after the
+    /// first.
+    pub fn stride_at(i: usize) -> usize {
+        4 << i
     }
 
     /// `fc`: pooled features to the encoder's output, `(B, c_last) -> (B, d)`.

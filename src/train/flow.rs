@@ -116,9 +116,16 @@ pub fn optical_flow(
 /// `flow` `(2, h, w)` averaged over `s x s` cells: `(2, ceil(h / s), ceil(w / s))`, the size
 /// of a FlowNetS layer of total stride `s` (the last cells may be partial).
 pub fn pool_flow(flow: &[f32], h: usize, w: usize, s: usize) -> Vec<f32> {
+    pool_cells(flow, 2, h, w, s)
+}
+
+/// `values` `(channels, h, w)` averaged over `s x s` cells: `(channels, ceil(h / s),
+/// ceil(w / s))` (the last cells may be partial).
+pub fn pool_cells(values: &[f32], channels: usize, h: usize, w: usize, s: usize) -> Vec<f32> {
+    let flow = values;
     let (ph, pw) = (h.div_ceil(s), w.div_ceil(s));
-    let mut out = vec![0f32; 2 * ph * pw];
-    for c in 0..2 {
+    let mut out = vec![0f32; channels * ph * pw];
+    for c in 0..channels {
         for cy in 0..ph {
             for cx in 0..pw {
                 let (mut sum, mut n) = (0f32, 0f32);

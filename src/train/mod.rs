@@ -1,11 +1,13 @@
 //! Training: recipes, datasets of frame-pair windows, the optimiser loop with checkpoints,
 //! resume, best-by-validation and a JSON log, optical-flow pre-training of the visual encoder
-//! ([`flow`]), and frozen cached encoders (the authors' frozen visual encoder: pre-train it in
+//! ([`flow`]), scene-coordinate pre-training of the relocalization encoders ([`scene_coords`]),
+//! and frozen cached encoders (the authors' frozen visual encoder: pre-train it in
 //! the vision-only model, then cache its features).
 
 mod dataset;
 pub mod flow;
 mod recipe;
+pub mod scene_coords;
 mod trainer;
 
 pub use dataset::{Dataset, build_dataset, reversed_input};

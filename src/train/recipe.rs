@@ -152,6 +152,11 @@ pub struct Recipe {
     /// from a flow-trained FlowNetS); see [`super::flow`]. None: no pre-training.
     #[serde(default)]
     pub flow_pretrain: Option<super::flow::FlowPretrain>,
+    /// Pre-train the RGB or depth encoder for scene coordinates before the pose epochs (in
+    /// place of the paper's ImageNet weights); see [`super::scene_coords`]. None: no
+    /// pre-training.
+    #[serde(default)]
+    pub scene_coord_pretrain: Option<super::scene_coords::SceneCoordPretrain>,
     /// Keep the projection (last linear layer) of every frozen encoder trainable: its input is
     /// cached instead of its output, so only the convolutions stay as they were. The authors
     /// freeze FlowNetS's convolutions; a projection never trained (the flow pre-training does

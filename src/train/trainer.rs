@@ -57,6 +57,10 @@ pub struct TrainLog {
     /// pose epochs.
     #[serde(default)]
     pub flow_epochs: Vec<super::flow::FlowEpochLog>,
+    /// Scene-coordinate pre-training epochs of the RGB or depth encoder (recipe
+    /// `scene_coord_pretrain`), before the pose epochs.
+    #[serde(default)]
+    pub scene_coord_epochs: Vec<super::scene_coords::SceneCoordEpochLog>,
 }
 
 /// What a run produced.
@@ -382,6 +386,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         data: (0, 0, 0.0),
         interrupted: false,
         flow_epochs: Vec::new(),
+        scene_coord_epochs: Vec::new(),
     };
     if resume && last_path.is_file() {
         copy_matching(&varmap, &last_path, &device)?;
@@ -396,6 +401,11 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         && log.epochs.is_empty()
     {
         log.flow_epochs = super::flow::pretrain(&model, &varmap, recipe, fp, stop)?;
+    }
+    if let Some(sp) = &recipe.scene_coord_pretrain
+        && log.epochs.is_empty()
+    {
+        log.scene_coord_epochs = super::scene_coords::pretrain(&model, &varmap, recipe, sp, stop)?;
     }
     let t = recipe.sequence_length;
     let t0 = Instant::now();
