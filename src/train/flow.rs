@@ -8,13 +8,13 @@
 //! pair follows from geometry; the encoder learns it (a 3x3 convolution per tapped layer
 //! regresses the flow averaged over that layer's cells) before it learns poses.
 
+use super::pretext::{DenseTarget, FitConfig, TapHeads, dense_set};
 use super::{Result, TrainError};
 use crate::data::FramePair;
 use crate::geometry::Pose;
-use crate::model::conv::{Conv2dLayer, ConvImpl, ConvSpec};
 use crate::model::flownet::{FlowNetEncoder, LAYER_NAMES};
 use crate::sensors::{Calibration, DepthImage};
-use candle_core::{Module, Tensor};
+use candle_core::Tensor;
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
@@ -45,28 +45,7 @@ fn default_layers() -> Vec<String> {
 impl FlowPretrain {
     /// Indices of the tapped layers, ascending; an error names an unknown layer.
     pub fn taps(&self) -> Result<Vec<usize>> {
-        let mut taps = self
-            .layers
-            .iter()
-            .map(|l| {
-                LAYER_NAMES
-                    .iter()
-                    .position(|n| n == l)
-                    .ok_or_else(|| TrainError::File {
-                        path: "flow_pretrain.layers".into(),
-                        message: format!("unknown layer {l:?}; layers: {}", LAYER_NAMES.join(", ")),
-                    })
-            })
-            .collect::<Result<Vec<_>>>()?;
-        taps.sort_unstable();
-        taps.dedup();
-        if taps.is_empty() {
-            return Err(TrainError::File {
-                path: "flow_pretrain.layers".into(),
-                message: "no layers".into(),
-            });
-        }
-        Ok(taps)
+        super::pretext::tap_indices(&self.layers, &LAYER_NAMES, "flow_pretrain.layers")
     }
 }
 
@@ -166,40 +145,21 @@ pub fn pair_flow(pair: &FramePair, calib: &Calibration, h: usize, w: usize) -> O
 /// The flow heads: a 3x3 convolution to two channels on each tapped layer.
 pub struct FlowHeads {
     taps: Vec<usize>,
-    heads: Vec<Conv2dLayer>,
+    heads: TapHeads,
 }
 
 impl FlowHeads {
     /// Heads for `taps` of an encoder with per-layer `widths`, at `vb` (`flow_head.<layer>`).
     pub fn new(taps: &[usize], widths: &[usize], vb: VarBuilder) -> candle_core::Result<Self> {
-        let heads = taps
-            .iter()
-            .map(|&i| {
-                let spec = ConvSpec {
-                    c_in: widths[i],
-                    c_out: 2,
-                    k: 3,
-                    stride: 1,
-                    padding: 1,
-                    bias: true,
-                };
-                Conv2dLayer::new(spec, ConvImpl::default(), vb.pp(LAYER_NAMES[i]))
-            })
-            .collect::<candle_core::Result<Vec<_>>>()?;
         Ok(Self {
             taps: taps.to_vec(),
-            heads,
+            heads: TapHeads::new(taps, widths, &LAYER_NAMES, 3, 2, vb)?,
         })
     }
 
     /// The predicted flow at every tap, `(B, 2, h_i, w_i)` (scaled by [`FLOW_SCALE_PX`]).
     pub fn forward(&self, enc: &FlowNetEncoder, xs: &Tensor) -> candle_core::Result<Vec<Tensor>> {
-        let feats = enc.conv_taps(xs, &self.taps)?;
-        feats
-            .iter()
-            .zip(&self.heads)
-            .map(|(f, h)| h.forward(f))
-            .collect()
+        self.heads.forward(&enc.conv_taps(xs, &self.taps)?)
     }
 
     /// The tapped layers.
@@ -225,84 +185,16 @@ pub struct FlowEpochLog {
     pub seconds: f64,
 }
 
-/// Visual inputs `(N, 6, H, W)` and flow targets per tap `(N, 2, h_i, w_i)` (scaled) of every
-/// clean pair of `sequences` that has depth and ground truth.
-struct FlowSet {
-    inputs: Tensor,
-    targets: Vec<Tensor>,
+/// Summed per-tap MSE.
+fn flow_loss(pred: &[Tensor], target: &[Tensor]) -> candle_core::Result<Tensor> {
+    super::pretext::summed_over_taps(pred, target, |d| d.sqr()?.mean_all())
 }
 
-fn flow_set(
-    sequences: &[String],
-    cfg: &crate::model::ModelConfig,
-    taps: &[usize],
-    device: &candle_core::Device,
-    mut progress: impl FnMut(usize),
-) -> Result<FlowSet> {
-    use crate::data::{OpenOptions, open_sequence};
-    let (h, w) = (cfg.flownet.height, cfg.flownet.width);
-    let pairing = super::dataset::model_pairing(cfg);
-    let proj = crate::sensors::RangeProjection::HDL32;
-    let mut inputs = Vec::new();
-    let mut targets: Vec<Vec<Tensor>> = vec![Vec::new(); taps.len()];
-    for spec in sequences {
-        let seq = open_sequence(spec, &OpenOptions::default())?;
-        let calib = seq.info().calibration.clone();
-        for pair in crate::data::FramePairs::new(seq.as_ref(), pairing) {
-            let pair = pair?;
-            let Some(flow) = pair_flow(&pair, &calib, h, w) else {
-                continue;
-            };
-            inputs.push(crate::model::input::modality_input(
-                &pair,
-                cfg,
-                crate::model::Modality::Visual,
-                &proj,
-                device,
-            )?);
-            for (k, &tap) in taps.iter().enumerate() {
-                let s = FlowNetEncoder::stride_at(tap);
-                let pooled: Vec<f32> = pool_flow(&flow, h, w, s)
-                    .into_iter()
-                    .map(|v| v / FLOW_SCALE_PX)
-                    .collect();
-                targets[k].push(Tensor::from_vec(
-                    pooled,
-                    (1, 2, h.div_ceil(s), w.div_ceil(s)),
-                    device,
-                )?);
-            }
-            progress(inputs.len());
-        }
-    }
-    if inputs.is_empty() {
-        return Err(TrainError::File {
-            path: sequences.join(",").into(),
-            message: "flow pre-training needs pairs with a depth image, camera intrinsics and ground-truth poses (the synthetic worlds have them)".into(),
-        });
-    }
-    Ok(FlowSet {
-        inputs: Tensor::cat(&inputs, 0)?,
-        targets: targets
-            .iter()
-            .map(|t| Tensor::cat(t, 0))
-            .collect::<candle_core::Result<Vec<_>>>()?,
-    })
-}
-
-/// Summed per-tap MSE and the finest tap's mean end-point error (pixels).
-fn flow_loss(pred: &[Tensor], target: &[Tensor]) -> candle_core::Result<(Tensor, Tensor)> {
-    let mut loss: Option<Tensor> = None;
-    for (p, t) in pred.iter().zip(target) {
-        let l = (p - t)?.sqr()?.mean_all()?;
-        loss = Some(match loss {
-            Some(a) => (a + l)?,
-            None => l,
-        });
-    }
-    let epe = ((&pred[0] - &target[0])?.sqr()?.sum_keepdim(1)?.sqrt()? * FLOW_SCALE_PX as f64)?
-        .mean_all()?;
-    Ok((loss.expect("at least one tap"), epe))
+/// Per-cell end-point errors (pixels) of scaled `(B, 2, h, w)` flows, flattened.
+fn end_point_errors(pred: &Tensor, target: &Tensor) -> candle_core::Result<Vec<f32>> {
+    ((pred - target)?.sqr()?.sum(1)?.sqrt()? * FLOW_SCALE_PX as f64)?
+        .flatten_all()?
+        .to_vec1::<f32>()
 }
 
 /// Pre-trains the model's visual encoder for optical flow on the recipe's training sequences
@@ -314,8 +206,6 @@ pub(super) fn pretrain(
     fp: &FlowPretrain,
     stop: &std::sync::atomic::AtomicBool,
 ) -> Result<Vec<FlowEpochLog>> {
-    use candle_nn::Optimizer;
-    use rand::seq::SliceRandom;
     let device = candle_core::Device::Cpu;
     let cfg = model.config();
     let enc = model
@@ -326,10 +216,24 @@ pub(super) fn pretrain(
         })?;
     let taps = fp.taps()?;
     let pb = super::trainer::bar(0, format!("{} flow data", recipe.name));
-    let train = flow_set(&recipe.data.train, cfg, &taps, &device, |n| {
+    // Visual inputs and flow targets per tap (scaled) of every clean pair with depth and
+    // ground truth.
+    let (h, w) = (cfg.flownet.height, cfg.flownet.width);
+    let strides: Vec<usize> = taps.iter().map(|&t| FlowNetEncoder::stride_at(t)).collect();
+    let spec = DenseTarget {
+        m: crate::model::Modality::Visual,
+        channels: 2,
+        h,
+        w,
+        strides: &strides,
+        divisor: FLOW_SCALE_PX,
+        target: |pair: &FramePair, calib: &Calibration| pair_flow(pair, calib, h, w),
+        needs: "flow pre-training needs pairs with a depth image, camera intrinsics and ground-truth poses (the synthetic worlds have them)",
+    };
+    let train = dense_set(&recipe.data.train, cfg, &spec, &device, |n| {
         pb.set_position(n as u64)
     })?;
-    let val = flow_set(&recipe.data.validation, cfg, &taps, &device, |n| {
+    let val = dense_set(&recipe.data.validation, cfg, &spec, &device, |n| {
         pb.set_position(n as u64)
     })?;
     pb.finish_and_clear();
@@ -342,16 +246,6 @@ pub(super) fn pretrain(
     super::trainer::seeded_init(&head_map, recipe.seed, recipe.conv_init)?;
     let mut vars = super::trainer::vars_where(varmap, |k| k.starts_with("flownet."))?;
     vars.extend(super::trainer::vars_where(&head_map, |_| true)?);
-    let mut opt = candle_nn::AdamW::new(
-        vars,
-        candle_nn::ParamsAdamW {
-            lr: fp.learning_rate,
-            weight_decay: 0.0,
-            ..Default::default()
-        },
-    )?;
-    let n = train.inputs.dim(0)?;
-    let batch = (recipe.batch * recipe.sequence_length).max(1);
     let zero_flow_epe_px = {
         let t = &val.targets[0];
         (t.sqr()?.sum_keepdim(1)?.sqrt()? * FLOW_SCALE_PX as f64)?
@@ -359,79 +253,46 @@ pub(super) fn pretrain(
             .to_scalar::<f32>()? as f64
     };
     let mut logs = Vec::new();
-    for epoch in 0..fp.epochs {
-        let start = std::time::Instant::now();
-        let mut order: Vec<u32> = (0..n as u32).collect();
-        order.shuffle(&mut crate::rng::rng_for(
-            recipe.seed,
-            "flow-order",
-            epoch as u64,
-        ));
-        let pb = super::trainer::bar(
-            n.div_ceil(batch) as u64,
-            format!("{} flow epoch {}/{}", recipe.name, epoch + 1, fp.epochs),
-        );
-        let (mut sum, mut count) = (0.0, 0usize);
-        for (i, ids) in order.chunks(batch).enumerate() {
-            let idx = Tensor::new(ids, &device)?;
-            let x = train.inputs.index_select(&idx, 0)?;
-            let t: Vec<Tensor> = train
-                .targets
-                .iter()
-                .map(|t| t.index_select(&idx, 0))
-                .collect::<candle_core::Result<_>>()?;
-            let pred = heads.forward(enc, &x)?;
-            let (loss, _) = flow_loss(&pred, &t)?;
-            opt.backward_step(&loss)?;
-            sum += loss.to_scalar::<f32>()? as f64;
-            count += 1;
-            pb.set_position(i as u64 + 1);
-            pb.set_message(format!("flow loss {:.5}", sum / count as f64));
-            if stop.load(std::sync::atomic::Ordering::SeqCst) {
-                break;
-            }
-        }
-        pb.finish_and_clear();
-        let (mut vl, mut ve, mut vn) = (0.0, 0.0, 0usize);
-        let nv = val.inputs.dim(0)?;
-        for s in (0..nv).step_by(batch) {
-            let len = batch.min(nv - s);
-            let x = val.inputs.narrow(0, s, len)?;
-            let t: Vec<Tensor> = val
-                .targets
-                .iter()
-                .map(|t| t.narrow(0, s, len))
-                .collect::<candle_core::Result<_>>()?;
-            let pred = heads.forward(enc, &x)?;
-            let (loss, epe) = flow_loss(&pred, &t)?;
-            vl += loss.to_scalar::<f32>()? as f64 * len as f64;
-            ve += epe.to_scalar::<f32>()? as f64 * len as f64;
-            vn += len;
-        }
-        let e = FlowEpochLog {
-            epoch,
-            train_loss: sum / count.max(1) as f64,
-            val_loss: vl / vn.max(1) as f64,
-            val_epe_px: ve / vn.max(1) as f64,
-            zero_flow_epe_px,
-            seconds: start.elapsed().as_secs_f64(),
-        };
-        eprintln!(
-            "{} flow epoch {}: train {:.5} val {:.5} (end-point error {:.2} px at {}, zero flow {:.2}) ({:.0} s)",
-            recipe.name,
-            epoch + 1,
-            e.train_loss,
-            e.val_loss,
-            e.val_epe_px,
-            LAYER_NAMES[taps[0]],
-            e.zero_flow_epe_px,
-            e.seconds
-        );
-        logs.push(e);
-        if stop.load(std::sync::atomic::Ordering::SeqCst) {
-            break;
-        }
-    }
+    super::pretext::fit(
+        &FitConfig {
+            name: &recipe.name,
+            what: "flow",
+            epochs: fp.epochs,
+            learning_rate: fp.learning_rate,
+            batch: recipe.batch * recipe.sequence_length,
+            seed: recipe.seed,
+        },
+        vars,
+        &train,
+        &val,
+        |x, _| heads.forward(enc, x),
+        flow_loss,
+        end_point_errors,
+        |epoch, d| {
+            let e = FlowEpochLog {
+                epoch,
+                train_loss: d.train_loss,
+                val_loss: d.val_loss,
+                val_epe_px: d.val_values.iter().map(|&v| v as f64).sum::<f64>()
+                    / d.val_values.len().max(1) as f64,
+                zero_flow_epe_px,
+                seconds: d.seconds,
+            };
+            eprintln!(
+                "{} flow epoch {}: train {:.5} val {:.5} (end-point error {:.2} px at {}, zero flow {:.2}) ({:.0} s)",
+                recipe.name,
+                epoch + 1,
+                e.train_loss,
+                e.val_loss,
+                e.val_epe_px,
+                LAYER_NAMES[taps[0]],
+                e.zero_flow_epe_px,
+                e.seconds
+            );
+            logs.push(e);
+        },
+        stop,
+    )?;
     Ok(logs)
 }
 

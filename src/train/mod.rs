@@ -6,6 +6,7 @@
 
 mod dataset;
 pub mod flow;
+mod pretext;
 mod recipe;
 pub mod scene_coords;
 mod trainer;

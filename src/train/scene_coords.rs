@@ -9,14 +9,14 @@
 //! per stage), before it learns poses. This is the dense target of scene-coordinate regression
 //! relocalizers, used here only as a pretext for the paper's pose regression.
 
+use super::pretext::{DenseTarget, FitConfig, TapHeads, dense_set};
 use super::{Result, TrainError};
 use crate::data::FramePair;
 use crate::geometry::Pose;
-use crate::model::conv::{Conv2dLayer, ConvImpl, ConvSpec};
 use crate::model::resnet::ResNetEncoder;
-use crate::model::{Modality, ModelConfig, SelectFusion};
+use crate::model::{Modality, SelectFusion};
 use crate::sensors::{Calibration, DepthImage};
-use candle_core::{Module, Tensor};
+use candle_core::Tensor;
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
@@ -43,28 +43,7 @@ fn default_stages() -> Vec<String> {
 impl SceneCoordPretrain {
     /// Indices of the tapped stages, ascending; an error names an unknown stage.
     pub fn taps(&self) -> Result<Vec<usize>> {
-        let mut taps = self
-            .stages
-            .iter()
-            .map(|l| {
-                STAGE_NAMES
-                    .iter()
-                    .position(|n| n == l)
-                    .ok_or_else(|| TrainError::File {
-                        path: "scene_coord_pretrain.stages".into(),
-                        message: format!("unknown stage {l:?}; stages: {}", STAGE_NAMES.join(", ")),
-                    })
-            })
-            .collect::<Result<Vec<_>>>()?;
-        taps.sort_unstable();
-        taps.dedup();
-        if taps.is_empty() {
-            return Err(TrainError::File {
-                path: "scene_coord_pretrain.stages".into(),
-                message: "no stages".into(),
-            });
-        }
-        Ok(taps)
+        super::pretext::tap_indices(&self.stages, &STAGE_NAMES, "scene_coord_pretrain.stages")
     }
 }
 
@@ -127,51 +106,6 @@ pub fn frame_scene_coordinates(
     )
 }
 
-/// The heads: a 1x1 convolution to three channels on each tapped stage.
-pub struct SceneCoordHeads {
-    taps: Vec<usize>,
-    heads: Vec<Conv2dLayer>,
-}
-
-impl SceneCoordHeads {
-    /// Heads for `taps` of an encoder with per-stage `widths`, at `vb` (`scene_head.<stage>`).
-    pub fn new(taps: &[usize], widths: &[usize], vb: VarBuilder) -> candle_core::Result<Self> {
-        let heads = taps
-            .iter()
-            .map(|&i| {
-                let spec = ConvSpec {
-                    c_in: widths[i],
-                    c_out: 3,
-                    k: 1,
-                    stride: 1,
-                    padding: 0,
-                    bias: true,
-                };
-                Conv2dLayer::new(spec, ConvImpl::default(), vb.pp(STAGE_NAMES[i]))
-            })
-            .collect::<candle_core::Result<Vec<_>>>()?;
-        Ok(Self {
-            taps: taps.to_vec(),
-            heads,
-        })
-    }
-
-    /// The predicted scene coordinates at every tap, `(B, 3, h_i, w_i)`, metres.
-    pub fn forward(
-        &self,
-        enc: &ResNetEncoder,
-        xs: &Tensor,
-        train: bool,
-    ) -> candle_core::Result<Vec<Tensor>> {
-        let feats = enc.stage_taps_t(xs, &self.taps, train)?;
-        feats
-            .iter()
-            .zip(&self.heads)
-            .map(|(f, h)| h.forward(f))
-            .collect()
-    }
-}
-
 /// One epoch of scene-coordinate pre-training in the training log.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SceneCoordEpochLog {
@@ -191,80 +125,9 @@ pub struct SceneCoordEpochLog {
     pub seconds: f64,
 }
 
-/// Inputs `(N, C, H, W)` of one modality and targets per tap `(N, 3, h_i, w_i)` of every clean
-/// frame pair of `sequences` with depth and ground truth.
-struct SceneSet {
-    inputs: Tensor,
-    targets: Vec<Tensor>,
-}
-
-fn scene_set(
-    sequences: &[String],
-    cfg: &ModelConfig,
-    m: Modality,
-    taps: &[usize],
-    device: &candle_core::Device,
-    mut progress: impl FnMut(usize),
-) -> Result<SceneSet> {
-    use crate::data::{OpenOptions, open_sequence};
-    let rc = match m {
-        Modality::Rgb => &cfg.rgb_resnet,
-        _ => &cfg.depth_resnet,
-    };
-    let (h, w) = (rc.height, rc.width);
-    let pairing = super::dataset::model_pairing(cfg);
-    let proj = crate::sensors::RangeProjection::HDL32;
-    let mut inputs = Vec::new();
-    let mut targets: Vec<Vec<Tensor>> = vec![Vec::new(); taps.len()];
-    for spec in sequences {
-        let seq = open_sequence(spec, &OpenOptions::default())?;
-        let calib = seq.info().calibration.clone();
-        for pair in crate::data::FramePairs::new(seq.as_ref(), pairing) {
-            let pair = pair?;
-            let Some(coords) = frame_scene_coordinates(&pair, &calib, h, w) else {
-                continue;
-            };
-            inputs.push(crate::model::input::modality_input(
-                &pair, cfg, m, &proj, device,
-            )?);
-            for (k, &tap) in taps.iter().enumerate() {
-                let s = ResNetEncoder::stride_at(tap);
-                let pooled = super::flow::pool_cells(&coords, 3, h, w, s);
-                targets[k].push(Tensor::from_vec(
-                    pooled,
-                    (1, 3, h.div_ceil(s), w.div_ceil(s)),
-                    device,
-                )?);
-            }
-            progress(inputs.len());
-        }
-    }
-    if inputs.is_empty() {
-        return Err(TrainError::File {
-            path: sequences.join(",").into(),
-            message: "scene-coordinate pre-training needs frames with a complete depth image, camera intrinsics and ground-truth poses (the synthetic room has them)".into(),
-        });
-    }
-    Ok(SceneSet {
-        inputs: Tensor::cat(&inputs, 0)?,
-        targets: targets
-            .iter()
-            .map(|t| Tensor::cat(t, 0))
-            .collect::<candle_core::Result<Vec<_>>>()?,
-    })
-}
-
 /// Summed per-tap mean absolute error (metres).
 fn scene_loss(pred: &[Tensor], target: &[Tensor]) -> candle_core::Result<Tensor> {
-    let mut loss: Option<Tensor> = None;
-    for (p, t) in pred.iter().zip(target) {
-        let l = (p - t)?.abs()?.mean_all()?;
-        loss = Some(match loss {
-            Some(a) => (a + l)?,
-            None => l,
-        });
-    }
-    Ok(loss.expect("at least one tap"))
+    super::pretext::summed_over_taps(pred, target, |d| d.abs()?.mean_all())
 }
 
 /// Per-cell distances `|p - t|` (metres) of `(B, 3, h, w)` tensors, flattened.
@@ -295,8 +158,6 @@ pub(super) fn pretrain(
     sp: &SceneCoordPretrain,
     stop: &std::sync::atomic::AtomicBool,
 ) -> Result<Vec<SceneCoordEpochLog>> {
-    use candle_nn::Optimizer;
-    use rand::seq::SliceRandom;
     let device = candle_core::Device::Cpu;
     let cfg = model.config();
     let (m, enc) = [Modality::Rgb, Modality::Depth]
@@ -313,17 +174,37 @@ pub(super) fn pretrain(
     };
     let taps = sp.taps()?;
     let pb = super::trainer::bar(0, format!("{} scene-coordinate data", recipe.name));
-    let train = scene_set(&recipe.data.train, cfg, m, &taps, &device, |n| {
+    // The modality's inputs and scene-coordinate targets per tap of every clean frame pair
+    // with a complete depth image and ground truth.
+    let (h, w) = match m {
+        Modality::Rgb => (cfg.rgb_resnet.height, cfg.rgb_resnet.width),
+        _ => (cfg.depth_resnet.height, cfg.depth_resnet.width),
+    };
+    let strides: Vec<usize> = taps.iter().map(|&t| ResNetEncoder::stride_at(t)).collect();
+    let spec = DenseTarget {
+        m,
+        channels: 3,
+        h,
+        w,
+        strides: &strides,
+        divisor: 1.0,
+        target: |pair: &FramePair, calib: &Calibration| frame_scene_coordinates(pair, calib, h, w),
+        needs: "scene-coordinate pre-training needs frames with a complete depth image, camera intrinsics and ground-truth poses (the synthetic room has them)",
+    };
+    let train = dense_set(&recipe.data.train, cfg, &spec, &device, |n| {
         pb.set_position(n as u64)
     })?;
-    let val = scene_set(&recipe.data.validation, cfg, m, &taps, &device, |n| {
+    let val = dense_set(&recipe.data.validation, cfg, &spec, &device, |n| {
         pb.set_position(n as u64)
     })?;
     pb.finish_and_clear();
     let head_map = candle_nn::VarMap::new();
-    let heads = SceneCoordHeads::new(
+    let heads = TapHeads::new(
         &taps,
         &widths,
+        &STAGE_NAMES,
+        1,
+        3,
         VarBuilder::from_varmap(&head_map, candle_core::DType::F32, &device).pp("scene_head"),
     )?;
     super::trainer::seeded_init(&head_map, recipe.seed, recipe.conv_init)?;
@@ -333,16 +214,6 @@ pub(super) fn pretrain(
     let mut vars =
         super::trainer::vars_where(varmap, |k| k.starts_with(prefix) && !k.starts_with(&fc))?;
     vars.extend(super::trainer::vars_where(&head_map, |_| true)?);
-    let mut opt = candle_nn::AdamW::new(
-        vars,
-        candle_nn::ParamsAdamW {
-            lr: sp.learning_rate,
-            weight_decay: 0.0,
-            ..Default::default()
-        },
-    )?;
-    let n = train.inputs.dim(0)?;
-    let batch = (recipe.batch * recipe.sequence_length).max(1);
     // The baseline: every cell at the training frames' mean coordinate.
     let mean_error_m = {
         let mean = train.targets[0]
@@ -352,78 +223,46 @@ pub(super) fn pretrain(
         median(&mut cell_distances(&mean, &val.targets[0])?)
     };
     let mut logs = Vec::new();
-    for epoch in 0..sp.epochs {
-        let start = std::time::Instant::now();
-        let mut order: Vec<u32> = (0..n as u32).collect();
-        order.shuffle(&mut crate::rng::rng_for(
-            recipe.seed,
-            "scene-order",
-            epoch as u64,
-        ));
-        let pb = super::trainer::bar(
-            n.div_ceil(batch) as u64,
-            format!("{} scene epoch {}/{}", recipe.name, epoch + 1, sp.epochs),
-        );
-        let (mut sum, mut count) = (0.0, 0usize);
-        for (i, ids) in order.chunks(batch).enumerate() {
-            let idx = Tensor::new(ids, &device)?;
-            let x = train.inputs.index_select(&idx, 0)?;
-            let t: Vec<Tensor> = train
-                .targets
-                .iter()
-                .map(|t| t.index_select(&idx, 0))
-                .collect::<candle_core::Result<_>>()?;
-            let pred = heads.forward(enc, &x, true)?;
-            let loss = scene_loss(&pred, &t)?;
-            opt.backward_step(&loss)?;
-            sum += loss.to_scalar::<f32>()? as f64;
-            count += 1;
-            pb.set_position(i as u64 + 1);
-            pb.set_message(format!("loss {:.4} m", sum / count as f64));
-            if stop.load(std::sync::atomic::Ordering::SeqCst) {
-                break;
-            }
-        }
-        pb.finish_and_clear();
-        let (mut vl, mut vn, mut dists) = (0.0, 0usize, Vec::new());
-        let nv = val.inputs.dim(0)?;
-        for s in (0..nv).step_by(batch) {
-            let len = batch.min(nv - s);
-            let x = val.inputs.narrow(0, s, len)?;
-            let t: Vec<Tensor> = val
-                .targets
-                .iter()
-                .map(|t| t.narrow(0, s, len))
-                .collect::<candle_core::Result<_>>()?;
-            let pred = heads.forward(enc, &x, false)?;
-            vl += scene_loss(&pred, &t)?.to_scalar::<f32>()? as f64 * len as f64;
-            dists.extend(cell_distances(&pred[0], &t[0])?);
-            vn += len;
-        }
-        let e = SceneCoordEpochLog {
-            epoch,
-            train_loss: sum / count.max(1) as f64,
-            val_loss: vl / vn.max(1) as f64,
-            val_error_m: median(&mut dists),
-            mean_error_m,
-            seconds: start.elapsed().as_secs_f64(),
-        };
-        eprintln!(
-            "{} scene epoch {}: train {:.4} val {:.4} (median cell error {:.3} m at {}, mean coordinate {:.3} m) ({:.0} s)",
-            recipe.name,
-            epoch + 1,
-            e.train_loss,
-            e.val_loss,
-            e.val_error_m,
-            STAGE_NAMES[taps[0]],
-            e.mean_error_m,
-            e.seconds
-        );
-        logs.push(e);
-        if stop.load(std::sync::atomic::Ordering::SeqCst) {
-            break;
-        }
-    }
+    super::pretext::fit(
+        &FitConfig {
+            name: &recipe.name,
+            what: "scene",
+            epochs: sp.epochs,
+            learning_rate: sp.learning_rate,
+            batch: recipe.batch * recipe.sequence_length,
+            seed: recipe.seed,
+        },
+        vars,
+        &train,
+        &val,
+        |x, train| heads.forward(&enc.stage_taps_t(x, &taps, train)?),
+        scene_loss,
+        cell_distances,
+        |epoch, d| {
+            let mut values = d.val_values.clone();
+            let e = SceneCoordEpochLog {
+                epoch,
+                train_loss: d.train_loss,
+                val_loss: d.val_loss,
+                val_error_m: median(&mut values),
+                mean_error_m,
+                seconds: d.seconds,
+            };
+            eprintln!(
+                "{} scene epoch {}: train {:.4} val {:.4} (median cell error {:.3} m at {}, mean coordinate {:.3} m) ({:.0} s)",
+                recipe.name,
+                epoch + 1,
+                e.train_loss,
+                e.val_loss,
+                e.val_error_m,
+                STAGE_NAMES[taps[0]],
+                e.mean_error_m,
+                e.seconds
+            );
+            logs.push(e);
+        },
+        stop,
+    )?;
     Ok(logs)
 }
 
