@@ -404,6 +404,7 @@ fn flow_pretraining_teaches_the_visual_encoder_and_needs_one() {
         epochs: 3,
         learning_rate: 1e-3,
         layers: vec!["conv4_1".into(), "conv3_1".into()],
+        encoder: Modality::Visual,
     });
     let out = train(&r, false, &stop).unwrap();
     let flow = &out.log.flow_epochs;
@@ -443,9 +444,28 @@ fn flow_pretraining_teaches_the_visual_encoder_and_needs_one() {
         epochs: 1,
         learning_rate: 1e-3,
         layers: vec!["conv3_1".into()],
+        encoder: Modality::Visual,
     });
     let err = train(&imu, false, &stop).unwrap_err().to_string();
     assert!(err.contains("visual"), "{err}");
+    // The LIDAR encoder of an LVO model learns the flow of its range images.
+    let mut lidar = recipe(ModelKind::Single(Modality::Lidar), dir.path(), 1);
+    lidar.name = "l".into();
+    lidar.task = Task::Lvo;
+    lidar.data.train = vec!["synthetic:driving?seed=31&frames=41&width=192&height=64".into()];
+    lidar.data.validation = vec!["synthetic:driving?seed=32&frames=21&width=192&height=64".into()];
+    lidar.flow_pretrain = Some(FlowPretrain {
+        epochs: 3,
+        learning_rate: 1e-3,
+        layers: vec!["conv3_1".into()],
+        encoder: Modality::Lidar,
+    });
+    let out = train(&lidar, false, &stop).unwrap();
+    let flow = &out.log.flow_epochs;
+    assert!(
+        flow[2].train_loss < flow[0].train_loss && flow[2].zero_flow_epe_px > 0.05,
+        "LIDAR flow loss falls: {flow:?}"
+    );
 }
 
 #[test]

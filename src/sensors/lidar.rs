@@ -44,25 +44,35 @@ impl RangeProjection {
         std::f64::consts::TAU / self.cols as f64
     }
 
+    /// The continuous `(row, col)` of a point (before rounding; the column in `[0, cols)`,
+    /// the row unbounded); `None` for a point at the origin or not finite.
+    pub fn cell_of(&self, p: [f64; 3]) -> Option<(f64, f64)> {
+        let (x, y, z) = (p[0], p[1], p[2]);
+        let r = (x * x + y * y + z * z).sqrt();
+        if !(r.is_finite() && r > 1e-3) {
+            return None;
+        }
+        let alpha = y.atan2(x); // (-pi, pi], 0 = forward, + = left
+        let beta = (z / r).clamp(-1.0, 1.0).asin();
+        let col =
+            ((std::f64::consts::PI - alpha) / self.d_alpha_rad()).rem_euclid(self.cols as f64);
+        let row = (self.elevation_max_deg.to_radians() - beta) / self.d_beta_rad();
+        Some((row, col))
+    }
+
     /// Projects a scan. Column 0 looks backwards and azimuth decreases to the right, so the
     /// forward direction (`+x`) sits in the middle column, left of it is `+y`. Cells that receive
     /// several points keep the nearest; empty cells are `0.0`.
     pub fn project(&self, scan: &LidarScan) -> RangeImage {
         let mut range_m = vec![0.0f32; self.rows * self.cols];
-        let d_alpha = self.d_alpha_rad();
-        let d_beta = self.d_beta_rad();
-        let beta_max = self.elevation_max_deg.to_radians();
         for p in &scan.points_in_lidar {
+            let Some((row, col)) = self.cell_of(p.map(|v| v as f64)) else {
+                continue;
+            };
             let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
             let r = (x * x + y * y + z * z).sqrt();
-            if !(r.is_finite() && r > 1e-3) {
-                continue;
-            }
-            let alpha = y.atan2(x); // (-pi, pi], 0 = forward, + = left
-            let beta = (z / r).clamp(-1.0, 1.0).asin();
-            let col = ((std::f64::consts::PI - alpha) / d_alpha).round() as isize;
-            let col = col.rem_euclid(self.cols as isize) as usize;
-            let row = ((beta_max - beta) / d_beta).round();
+            let col = (col.round() as isize).rem_euclid(self.cols as isize) as usize;
+            let row = row.round();
             if row < 0.0 || row >= self.rows as f64 {
                 continue;
             }

@@ -36,6 +36,14 @@ pub struct FlowPretrain {
     /// Layers whose outputs predict the flow (FlowNetS names, e.g. `conv3_1`).
     #[serde(default = "default_layers")]
     pub layers: Vec<String>,
+    /// The encoder to pre-train: `visual` (image pairs, the optical flow) or `lidar` (range
+    /// image pairs, the flow of every return's cell; [`lidar_pair_flow`]).
+    #[serde(default = "default_encoder")]
+    pub encoder: crate::model::Modality,
+}
+
+fn default_encoder() -> crate::model::Modality {
+    crate::model::Modality::Visual
 }
 
 fn default_layers() -> Vec<String> {
@@ -142,6 +150,52 @@ pub fn pair_flow(pair: &FramePair, calib: &Calibration, h: usize, w: usize) -> O
     ))
 }
 
+/// The range-image flow of a LIDAR pair, `(2, h, w)` (columns then rows, in cells of an `h x w`
+/// range image of `proj`): for every cell of the later scan with a return (its nearest point),
+/// where that point was in the earlier scan's image, the point moved by the motion between the
+/// two scans; columns wrap around (the shorter way). Cells without a return are 0. `None`
+/// without both scans' ground truth, the later scan or the LIDAR's mounting.
+pub fn lidar_pair_flow(
+    pair: &FramePair,
+    calib: &Calibration,
+    proj: &crate::sensors::RangeProjection,
+    h: usize,
+    w: usize,
+) -> Option<Vec<f32>> {
+    let scan = pair.curr.lidar.as_ref()?;
+    let body_from_lidar = calib.body_from_lidar?;
+    let prev_from_curr = (pair.world_from_prev? * body_from_lidar).inverse()
+        * (pair.world_from_curr? * body_from_lidar);
+    let (rows, cols) = (proj.rows as f64, proj.cols as f64);
+    let (sy, sx) = (h as f64 / rows, w as f64 / cols);
+    let mut out = vec![0f32; 2 * h * w];
+    let mut nearest = vec![f32::INFINITY; h * w];
+    for p in &scan.points_in_lidar {
+        let p = p.map(|v| v as f64);
+        let Some((row, col)) = proj.cell_of(p) else {
+            continue;
+        };
+        let (y, x) = ((row * sy).round(), (col * sx).round());
+        if y < 0.0 || y >= h as f64 {
+            continue;
+        }
+        let cell = y as usize * w + (x as usize % w);
+        let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() as f32;
+        if r >= nearest[cell] {
+            continue;
+        }
+        let q = prev_from_curr * nalgebra::Point3::new(p[0], p[1], p[2]);
+        let Some((row_prev, col_prev)) = proj.cell_of([q.x, q.y, q.z]) else {
+            continue;
+        };
+        nearest[cell] = r;
+        let dcol = (col_prev - col + cols / 2.0).rem_euclid(cols) - cols / 2.0;
+        out[cell] = (dcol * sx) as f32;
+        out[h * w + cell] = ((row_prev - row) * sy) as f32;
+    }
+    Some(out)
+}
+
 /// The flow heads: a 3x3 convolution to two channels on each tapped layer.
 pub struct FlowHeads {
     taps: Vec<usize>,
@@ -208,27 +262,41 @@ pub(super) fn pretrain(
 ) -> Result<Vec<FlowEpochLog>> {
     let device = candle_core::Device::Cpu;
     let cfg = model.config();
-    let enc = model
-        .flownet(crate::model::Modality::Visual)
-        .ok_or_else(|| TrainError::File {
-            path: recipe.name.clone().into(),
-            message: "flow_pretrain needs a model with a visual (image-pair) encoder".into(),
-        })?;
+    use crate::model::Modality;
+    let enc = model.flownet(fp.encoder).ok_or_else(|| TrainError::File {
+        path: recipe.name.clone().into(),
+        message: format!(
+            "flow_pretrain needs a model with a {} (image-pair) encoder",
+            fp.encoder.name()
+        ),
+    })?;
+    let fcfg = match fp.encoder {
+        Modality::Lidar => &cfg.lidar_flownet,
+        _ => &cfg.flownet,
+    };
     let taps = fp.taps()?;
     let pb = super::trainer::bar(0, format!("{} flow data", recipe.name));
-    // Visual inputs and flow targets per tap (scaled) of every clean pair with depth and
-    // ground truth.
-    let (h, w) = (cfg.flownet.height, cfg.flownet.width);
+    // The encoder's inputs and flow targets per tap (scaled) of every clean pair with depth
+    // (or LIDAR scans) and ground truth.
+    let (h, w) = (fcfg.height, fcfg.width);
     let strides: Vec<usize> = taps.iter().map(|&t| FlowNetEncoder::stride_at(t)).collect();
+    let lidar = fp.encoder == Modality::Lidar;
+    let proj = crate::sensors::RangeProjection::HDL32;
     let spec = DenseTarget {
-        m: crate::model::Modality::Visual,
+        m: fp.encoder,
         channels: 2,
         h,
         w,
         strides: &strides,
         divisor: FLOW_SCALE_PX,
-        target: |pair: &FramePair, calib: &Calibration| pair_flow(pair, calib, h, w),
-        needs: "flow pre-training needs pairs with a depth image, camera intrinsics and ground-truth poses (the synthetic worlds have them)",
+        target: |pair: &FramePair, calib: &Calibration| {
+            if lidar {
+                lidar_pair_flow(pair, calib, &proj, h, w)
+            } else {
+                pair_flow(pair, calib, h, w)
+            }
+        },
+        needs: "flow pre-training needs pairs with a depth image (a LIDAR scan for the lidar encoder), camera intrinsics and ground-truth poses (the synthetic worlds have them)",
     };
     let train = dense_set(&recipe.data.train, cfg, &spec, &device, |n| {
         pb.set_position(n as u64)
@@ -240,11 +308,12 @@ pub(super) fn pretrain(
     let head_map = candle_nn::VarMap::new();
     let heads = FlowHeads::new(
         &taps,
-        &cfg.flownet.widths,
+        &fcfg.widths,
         VarBuilder::from_varmap(&head_map, candle_core::DType::F32, &device).pp("flow_head"),
     )?;
     super::trainer::seeded_init(&head_map, recipe.seed, recipe.conv_init)?;
-    let mut vars = super::trainer::vars_where(varmap, |k| k.starts_with("flownet."))?;
+    let conv_prefix = fp.encoder.encoder_prefixes()[0];
+    let mut vars = super::trainer::vars_where(varmap, |k| k.starts_with(conv_prefix))?;
     vars.extend(super::trainer::vars_where(&head_map, |_| true)?);
     let zero_flow_epe_px = {
         let t = &val.targets[0];
@@ -400,6 +469,58 @@ mod tests {
             still / n as f32,
             backwards / n as f32
         );
+    }
+
+    #[test]
+    fn lidar_flow_follows_a_point_beside_the_road_backwards() {
+        use crate::data::{Frame, FramePair};
+        use crate::sensors::{LidarScan, RangeProjection};
+        use std::sync::Arc;
+        let proj = RangeProjection::HDL32;
+        // A point 10 m to the left, level with the sensor; the body moved 1 m forward between
+        // the scans, so in the earlier scan the point was 1 m further ahead.
+        let scan = LidarScan {
+            points_in_lidar: vec![[0.0, 10.0, 0.0]],
+            intensity: None,
+        };
+        let frame = |t_ns, lidar| Frame {
+            index: 0,
+            t_ns,
+            image: None,
+            depth: None,
+            lidar,
+        };
+        let pair = FramePair {
+            index: 0,
+            prev: Arc::new(frame(0, None)),
+            curr: Arc::new(frame(100_000_000, Some(scan))),
+            imu_window: Vec::new(),
+            world_from_prev: Some(Pose::identity()),
+            world_from_curr: Some(Pose::translation(1.0, 0.0, 0.0)),
+        };
+        let calib = Calibration {
+            body_from_lidar: Some(Pose::translation(0.0, 0.0, 0.8)),
+            ..Calibration::default()
+        };
+        let (h, w) = (proj.rows, proj.cols);
+        let f = lidar_pair_flow(&pair, &calib, &proj, h, w).unwrap();
+        let (row, col) = proj.cell_of([0.0, 10.0, 0.0]).unwrap();
+        let cell = row.round() as usize * w + col.round() as usize;
+        // Azimuth 90 deg then, atan2(10, 1) = 84.29 deg before: the column grows by 5.71 deg
+        // over d_alpha (azimuth decreases to the right).
+        let expect = (90.0f64 - 10f64.atan2(1.0).to_degrees()).to_radians() / proj.d_alpha_rad();
+        assert!(
+            (f[cell] as f64 - expect).abs() < 1e-3,
+            "{} vs {expect}",
+            f[cell]
+        );
+        assert!(
+            f[h * w + cell].abs() < 1e-6,
+            "a level point stays in its row"
+        );
+        // Every other cell has no return.
+        let moved = f.iter().filter(|v| v.abs() > 0.0).count();
+        assert_eq!(moved, 1);
     }
 
     #[test]
