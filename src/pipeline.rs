@@ -105,7 +105,8 @@ pub struct RunnerSnapshot {
     world_from_body: Option<Pose>,
 }
 
-/// FNV-1a 64 over the encoder config and every tensor of each modality's encoder, in name order.
+/// FNV-1a 64 over the encoder config and every tensor of each modality's encoder up to its
+/// projection (the features models share; each applies its own projection), in name order.
 fn encoder_fingerprints(
     cfg: &ModelConfig,
     varmap: &candle_nn::VarMap,
@@ -127,10 +128,11 @@ fn encoder_fingerprints(
             Modality::Depth => format!("{:?}", cfg.depth_resnet),
         };
         let mut h = fnv1a(FNV1A_OFFSET, encoder_cfg.as_bytes());
-        for name in names
-            .iter()
-            .filter(|n| m.encoder_prefixes().iter().any(|p| n.starts_with(p)))
-        {
+        let projection = m.projection_prefix();
+        for name in names.iter().filter(|n| {
+            m.encoder_prefixes().iter().any(|p| n.starts_with(p))
+                && !projection.is_some_and(|p| n.starts_with(p))
+        }) {
             h = fnv1a(h, name.as_bytes());
             let values: Vec<f32> = data[*name].as_tensor().flatten_all()?.to_vec1()?;
             for v in values {
@@ -270,8 +272,9 @@ fn step_models(
     device: &Device,
 ) -> Result<FrameResult, PipelineError> {
     let mut frames = Vec::with_capacity(models.len());
-    // Encoder features of this pair, shared by models with the same encoder (inference is
-    // deterministic up to the fusion, so sharing changes no result).
+    // Encoder features of this pair before the projections, shared by models with the same
+    // encoder trunk (inference is deterministic up to the fusion, so sharing changes no
+    // result); each model applies its own projection.
     let mut features: Vec<((Modality, u64), candle_core::Tensor)> = Vec::new();
     for m in models.iter_mut() {
         // Every modality goes through the cache: its raw input is prepared and encoded only by
@@ -287,12 +290,12 @@ fn step_models(
                         temperature: 1.0,
                         rng: &mut m.rng,
                     };
-                    let f = m.model.encode_modality(key.0, &x, &mut ctx)?.detach();
+                    let f = m.model.encode_trunk(key.0, &x, &mut ctx)?.detach();
                     features.push((*key, f.clone()));
                     f
                 }
             };
-            inputs.cached.push((key.0, f));
+            inputs.cached_trunk.push((key.0, f));
         }
         let temperature = m.model.config().temperature;
         let mut ctx = ForwardContext {
