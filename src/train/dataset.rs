@@ -21,10 +21,18 @@ pub struct Dataset {
     pub window_sequences: Vec<usize>,
     /// Pairs.
     pub len: usize,
-    /// Modalities whose inputs were replaced by cached features.
-    pub cached: Vec<Modality>,
-    /// Of those, the ones cached before the encoder's projection.
-    pub cached_trunk: Vec<Modality>,
+    /// Modalities whose inputs were replaced by cached features, and where in the encoder.
+    pub cached: Vec<(Modality, CacheStage)>,
+}
+
+/// Where in a frozen encoder its features were cached.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CacheStage {
+    /// The encoder's output: the model skips the encoder.
+    Output,
+    /// The features before the encoder's projection ([`crate::model::SelectFusion::encode_trunk`]):
+    /// the model applies only the (trained) projection.
+    Trunk,
 }
 
 impl Dataset {
@@ -38,15 +46,11 @@ impl Dataset {
         let mut inputs = ModelInputs::default();
         for (m, x) in &self.inputs {
             let v = x.index_select(&idx, 0)?;
-            if self.cached_trunk.contains(m) {
-                inputs.cached_trunk.push((*m, v));
-                continue;
+            match self.cached.iter().find(|(k, _)| k == m) {
+                Some((_, CacheStage::Output)) => inputs.cached.push((*m, v)),
+                Some((_, CacheStage::Trunk)) => inputs.cached_trunk.push((*m, v)),
+                None => inputs.set(*m, v),
             }
-            if self.cached.contains(m) {
-                inputs.cached.push((*m, v));
-                continue;
-            }
-            inputs.set(*m, v);
         }
         Ok((inputs, self.targets.index_select(&idx, 0)?))
     }
@@ -69,20 +73,15 @@ impl Dataset {
         runs
     }
 
-    /// Replaces a modality's raw inputs by cached `(N, d)` features: its encoder's output, or
-    /// with `trunk` the features before its projection.
-    pub fn cache(&mut self, m: Modality, features: Tensor, trunk: bool) {
+    /// Replaces a modality's raw inputs by cached `(N, d)` features taken at `stage`.
+    pub fn cache(&mut self, m: Modality, features: Tensor, stage: CacheStage) {
         for (k, x) in self.inputs.iter_mut() {
             if *k == m {
                 *x = features.clone();
             }
         }
-        if !self.cached.contains(&m) {
-            self.cached.push(m);
-        }
-        if trunk && !self.cached_trunk.contains(&m) {
-            self.cached_trunk.push(m);
-        }
+        self.cached.retain(|(k, _)| *k != m);
+        self.cached.push((m, stage));
     }
 }
 
@@ -224,7 +223,6 @@ pub fn build_dataset(
         window_sequences,
         len: n,
         cached: Vec::new(),
-        cached_trunk: Vec::new(),
     })
 }
 
@@ -242,7 +240,6 @@ mod tests {
             window_sequences: vec![0, 0, 0, 0, 1, 1, 1],
             len: 35,
             cached: Vec::new(),
-            cached_trunk: Vec::new(),
         };
         assert_eq!(
             data.window_runs(2, 0),

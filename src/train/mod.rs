@@ -11,7 +11,7 @@ mod recipe;
 pub mod scene_coords;
 mod trainer;
 
-pub use dataset::{Dataset, build_dataset, reversed_input};
+pub use dataset::{CacheStage, Dataset, build_dataset, reversed_input};
 pub use recipe::{ConvInit, DataSpec, Recipe, TemperatureSchedule};
 pub use trainer::{TrainOutcome, train};
 

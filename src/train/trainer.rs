@@ -1,6 +1,6 @@
 //! The optimiser loop.
 
-use super::{ConvInit, Dataset, Recipe, Result, TrainError, build_dataset};
+use super::{CacheStage, ConvInit, Dataset, Recipe, Result, TrainError, build_dataset};
 use crate::degrade::DegradeConfig;
 use crate::model::heads::{odometry_loss, relocalization_loss, window_translation_loss};
 use crate::model::{
@@ -258,12 +258,12 @@ fn epoch_plan(data: &Dataset, recipe: &Recipe, epoch: usize) -> Vec<PlannedStep>
     }
 }
 
-/// Encodes a frozen modality for every sample once (with `trunk`, up to its projection).
+/// Encodes a frozen modality for every sample once, up to `stage`.
 fn cache_features(
     model: &SelectFusion,
     data: &mut Dataset,
     m: Modality,
-    trunk: bool,
+    stage: CacheStage,
 ) -> Result<()> {
     let Some((_, x)) = data.inputs.iter().find(|(k, _)| *k == m).cloned() else {
         return Ok(());
@@ -279,14 +279,13 @@ fn cache_features(
             rng: &mut rng,
         };
         let x = x.narrow(0, start, len)?;
-        let f = if trunk {
-            model.encode_trunk(m, &x, &mut ctx)?
-        } else {
-            model.encode_modality(m, &x, &mut ctx)?
+        let f = match stage {
+            CacheStage::Trunk => model.encode_trunk(m, &x, &mut ctx)?,
+            CacheStage::Output => model.encode_modality(m, &x, &mut ctx)?,
         };
         feats.push(f.detach());
     }
-    data.cache(m, Tensor::cat(&feats, 0)?, trunk);
+    data.cache(m, Tensor::cat(&feats, 0)?, stage);
     Ok(())
 }
 
@@ -437,9 +436,13 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
     )?;
     pb.finish_and_clear();
     for &m in &recipe.freeze {
-        let trunk = recipe.train_projection && m.projection_prefix().is_some();
-        cache_features(&model, &mut train_set, m, trunk)?;
-        cache_features(&model, &mut val_set, m, trunk)?;
+        let stage = if recipe.train_projection && m.projection_prefix().is_some() {
+            CacheStage::Trunk
+        } else {
+            CacheStage::Output
+        };
+        cache_features(&model, &mut train_set, m, stage)?;
+        cache_features(&model, &mut val_set, m, stage)?;
     }
     log.data = (train_set.len, val_set.len, t0.elapsed().as_secs_f64());
     let frozen: Vec<&str> = recipe
