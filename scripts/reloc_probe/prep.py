@@ -9,13 +9,13 @@ DIR = os.environ.get("DIR", "/tmp/reloc_probe")
 def rd_str(b, o):
     o = (o + 3) & ~3; n = struct.unpack_from('<I', b, o)[0]; o += 4
     return b[o:o+n-1].decode(), o + n
-def parse_header(b, o):
-    o = 4  # CDR encapsulation
+def parse_header(b):
+    o = 4  # after the CDR encapsulation header
     sec, ns = struct.unpack_from('<iI', b, o); o += 8
     fid, o = rd_str(b, o)
     return sec + ns * 1e-9, o
 def image(b):
-    t, o = parse_header(b, 0)
+    t, o = parse_header(b)
     o = (o + 3) & ~3
     h, w = struct.unpack_from('<II', b, o); o += 8
     enc, o = rd_str(b, o)
@@ -24,11 +24,9 @@ def image(b):
     data = b[o:o+n]
     return t, enc, h, w, data
 def pose(b):
-    t, o = parse_header(b, 0)
-    o = (o + 7) & ~7  # float64 alignment relative to data start (after 4-byte encapsulation)
-    # CDR alignment is relative to byte 4
-    o2 = 4 + ((o - 4 + 7) & ~7)
-    v = struct.unpack_from('<7d', b, o2)
+    t, o = parse_header(b)
+    o = 4 + ((o - 4 + 7) & ~7)  # float64 alignment, counted from the end of the encapsulation
+    v = struct.unpack_from('<7d', b, o)
     return t, v
 def load(path):
     rgb, dep, gt = [], [], []

@@ -2,7 +2,8 @@
 with a linear pose head (`lin`) or the temporal LSTM over windows of 5 (`lstm`).
 Usage: DIR=... [FR=50] python3 train.py lin|lstm EPOCHS NTAKES (20: takes 0-19; 220: with the
 200 short takes)"""
-import numpy as np, torch, torch.nn as nn, sys, time, os
+import math, os, sys, time
+import numpy as np, torch, torch.nn as nn
 DIR = os.environ.get('DIR', '/tmp/reloc_probe')
 torch.manual_seed(0); torch.set_num_threads(2)
 Z = np.load(f'{DIR}/room.npz')
@@ -10,7 +11,6 @@ mode = sys.argv[1]; epochs = int(sys.argv[2]); ntakes = int(sys.argv[3]) if len(
 def X(k):
     x = torch.tensor(Z[f'x{k}']).float().permute(0, 3, 1, 2) / 255 - 0.43
     return x
-import os
 FR = int(os.environ.get('FR', 50))
 extra = (list(range(21,100)) + list(range(200,321)))[:max(0, ntakes - 20)]
 tr = list(range(20)) + extra
@@ -38,7 +38,7 @@ class Net(nn.Module):
         if mode == 'lstm':
             s.lstm = nn.LSTM(64, 128, 2, batch_first=True, dropout=0.2); s.head = nn.Linear(128, 7)
         else:
-            s.head = nn.Sequential(nn.ReLU(), nn.Linear(64, 7)) if mode == 'mlp' else nn.Linear(64, 7)
+            s.head = nn.Linear(64, 7)
     def forward(s, x, t=1):
         f = s.fc(s.layers(s.stem(x)).mean((2, 3)))
         if mode == 'lstm':
@@ -53,7 +53,6 @@ def err(o, p):
     d = (q * p[:, 3:]).sum(1).abs().clamp(max=1)
     return pe.median().item(), (2 * torch.acos(d) * 57.3).median().item()
 net = Net(); opt = torch.optim.Adam(net.parameters(), 1e-3)
-import math
 T = 5; n = len(Xtr) // T
 def evaluate(k):
     net.eval()

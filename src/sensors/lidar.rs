@@ -45,8 +45,9 @@ impl RangeProjection {
     }
 
     /// The continuous `(row, col)` of a point (before rounding; the column in `[0, cols)`,
-    /// the row unbounded); `None` for a point at the origin or not finite.
-    pub fn cell_of(&self, p: [f64; 3]) -> Option<(f64, f64)> {
+    /// the row unbounded) and its range `r` (metres); `None` for a point at the origin or not
+    /// finite.
+    pub fn cell_of(&self, p: [f64; 3]) -> Option<(f64, f64, f64)> {
         let (x, y, z) = (p[0], p[1], p[2]);
         let r = (x * x + y * y + z * z).sqrt();
         if !(r.is_finite() && r > 1e-3) {
@@ -57,7 +58,7 @@ impl RangeProjection {
         let col =
             ((std::f64::consts::PI - alpha) / self.d_alpha_rad()).rem_euclid(self.cols as f64);
         let row = (self.elevation_max_deg.to_radians() - beta) / self.d_beta_rad();
-        Some((row, col))
+        Some((row, col, r))
     }
 
     /// Projects a scan. Column 0 looks backwards and azimuth decreases to the right, so the
@@ -66,11 +67,9 @@ impl RangeProjection {
     pub fn project(&self, scan: &LidarScan) -> RangeImage {
         let mut range_m = vec![0.0f32; self.rows * self.cols];
         for p in &scan.points_in_lidar {
-            let Some((row, col)) = self.cell_of(p.map(|v| v as f64)) else {
+            let Some((row, col, r)) = self.cell_of(p.map(|v| v as f64)) else {
                 continue;
             };
-            let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
-            let r = (x * x + y * y + z * z).sqrt();
             let col = (col.round() as isize).rem_euclid(self.cols as isize) as usize;
             let row = row.round();
             if row < 0.0 || row >= self.rows as f64 {

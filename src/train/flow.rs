@@ -172,7 +172,7 @@ pub fn lidar_pair_flow(
     let mut nearest = vec![f32::INFINITY; h * w];
     for p in &scan.points_in_lidar {
         let p = p.map(|v| v as f64);
-        let Some((row, col)) = proj.cell_of(p) else {
+        let Some((row, col, r)) = proj.cell_of(p) else {
             continue;
         };
         let (y, x) = ((row * sy).round(), (col * sx).round());
@@ -180,12 +180,12 @@ pub fn lidar_pair_flow(
             continue;
         }
         let cell = y as usize * w + (x as usize % w);
-        let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() as f32;
+        let r = r as f32;
         if r >= nearest[cell] {
             continue;
         }
         let q = prev_from_curr * nalgebra::Point3::new(p[0], p[1], p[2]);
-        let Some((row_prev, col_prev)) = proj.cell_of([q.x, q.y, q.z]) else {
+        let Some((row_prev, col_prev, _)) = proj.cell_of([q.x, q.y, q.z]) else {
             continue;
         };
         nearest[cell] = r;
@@ -504,7 +504,7 @@ mod tests {
         };
         let (h, w) = (proj.rows, proj.cols);
         let f = lidar_pair_flow(&pair, &calib, &proj, h, w).unwrap();
-        let (row, col) = proj.cell_of([0.0, 10.0, 0.0]).unwrap();
+        let (row, col, _) = proj.cell_of([0.0, 10.0, 0.0]).unwrap();
         let cell = row.round() as usize * w + col.round() as usize;
         // Azimuth 90 deg then, atan2(10, 1) = 84.29 deg before: the column grows by 5.71 deg
         // over d_alpha (azimuth decreases to the right).
