@@ -1,5 +1,5 @@
 //! Synthetic rendering and sequence generation speed (run: `cargo bench --bench synthetic`).
-//! Prints one table; the README's performance section quotes it with the machine it ran on.
+//! Prints one table; docs/performance.md quotes it with the machine it ran on.
 
 use selectfusion::data::mcap::{McapTopics, write_sequence_mcap};
 use selectfusion::data::synthetic::{SyntheticSpec, World};

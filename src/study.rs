@@ -14,7 +14,7 @@ use crate::analysis::masks::{
 use crate::analysis::report::Table;
 use crate::analysis::{ModelMetrics, model_metrics};
 use crate::data::{OpenOptions, open_sequence};
-use crate::degrade::{Degradation, DegradationSpec, DegradeConfig, SeverityMode};
+use crate::degrade::{Degradation, DegradationSpec, DegradeConfig, Preset, SeverityMode};
 use crate::model::Task;
 use crate::pipeline::{ModelRunner, PipelineError, run};
 use serde::Serialize;
@@ -52,17 +52,25 @@ pub enum StudyError {
 /// One test condition.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub enum TestSet {
-    /// A degradation preset (`clean`, `vision`, `all` or a type name at 30%).
-    Preset(String),
+    /// A degradation preset (`clean`, `vision`, `all` or a type at 30%).
+    Preset(Preset),
     /// One type on every pair of one contiguous window (frames 40%..60%), for mask response.
     Window(Degradation),
 }
 
 impl TestSet {
+    /// Parses a test-set name: a preset name, or `<type>@window`.
+    pub fn from_name(name: &str) -> Result<Self, crate::degrade::DegradeError> {
+        match name.strip_suffix("@window") {
+            Some(kind) => Ok(Self::Window(Degradation::from_name(kind)?)),
+            None => Ok(Self::Preset(Preset::from_name(name)?)),
+        }
+    }
+
     /// Name in tables (`clean`, `blur`, `blur@window`).
     pub fn name(&self) -> String {
         match self {
-            Self::Preset(p) => p.clone(),
+            Self::Preset(p) => p.name().to_string(),
             Self::Window(d) => format!("{}@window", d.name()),
         }
     }
@@ -70,7 +78,7 @@ impl TestSet {
     /// The degradation config of this set for a sequence of `frames` frames.
     pub fn config(&self, seed: u64, frames: usize) -> Result<DegradeConfig, StudyError> {
         match self {
-            Self::Preset(p) => Ok(DegradeConfig::preset(p, seed)?),
+            Self::Preset(p) => Ok(DegradeConfig::from_preset(*p, seed)),
             Self::Window(kind) => {
                 let mut cfg = DegradeConfig::clean(seed);
                 cfg.specs.push(DegradationSpec {
@@ -106,15 +114,15 @@ pub fn task_degradations(task: Task) -> Vec<Degradation> {
 /// The paper's test sets for a task: clean, `vision`, `all` (odometry), each type at 30%, and
 /// each type as a window.
 pub fn task_test_sets(task: Task) -> Vec<TestSet> {
-    let mut sets: Vec<TestSet> = ["clean", "vision"]
-        .into_iter()
-        .map(|s| TestSet::Preset(s.into()))
-        .collect();
+    let mut sets = vec![
+        TestSet::Preset(Preset::Clean),
+        TestSet::Preset(Preset::Vision),
+    ];
     if task != Task::Reloc {
-        sets.push(TestSet::Preset("all".into()));
+        sets.push(TestSet::Preset(Preset::All));
     }
     let types = task_degradations(task);
-    sets.extend(types.iter().map(|d| TestSet::Preset(d.name().into())));
+    sets.extend(types.iter().map(|&d| TestSet::Preset(Preset::Single(d))));
     sets.extend(types.into_iter().map(TestSet::Window));
     sets
 }
@@ -192,9 +200,13 @@ pub struct StudyModel {
     /// Weights hash.
     pub hash: String,
     /// Task.
-    pub task: String,
-    /// `direct`/`soft`/`hard` or the single modality.
-    pub fusion: String,
+    pub task: Task,
+    /// Fusion or single modality (JSON `fusion`: `direct`/`soft`/`hard` or the modality).
+    #[serde(
+        rename = "fusion",
+        serialize_with = "crate::analysis::serialize_kind_name"
+    )]
+    pub kind: crate::model::ModelKind,
     /// Whether it has masks (soft, hard).
     pub masked: bool,
     /// Modalities in rate order.
@@ -207,7 +219,7 @@ pub struct StudyResult {
     /// Settings.
     pub config: StudyConfig,
     /// The task (all models share it).
-    pub task: String,
+    pub task: Task,
     /// The models.
     pub models: Vec<StudyModel>,
     /// Every run.
@@ -254,8 +266,8 @@ pub fn run_study(
             name: m.name.clone(),
             path: p.clone(),
             hash: m.hash.clone(),
-            task: task.name().into(),
-            fusion: m.config().kind.name().into(),
+            task,
+            kind: m.config().kind,
             masked: m.config().kind.has_mask(),
             modalities: m
                 .config()
@@ -297,57 +309,8 @@ pub fn run_study(
                         context: label.clone(),
                         source: e,
                     })?;
-                let metrics = model_metrics(&results, &runners, &kitti);
-                let per_model = runners
-                    .iter()
-                    .zip(metrics)
-                    .enumerate()
-                    .map(|(i, (r, metrics))| {
-                        let names: Vec<&str> =
-                            r.config().modalities().iter().map(|m| m.name()).collect();
-                        let masked = r.config().kind.has_mask();
-                        ModelRun {
-                            metrics,
-                            rates_by_degradation: if masked {
-                                rates_by_degradation(&results, i)
-                            } else {
-                                BTreeMap::new()
-                            },
-                            motion: (masked && set == &TestSet::Preset("clean".into()))
-                                .then(|| motion_correlation(&results, i, &names))
-                                .flatten(),
-                            response: match set {
-                                TestSet::Window(kind) if masked => {
-                                    mask_response(&results, i, *kind, &names)
-                                }
-                                _ => Vec::new(),
-                            },
-                        }
-                    })
-                    .collect();
-                let baselines = if task == Task::Reloc {
-                    crate::analysis::reloc_baselines(&results)
-                        .into_iter()
-                        .map(|(name, p, o)| BaselineRun {
-                            name,
-                            t_rel_percent: None,
-                            r_rel_deg_per_100m: None,
-                            ate_m: None,
-                            reloc_medians: Some((p, o)),
-                        })
-                        .collect()
-                } else {
-                    crate::analysis::baseline_metrics(&results, &kitti)
-                        .into_iter()
-                        .map(|(name, t, r, a)| BaselineRun {
-                            name,
-                            t_rel_percent: t,
-                            r_rel_deg_per_100m: r,
-                            ate_m: Some(a),
-                            reloc_medians: None,
-                        })
-                        .collect()
-                };
+                let per_model = model_runs(&results, &runners, set, &kitti);
+                let baselines = baseline_runs(task, &results, &kitti);
                 runs.push(StudyRun {
                     baselines,
                     seed,
@@ -363,11 +326,76 @@ pub fn run_study(
     }
     Ok(StudyResult {
         config: cfg.clone(),
-        task: task.name().into(),
+        task,
         models,
         runs,
         tool_version: env!("CARGO_PKG_VERSION").into(),
     })
+}
+
+/// Every model's metrics and mask analysis on one run of test set `set`.
+fn model_runs(
+    results: &[crate::pipeline::FrameResult],
+    runners: &[ModelRunner],
+    set: &TestSet,
+    kitti: &crate::eval::KittiConfig,
+) -> Vec<ModelRun> {
+    let metrics = model_metrics(results, runners, kitti);
+    runners
+        .iter()
+        .zip(metrics)
+        .enumerate()
+        .map(|(i, (r, metrics))| {
+            let names: Vec<&str> = r.config().modalities().iter().map(|m| m.name()).collect();
+            let masked = r.config().kind.has_mask();
+            ModelRun {
+                metrics,
+                rates_by_degradation: if masked {
+                    rates_by_degradation(results, i)
+                } else {
+                    BTreeMap::new()
+                },
+                motion: (masked && *set == TestSet::Preset(Preset::Clean))
+                    .then(|| motion_correlation(results, i, &names))
+                    .flatten(),
+                response: match set {
+                    TestSet::Window(kind) if masked => mask_response(results, i, *kind, &names),
+                    _ => Vec::new(),
+                },
+            }
+        })
+        .collect()
+}
+
+/// The task's trivial baselines on one run.
+fn baseline_runs(
+    task: Task,
+    results: &[crate::pipeline::FrameResult],
+    kitti: &crate::eval::KittiConfig,
+) -> Vec<BaselineRun> {
+    if task == Task::Reloc {
+        crate::analysis::reloc_baselines(results)
+            .into_iter()
+            .map(|b| BaselineRun {
+                name: b.name,
+                t_rel_percent: None,
+                r_rel_deg_per_100m: None,
+                ate_m: None,
+                reloc_medians: Some((b.median_position_m, b.median_orientation_deg)),
+            })
+            .collect()
+    } else {
+        crate::analysis::baseline_metrics(results, kitti)
+            .into_iter()
+            .map(|b| BaselineRun {
+                name: b.name,
+                t_rel_percent: b.t_rel_percent,
+                r_rel_deg_per_100m: b.r_rel_deg_per_100m,
+                ate_m: Some(b.ate_m),
+                reloc_medians: None,
+            })
+            .collect()
+    }
 }
 
 /// Mean and sample standard deviation (`None` for fewer than two values).
@@ -469,7 +497,7 @@ impl StudyResult {
     /// Errors per test set (rows) and model (columns): `t_rel / r_rel` for odometry, median
     /// `position m / orientation deg` for relocalization.
     pub fn error_table(&self) -> Table {
-        let reloc = self.task == "reloc";
+        let reloc = self.task == Task::Reloc;
         self.per_set_table(
             |set, i| {
                 let (a, b) = if reloc {
@@ -704,10 +732,10 @@ impl StudyResult {
         };
         let mut s = format!(
             "# SelectFusion study: {} ({spread}; values averaged over {} held-out sequence(s))\n\n",
-            self.task,
+            self.task.name(),
             self.config.sequences.len()
         );
-        if self.task == "reloc" {
+        if self.task == Task::Reloc {
             s.push_str("## Median position (m) / orientation (deg) error\n\n");
             s.push_str(&self.error_table().to_markdown());
         } else {
@@ -731,7 +759,7 @@ impl StudyResult {
         for m in &self.models {
             models.push(vec![
                 m.name.clone(),
-                m.fusion.clone(),
+                m.kind.name().to_string(),
                 m.hash.clone(),
                 m.path.display().to_string(),
             ]);
@@ -813,6 +841,6 @@ mod tests {
         let cfg = TestSet::Window(Degradation::Blur).config(3, 100).unwrap();
         assert_eq!(cfg.specs[0].frames, Some([40, 60]));
         assert_eq!(cfg.seed, 3);
-        assert!(!task_test_sets(Task::Reloc).contains(&TestSet::Preset("all".into())));
+        assert!(!task_test_sets(Task::Reloc).contains(&TestSet::Preset(Preset::All)));
     }
 }

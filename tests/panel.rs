@@ -6,20 +6,28 @@ use eframe::egui;
 use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable;
 use selectfusion::app::{COMPARE, PanelApp, PanelSettings, SAVE, STEP};
-use selectfusion::degrade::Degradation;
+use selectfusion::data::open_sequence;
+use selectfusion::degrade::{Degradation, DegradeConfig};
+use selectfusion::pipeline::{ModelRunner, run};
 use std::path::PathBuf;
 use std::time::Duration;
 
 const WAIT: Duration = Duration::from_secs(60);
 
-fn harness() -> Harness<'static, PanelApp> {
+const SEQUENCE: &str = "synthetic:driving?seed=104&frames=40&width=192&height=64&lidar=0";
+
+fn model_paths() -> Vec<PathBuf> {
     let models = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+    ["vio-vision", "vio-direct", "vio-soft", "vio-hard"]
+        .iter()
+        .map(|m| models.join(format!("{m}.safetensors")))
+        .collect()
+}
+
+fn harness() -> Harness<'static, PanelApp> {
     let settings = PanelSettings {
-        sequence: "synthetic:driving?seed=104&frames=40&width=192&height=64&lidar=0".into(),
-        models: ["vio-vision", "vio-direct", "vio-soft", "vio-hard"]
-            .iter()
-            .map(|m| models.join(format!("{m}.safetensors")))
-            .collect(),
+        sequence: SEQUENCE.into(),
+        models: model_paths(),
         ..PanelSettings::default()
     };
     let mut h = Harness::builder()
@@ -80,6 +88,26 @@ fn panel_steps_toggles_a_degradation_and_compares_with_the_clean_stream() {
         assert_eq!(c.frame, f.frame);
         assert!(c.applied.is_empty());
         assert_eq!(c.ground_truth, f.ground_truth);
+    }
+    // The clean run is exactly the models on the clean stream from the start (the first three
+    // pairs were clean, so the comparison resumed the same states a clean run has there).
+    let seq = open_sequence(SEQUENCE, &Default::default()).unwrap();
+    let mut runners: Vec<ModelRunner> = model_paths()
+        .iter()
+        .map(|p| ModelRunner::load(p, 0).unwrap())
+        .collect();
+    let reference = run(seq.as_ref(), &mut runners, DegradeConfig::clean(0), |_| {}).unwrap();
+    for (c, r) in app.clean.iter().zip(&reference[3..]) {
+        assert_eq!(c.frame, r.pair.curr.index);
+        for (m, (view, frame)) in c.models.iter().zip(&r.models).enumerate() {
+            let t = frame.world_from_body.translation.vector;
+            assert_eq!(
+                view.position,
+                [t.x, t.y, t.z],
+                "model {m}, frame {}",
+                c.frame
+            );
+        }
     }
     let vision = 0;
     assert_ne!(

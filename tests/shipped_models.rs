@@ -3,10 +3,13 @@
 //! relocalization models beat holding the first pose on a held-out take. The full
 //! evaluation is `selectfusion evaluate` (see the README).
 
-use selectfusion::analysis::{ModelMetrics, baseline_metrics, model_metrics, reloc_baselines};
+use selectfusion::analysis::{
+    ModelMetrics, OdometryBaseline, baseline_metrics, model_metrics, reloc_baselines,
+};
 use selectfusion::data::open_sequence;
 use selectfusion::degrade::DegradeConfig;
 use selectfusion::eval::KittiConfig;
+use selectfusion::model::{ModelKind, Task};
 use selectfusion::pipeline::{ModelRunner, run};
 use std::path::PathBuf;
 
@@ -18,12 +21,13 @@ const VIO_MODELS: [&str; 5] = [
     "vio-hard",
 ];
 
-/// `(name, t_rel %, r_rel deg/100 m, ATE m)` of a trivial baseline.
-type Baseline = (String, Option<f64>, Option<f64>, f64);
-
 /// Loads shipped models and runs them on a clean held-out drive of `frames` frames: per-model
 /// metrics and the trivial baselines, over 25-75 m segments.
-fn run_shipped(names: &[&str], spec: &str, frames: usize) -> (Vec<ModelMetrics>, Vec<Baseline>) {
+fn run_shipped(
+    names: &[&str],
+    spec: &str,
+    frames: usize,
+) -> (Vec<ModelMetrics>, Vec<OdometryBaseline>) {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
     let mut runners: Vec<ModelRunner> = names
         .iter()
@@ -52,7 +56,10 @@ fn shipped_vio_models_run_and_beat_trivial_baselines() {
         "synthetic:driving?seed=101&frames=150&width=192&height=64&lidar=0",
         150,
     );
-    let worst_baseline_ate = baselines.iter().map(|b| b.3).fold(f64::INFINITY, f64::min);
+    let worst_baseline_ate = baselines
+        .iter()
+        .map(|b| b.ate_m)
+        .fold(f64::INFINITY, f64::min);
     for m in &metrics {
         assert!(
             m.ate_m()
@@ -65,10 +72,10 @@ fn shipped_vio_models_run_and_beat_trivial_baselines() {
         let t = m.t_rel_percent().expect("segments fit");
         let tb = baselines
             .iter()
-            .filter_map(|b| b.1)
+            .filter_map(|b| b.t_rel_percent)
             .fold(f64::INFINITY, f64::min);
         assert!(t < tb, "{}: t_rel {t:.1}% vs baselines {tb:.1}%", m.name);
-        if m.fusion == "hard" || m.fusion == "soft" {
+        if m.kind.has_mask() {
             assert_eq!(
                 m.selection_rate.len(),
                 2,
@@ -124,13 +131,16 @@ fn shipped_lvo_models_run_and_beat_trivial_baselines() {
         "synthetic:driving?seed=101&frames=300&width=192&height=64",
         300,
     );
-    let best_baseline_ate = baselines.iter().map(|b| b.3).fold(f64::INFINITY, f64::min);
+    let best_baseline_ate = baselines
+        .iter()
+        .map(|b| b.ate_m)
+        .fold(f64::INFINITY, f64::min);
     let best_baseline_t_rel = baselines
         .iter()
-        .filter_map(|b| b.1)
+        .filter_map(|b| b.t_rel_percent)
         .fold(f64::INFINITY, f64::min);
     for m in &metrics {
-        assert_eq!(m.task, "lvo");
+        assert_eq!(m.task, Task::Lvo);
         assert!(
             m.ate_m().is_some_and(|a| a < best_baseline_ate),
             "{}: ATE {:?} m vs best trivial baseline {:.2} m",
@@ -160,7 +170,7 @@ const RELOC_MODELS: [&str; 5] = [
 /// the fused models also beat the mean-pose oracle (the take's own mean pose) in both. Measured
 /// on this take: fused 0.29-0.36 m / 6.9-7.8 deg, RGB 0.47 / 8.4, depth 0.36 / 47.5, first pose
 /// 0.72 / 65.1, mean pose 0.47 / 10.5. Not every take is this good: on take 100 the fused models
-/// are 0.91-0.97 m off against first pose's 0.84 (README, "RGB-depth relocalization").
+/// are 0.91-0.97 m off against first pose's 0.84 (docs/experiments.md, "RGB-depth relocalization").
 #[test]
 fn shipped_reloc_models_run_and_beat_trivial_baselines() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
@@ -180,21 +190,21 @@ fn shipped_reloc_models_run_and_beat_trivial_baselines() {
     let baseline = |name: &str| {
         baselines
             .iter()
-            .find(|b| b.0 == name)
-            .map(|b| (b.1, b.2))
+            .find(|b| b.name == name)
+            .map(|b| (b.median_position_m, b.median_orientation_deg))
             .unwrap_or_else(|| panic!("no {name} baseline"))
     };
     let (first_p, first_o) = baseline("first-pose");
     let (mean_p, mean_o) = baseline("mean-pose");
     for (i, m) in metrics.iter().enumerate() {
-        assert_eq!(m.task, "reloc");
+        assert_eq!(m.task, Task::Reloc);
         let (p, o) = m.reloc_medians().expect("relocalization errors");
         assert!(
             p < first_p && o < first_o,
             "{}: {p:.2} m / {o:.1} deg vs first pose {first_p:.2} / {first_o:.1}",
             m.name
         );
-        let fused = matches!(m.fusion.as_str(), "direct" | "soft" | "hard");
+        let fused = matches!(m.kind, ModelKind::Fused(_));
         if fused {
             assert!(
                 p < mean_p && o < mean_o,
@@ -206,7 +216,7 @@ fn shipped_reloc_models_run_and_beat_trivial_baselines() {
         let first = results[0].models[i].world_from_body.translation.vector;
         let last = results[298].models[i].world_from_body.translation.vector;
         assert!((first - last).norm() > 1e-4, "{}", m.name);
-        let masked = matches!(m.fusion.as_str(), "soft" | "hard");
+        let masked = m.kind.has_mask();
         assert_eq!(
             m.selection_rate.len(),
             if masked { 2 } else { 0 },

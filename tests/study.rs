@@ -1,7 +1,7 @@
 //! `selectfusion study` end to end on a short held-out drive: runs per seed and test set,
 //! spreads over seeds, the mask response window, the three output files, and determinism.
 
-use selectfusion::degrade::Degradation;
+use selectfusion::degrade::{Degradation, Preset};
 use selectfusion::study::{StudyConfig, TestSet, run_study};
 use std::path::PathBuf;
 
@@ -15,8 +15,8 @@ fn config() -> StudyConfig {
         sequences: vec!["synthetic:driving?seed=103&frames=60&width=192&height=64&lidar=0".into()],
         seeds: vec![0, 1],
         test_sets: vec![
-            TestSet::Preset("clean".into()),
-            TestSet::Preset("missing-image".into()),
+            TestSet::Preset(Preset::Clean),
+            TestSet::Preset(Preset::Single(Degradation::MissingImage)),
             TestSet::Window(Degradation::MissingImage),
         ],
         kitti_lengths_m: Some(vec![10.0, 20.0, 40.0]),
@@ -28,8 +28,8 @@ fn study_writes_the_paper_tables_with_spreads_and_mask_response() {
     let cfg = config();
     let result = run_study(&cfg, |_, _, _| {}).unwrap();
     assert_eq!(result.runs.len(), 2 * 3);
-    assert_eq!(result.task, "vio");
-    assert_eq!(result.models[1].fusion, "hard");
+    assert_eq!(result.task, selectfusion::model::Task::Vio);
+    assert_eq!(result.models[1].kind.name(), "hard");
     assert_eq!(result.models[1].hash.len(), 16);
 
     // Errors: one row per non-window set; two seeds give mean ± std.

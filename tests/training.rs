@@ -2,7 +2,7 @@
 //! encoders stay untouched.
 
 use selectfusion::model::{Fusion, Modality, ModelKind, Preset, Task};
-use selectfusion::train::{DataSpec, Recipe, TemperatureSchedule, train};
+use selectfusion::train::{Augment, DataSpec, Recipe, TemperatureSchedule, train};
 use std::sync::atomic::AtomicBool;
 
 fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
@@ -16,7 +16,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
             validation: vec![
                 "synthetic:driving?seed=32&frames=21&width=192&height=64&lidar=0".into(),
             ],
-            augment: "missing-image=0.2".into(),
+            augment: Augment::parse("missing-image=0.2").unwrap(),
         },
         epochs,
         batch: 4,
@@ -294,7 +294,7 @@ fn window_translation_loss_is_added_for_odometry_only() {
     r.task = selectfusion::model::Task::Reloc;
     r.data.train = vec!["synthetic:room?seed=1&take=0&frames=11&width=64&height=64".into()];
     r.data.validation = vec!["synthetic:room?seed=1&take=1&frames=6&width=64&height=64".into()];
-    r.data.augment = String::new();
+    r.data.augment = Augment::Clean;
     r.window_translation_weight = Some(1.0);
     let err = train(&r, false, &stop).unwrap_err().to_string();
     assert!(err.contains("window_translation_weight"), "{err}");
@@ -477,7 +477,7 @@ fn scene_coordinate_pretraining_teaches_the_rgb_encoder_and_needs_one() {
     r.task = Task::Reloc;
     r.data.train = vec!["synthetic:room?seed=1&take=0&frames=41&width=64&height=64".into()];
     r.data.validation = vec!["synthetic:room?seed=1&take=20&frames=21&width=64&height=64".into()];
-    r.data.augment = String::new();
+    r.data.augment = Augment::Clean;
     r.quaternion_loss = selectfusion::model::QuaternionLoss::SignInvariant;
     r.scene_coord_pretrain = Some(SceneCoordPretrain {
         epochs: 4,
@@ -509,4 +509,60 @@ fn scene_coordinate_pretraining_teaches_the_rgb_encoder_and_needs_one() {
     });
     let err = train(&imu, false, &stop).unwrap_err().to_string();
     assert!(err.contains("ResNet"), "{err}");
+}
+
+/// The trainer reports through events, never by printing: a data stage, one stage per epoch
+/// with a step per batch, an epoch line each, and stages that always end.
+#[test]
+fn training_reports_stages_steps_and_epoch_lines_as_events() {
+    use selectfusion::train::{Reporter, TrainEvent, train_reporting};
+    use std::sync::Mutex;
+    let dir = tempfile::tempdir().unwrap();
+    let stop = AtomicBool::new(false);
+    let r = recipe(ModelKind::Single(Modality::Inertial), dir.path(), 2);
+    let events = Mutex::new(Vec::new());
+    let collect = |e: TrainEvent| events.lock().unwrap().push(e);
+    let out = train_reporting(&r, false, &stop, Reporter::new(&collect)).unwrap();
+    let events = events.into_inner().unwrap();
+    let begins: Vec<&str> = events
+        .iter()
+        .filter_map(|e| match e {
+            TrainEvent::Begin { label, .. } => Some(label.as_str()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(begins, ["t data", "t epoch 1/2", "t epoch 2/2"]);
+    let ends = events.iter().filter(|e| **e == TrainEvent::End).count();
+    assert_eq!(ends, begins.len(), "every stage ends");
+    // Each epoch stage counts its batches up to its total.
+    for epoch in 1..=2 {
+        let label = format!("t epoch {epoch}/2");
+        let at = events
+            .iter()
+            .position(|e| matches!(e, TrainEvent::Begin { label: l, .. } if *l == label))
+            .unwrap();
+        let TrainEvent::Begin { total, .. } = &events[at] else {
+            unreachable!()
+        };
+        let last = events[at + 1..]
+            .iter()
+            .take_while(|e| **e != TrainEvent::End)
+            .filter_map(|e| match e {
+                TrainEvent::Step { done, status } => Some((*done, status.clone())),
+                _ => None,
+            })
+            .last()
+            .expect("steps reported");
+        assert_eq!(last.0, *total);
+        assert!(last.1.starts_with("loss "), "{}", last.1);
+    }
+    let notes: Vec<&String> = events
+        .iter()
+        .filter_map(|e| match e {
+            TrainEvent::Note(n) => Some(n),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(notes.len(), out.log.epochs.len());
+    assert!(notes[1].starts_with("t epoch 2: train "), "{}", notes[1]);
 }

@@ -17,7 +17,8 @@ jobs:
       # beside the repository before this step in your own setup.
       - run: cargo fmt --check
       - run: cargo clippy --all-targets --release -- -D warnings
-      - run: sudo apt-get install -y mesa-vulkan-drivers libvulkan1 libegl1 libxkbcommon-x11-0
+      # .ci/run calls .ci/test (installs the Vulkan driver and Python packages, runs every
+      # test), then writes and verifies the recordings.
       - run: .ci/run
       - uses: actions/upload-artifact@v4
         with:

@@ -1,11 +1,13 @@
 //! Analysis of pipeline results: per-model odometry metrics, selection rates, trivial
 //! baselines.
 
+pub mod evaluation;
 pub mod masks;
 pub mod report;
 
 use crate::eval::{KittiConfig, ate, kitti_errors};
 use crate::geometry::Pose;
+use crate::model::{ModelKind, Task};
 use crate::pipeline::{FrameResult, ModelRunner};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -38,10 +40,12 @@ pub enum TaskErrors {
 pub struct ModelMetrics {
     /// Model name.
     pub name: String,
-    /// Task name.
-    pub task: String,
-    /// `direct`, `soft`, `hard` or the single modality (`vision`, `imu`, `lidar`, `rgb`).
-    pub fusion: String,
+    /// Task.
+    pub task: Task,
+    /// Fusion or single modality; JSON key `fusion`, its name (`direct`, `soft`, `hard`,
+    /// `vision`, `imu`, `lidar`, `rgb`, `depth`).
+    #[serde(rename = "fusion", serialize_with = "serialize_kind_name")]
+    pub kind: ModelKind,
     /// Errors (their keys sit at the top level of the JSON object).
     #[serde(flatten)]
     pub errors: TaskErrors,
@@ -49,6 +53,14 @@ pub struct ModelMetrics {
     pub selection_rate: BTreeMap<String, f64>,
     /// Weights hash.
     pub hash: String,
+}
+
+/// Serializes a model kind as its name (`hard`, `vision`, ...), as metrics files show it.
+pub fn serialize_kind_name<S: serde::Serializer>(
+    kind: &ModelKind,
+    s: S,
+) -> Result<S::Ok, S::Error> {
+    s.serialize_str(kind.name())
 }
 
 impl ModelMetrics {
@@ -112,7 +124,7 @@ pub fn metrics_table(metrics: &[ModelMetrics]) -> report::Table {
         let reloc = m.reloc_medians();
         t.push(vec![
             m.name.clone(),
-            m.fusion.clone(),
+            m.kind.name().to_string(),
             f(m.t_rel_percent()),
             f(m.r_rel_deg_per_100m()),
             f(m.ate_m()),
@@ -232,8 +244,8 @@ pub fn model_metrics(
             }
             ModelMetrics {
                 name: m.name.clone(),
-                task: m.config().task.name().to_string(),
-                fusion: m.config().kind.name().to_string(),
+                task: m.config().task,
+                kind: m.config().kind,
                 errors,
                 selection_rate,
                 hash: m.hash.clone(),
@@ -242,12 +254,33 @@ pub fn model_metrics(
         .collect()
 }
 
+/// A trivial odometry baseline on a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OdometryBaseline {
+    /// `zero-motion` or `constant-velocity`.
+    pub name: String,
+    /// KITTI t_rel, percent (segments that fit the sequence).
+    pub t_rel_percent: Option<f64>,
+    /// KITTI r_rel, degrees per 100 m.
+    pub r_rel_deg_per_100m: Option<f64>,
+    /// ATE translation RMSE, metres.
+    pub ate_m: f64,
+}
+
+/// A trivial relocalization baseline on a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RelocBaseline {
+    /// `first-pose` or `mean-pose`.
+    pub name: String,
+    /// Median position error, metres.
+    pub median_position_m: f64,
+    /// Median orientation error, degrees.
+    pub median_orientation_deg: f64,
+}
+
 /// Trivial baselines on the same run: zero motion, and constant velocity (the first pair's
 /// true motion repeated for every pair).
-pub fn baseline_metrics(
-    results: &[FrameResult],
-    kitti: &KittiConfig,
-) -> Vec<(String, Option<f64>, Option<f64>, f64)> {
+pub fn baseline_metrics(results: &[FrameResult], kitti: &KittiConfig) -> Vec<OdometryBaseline> {
     let Some(reference) = reference_poses(results) else {
         return Vec::new();
     };
@@ -261,17 +294,22 @@ pub fn baseline_metrics(
             &reference[0],
             &vec![rel; reference.len() - 1],
         );
-        let (t, r, a) = trajectory_metrics(&reference, &est, kitti);
-        out.push((name.to_string(), t, r, a));
+        let (t_rel_percent, r_rel_deg_per_100m, ate_m) =
+            trajectory_metrics(&reference, &est, kitti);
+        out.push(OdometryBaseline {
+            name: name.to_string(),
+            t_rel_percent,
+            r_rel_deg_per_100m,
+            ate_m,
+        });
     }
     out
 }
 
-/// Trivial relocalization baselines on a run, as `(name, median position m, median orientation
-/// deg)`: `first-pose` (the first ground-truth pose for every frame) and `mean-pose` (an oracle
+/// Trivial relocalization baselines on a run: `first-pose` (the first ground-truth pose for every frame) and `mean-pose` (an oracle
 /// that knows the test trajectory: its mean position and mean orientation for every frame). A
 /// model that learned from the images beats both.
-pub fn reloc_baselines(results: &[FrameResult]) -> Vec<(String, f64, f64)> {
+pub fn reloc_baselines(results: &[FrameResult]) -> Vec<RelocBaseline> {
     let Some(reference) = reference_poses(results) else {
         return Vec::new();
     };
@@ -301,11 +339,11 @@ pub fn reloc_baselines(results: &[FrameResult]) -> Vec<(String, f64, f64)> {
     .into_iter()
     .map(|(name, est)| {
         let e = crate::eval::relocalization_errors(reference, &est);
-        (
-            name.to_string(),
-            e.median_position_m,
-            e.median_orientation_deg,
-        )
+        RelocBaseline {
+            name: name.to_string(),
+            median_position_m: e.median_position_m,
+            median_orientation_deg: e.median_orientation_deg,
+        }
     })
     .collect()
 }

@@ -2,12 +2,14 @@
 //! the same degraded stream, and watch trajectories, selection rates, errors, the motion
 //! correlation and the masks change. The models run in [`worker`]; this module only draws.
 
+mod error;
 pub mod settings;
 pub mod worker;
 
 use eframe::egui;
 use egui::{Color32, Id};
 use egui_plot::{Legend, Line, LineStyle, MarkerShape, Plot, PlotPoints, Points, Span};
+pub use error::AppError;
 pub use settings::{DegradationToggle, PanelSettings};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -69,21 +71,6 @@ pub struct PanelApp {
     arrivals: Vec<Instant>,
 }
 
-fn shipped_models() -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir("assets/models")
-        .map(|d| {
-            d.filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| {
-                    p.extension().is_some_and(|x| x == "safetensors")
-                        && !p.to_string_lossy().contains(".last.")
-                })
-                .collect()
-        })
-        .unwrap_or_default();
-    v.sort();
-    v
-}
-
 impl PanelApp {
     /// A panel with `settings`, saving them to `settings_path` when they change; starts the
     /// worker at once.
@@ -93,7 +80,7 @@ impl PanelApp {
         ctx: &egui::Context,
     ) -> Self {
         // The shipped models, with the chosen ones under the names the settings use.
-        let mut available_models = shipped_models();
+        let mut available_models = crate::shipped::available_models();
         for m in &settings.models {
             let canonical = std::fs::canonicalize(m).ok();
             match available_models.iter_mut().find(|a| {
@@ -676,7 +663,7 @@ impl eframe::App for PanelApp {
 }
 
 /// Opens the panel window.
-pub fn run_app(settings: PanelSettings, settings_path: Option<PathBuf>) -> Result<(), String> {
+pub fn run_app(settings: PanelSettings, settings_path: Option<PathBuf>) -> Result<(), AppError> {
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_inner_size([1400.0, 900.0])
@@ -694,5 +681,5 @@ pub fn run_app(settings: PanelSettings, settings_path: Option<PathBuf>) -> Resul
             )))
         }),
     )
-    .map_err(|e| e.to_string())
+    .map_err(|e| AppError::Window(e.to_string()))
 }

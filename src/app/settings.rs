@@ -1,6 +1,7 @@
 //! Panel settings: what the user chose (sequence, models, degradations, speed), persisted as
 //! JSON between launches.
 
+use super::AppError;
 use crate::degrade::{Degradation, DegradationSpec, DegradeConfig, PAPER_SEVERITY, SeverityMode};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -34,18 +35,12 @@ pub struct PanelSettings {
     pub seed: u64,
 }
 
-/// The embedded default: a held-out synthetic drive and the shipped VIO models.
-pub const DEFAULT_SEQUENCE: &str =
-    "synthetic:driving?seed=101&frames=800&width=192&height=64&lidar=0";
-
 impl Default for PanelSettings {
     fn default() -> Self {
         Self {
-            sequence: DEFAULT_SEQUENCE.into(),
-            models: ["vio-vision", "vio-direct", "vio-soft", "vio-hard"]
-                .iter()
-                .map(|m| PathBuf::from(format!("assets/models/{m}.safetensors")))
-                .collect(),
+            // The embedded default: the main job's held-out drive and models.
+            sequence: crate::shipped::demo_sequence(crate::shipped::DEMO_FRAMES),
+            models: crate::shipped::demo_models(),
             degradations: Degradation::ALL
                 .iter()
                 .map(|&kind| DegradationToggle {
@@ -95,14 +90,22 @@ impl PanelSettings {
 
     /// Loads settings; a missing file gives the defaults, an unreadable one an error naming
     /// the file and line.
-    pub fn load(path: &Path) -> Result<Self, String> {
+    pub fn load(path: &Path) -> Result<Self, AppError> {
         let text = match std::fs::read_to_string(path) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Self::default()),
-            Err(e) => return Err(format!("{}: {e}", path.display())),
+            Err(source) => {
+                return Err(AppError::ReadSettings {
+                    path: path.to_path_buf(),
+                    source,
+                });
+            }
         };
-        let mut s: Self = serde_json::from_str(&text)
-            .map_err(|e| format!("{}: line {}: {e}", path.display(), e.line()))?;
+        let mut s: Self =
+            serde_json::from_str(&text).map_err(|source| AppError::ParseSettings {
+                path: path.to_path_buf(),
+                source,
+            })?;
         // Types added since the file was written get default controls.
         for kind in Degradation::ALL {
             if !s.degradations.iter().any(|d| d.kind == kind) {
@@ -118,13 +121,16 @@ impl PanelSettings {
     }
 
     /// Saves (through a temporary file).
-    pub fn save(&self, path: &Path) -> Result<(), String> {
+    pub fn save(&self, path: &Path) -> Result<(), AppError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+            std::fs::create_dir_all(dir).map_err(|source| AppError::CreateDir {
+                path: dir.to_path_buf(),
+                source,
+            })?;
         }
-        let text = serde_json::to_string_pretty(self).map_err(|e| e.to_string())?;
-        crate::data::kitti::write_atomically(path, text.as_bytes())
-            .map_err(|e| format!("{}: {e}", path.display()))
+        // Settings are plain data: serialising them cannot fail.
+        let text = serde_json::to_string_pretty(self).unwrap_or_default();
+        crate::data::kitti::write_atomically(path, text.as_bytes()).map_err(AppError::SaveSettings)
     }
 }
 
@@ -149,7 +155,7 @@ mod tests {
         assert_eq!(cfg.specs[0].kind, Degradation::MissingImage);
         assert_eq!(cfg.specs[0].probability, 0.5);
         std::fs::write(&path, "{\n  \"speed_fps\": \"fast\"\n}").unwrap();
-        let e = PanelSettings::load(&path).unwrap_err();
+        let e = PanelSettings::load(&path).unwrap_err().to_string();
         assert!(e.contains("panel.json: line 2"), "{e}");
         assert_eq!(
             PanelSettings::load(&dir.path().join("none.json")).unwrap(),

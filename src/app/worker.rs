@@ -2,6 +2,7 @@
 //! named thread. The UI sends commands; the worker sends light per-frame views through a
 //! bounded channel and asks for a repaint, so the UI never waits on a model.
 
+use super::AppError;
 use crate::analysis::model_metrics;
 use crate::data::{OpenOptions, Sequence, open_sequence};
 use crate::degrade::DegradeConfig;
@@ -153,7 +154,7 @@ pub fn spawn(
         .name("selectfusion-worker".into())
         .spawn(move || {
             if let Err(e) = work(&sequence, &models, degrade, seed, crx, &utx, &repaint) {
-                let _ = utx.send(Update::Error(e));
+                let _ = utx.send(Update::Error(e.to_string()));
                 repaint();
             }
         })
@@ -165,10 +166,15 @@ pub fn spawn(
     }
 }
 
-fn load(models: &[PathBuf], seed: u64) -> Result<Vec<ModelRunner>, String> {
+fn load(models: &[PathBuf], seed: u64) -> Result<Vec<ModelRunner>, AppError> {
     models
         .iter()
-        .map(|p| ModelRunner::load(p, seed).map_err(|e| format!("{}: {e}", p.display())))
+        .map(|p| {
+            ModelRunner::load(p, seed).map_err(|source| AppError::LoadModel {
+                path: p.clone(),
+                source,
+            })
+        })
         .collect()
 }
 
@@ -224,9 +230,14 @@ fn work(
     commands: Receiver<Command>,
     updates: &SyncSender<Update>,
     repaint: &dyn Fn(),
-) -> Result<(), String> {
+) -> Result<(), AppError> {
     let seq: Box<dyn Sequence> =
-        open_sequence(sequence, &OpenOptions::default()).map_err(|e| format!("{sequence}: {e}"))?;
+        open_sequence(sequence, &OpenOptions::default()).map_err(|source| {
+            AppError::OpenSequence {
+                sequence: sequence.to_string(),
+                source,
+            }
+        })?;
     let mut runners = load(model_paths, seed)?;
     let infos = runners
         .iter()
@@ -255,7 +266,7 @@ fn work(
     }
     let t0_ns = seq.frame_times_ns().first().copied().unwrap_or(0);
     let mut current = degrade.clone();
-    let mut stepper = Stepper::new(seq.as_ref(), &runners, degrade).map_err(|e| e.to_string())?;
+    let mut stepper = Stepper::new(seq.as_ref(), &runners, degrade)?;
     let mut results: Vec<FrameResult> = Vec::new();
     let mut clean: Option<CleanBranch> = None;
     let (mut playing, mut pending_steps, mut speed) = (false, 0usize, 10.0f32);
@@ -298,8 +309,7 @@ fn work(
                             &branch,
                             DegradeConfig::clean(seed),
                             next_frame,
-                        )
-                        .map_err(|e| e.to_string())?,
+                        )?,
                         runners: branch,
                     });
                 }
@@ -340,7 +350,7 @@ fn work(
                 }
             }
             Some(r) => {
-                let r = r.map_err(|e| e.to_string())?;
+                let r = r?;
                 if !send(Update::Frame(Box::new(view(&r, t0_ns)))) {
                     return Ok(());
                 }
@@ -348,7 +358,7 @@ fn work(
                 if let Some(b) = clean.as_mut() {
                     match b.stepper.step(&mut b.runners) {
                         Some(c) => {
-                            let c = c.map_err(|e| e.to_string())?;
+                            let c = c?;
                             if !send(Update::Clean(Box::new(view(&c, t0_ns)))) {
                                 return Ok(());
                             }

@@ -10,7 +10,6 @@ use super::{
 use crate::geometry::{Pose, pose_from_row_major_3x4, row_major_3x4};
 use crate::sensors::{Calibration, CameraIntrinsics, LidarScan, PoseStamped};
 use nalgebra::Translation3;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Reads a KITTI pose file: one row-major 3x4 `world_from_camera` per line.
@@ -46,26 +45,9 @@ pub fn write_kitti_poses(path: &Path, poses: &[Pose]) -> Result<()> {
     write_atomically(path, text.as_bytes())
 }
 
-/// Writes `bytes` to `path` via `path.tmp` and a rename, so no half-written file is left.
+/// Writes `bytes` to `path` via a temporary file and a rename ([`crate::atomic_file`]).
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = tmp_path(path);
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    result.map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        DataError::io(path, e)
-    })
-}
-
-/// The temporary sibling used while writing `path`.
-pub fn tmp_path(path: &Path) -> PathBuf {
-    let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(".tmp");
-    path.with_file_name(name)
+    crate::atomic_file::write_bytes(path, bytes).map_err(|e| DataError::io(path, e))
 }
 
 /// Reads a velodyne `.bin` (float32 little-endian `x y z reflectance` per point).

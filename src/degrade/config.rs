@@ -42,7 +42,7 @@ fn default_severity() -> u8 {
 }
 
 /// Motion blur model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum BlurModel {
     /// Blur along the image motion caused by the camera's ego-motion during the exposure
@@ -54,7 +54,7 @@ pub enum BlurModel {
 }
 
 /// Temporal misalignment model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum TemporalModel {
     /// A real time shift: the IMU window is resampled from shifted times.
@@ -85,6 +85,111 @@ pub struct DegradeConfig {
 /// Named test sets: the paper's and one per type.
 pub const PRESET_NAMES: [&str; 3] = ["clean", "vision", "all"];
 
+/// A named degradation test set, at the paper's severity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(into = "String", try_from = "String")]
+pub enum Preset {
+    /// No degradation.
+    Clean,
+    /// Occlusion, blur and missing images at 10% each.
+    Vision,
+    /// The paper's seven types at 5% each.
+    All,
+    /// One type alone at 30% (the authors' per-type study).
+    Single(Degradation),
+}
+
+/// Probability of each type in the `vision` preset.
+const VISION_PROBABILITY: f64 = 0.1;
+/// Probability of each type in the `all` preset.
+const ALL_PROBABILITY: f64 = 0.05;
+/// Probability of the type of a single-type preset.
+const SINGLE_PROBABILITY: f64 = 0.3;
+
+impl Preset {
+    /// Name in the CLI, tables and files (`clean`, `vision`, `all`, or the type's name).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Clean => "clean",
+            Self::Vision => "vision",
+            Self::All => "all",
+            Self::Single(kind) => kind.name(),
+        }
+    }
+
+    /// Parses a preset name.
+    pub fn from_name(name: &str) -> Result<Self, DegradeError> {
+        match name {
+            "clean" => Ok(Self::Clean),
+            "vision" => Ok(Self::Vision),
+            "all" => Ok(Self::All),
+            other => Degradation::from_name(other)
+                .map(Self::Single)
+                .map_err(|_| DegradeError::UnknownPreset {
+                    name: other.to_string(),
+                    valid: format!(
+                        "{}, or a degradation name: {}",
+                        PRESET_NAMES.join(", "),
+                        super::valid_names()
+                    ),
+                }),
+        }
+    }
+
+    /// The degradation specs of this preset.
+    pub fn specs(self) -> Vec<DegradationSpec> {
+        let spec = |kind, probability| DegradationSpec {
+            kind,
+            probability,
+            severity: PAPER_SEVERITY,
+            frames: None,
+            severity_mode: SeverityMode::Static,
+        };
+        match self {
+            Self::Clean => Vec::new(),
+            Self::Vision => [
+                Degradation::Occlusion,
+                Degradation::Blur,
+                Degradation::MissingImage,
+            ]
+            .into_iter()
+            .map(|k| spec(k, VISION_PROBABILITY))
+            .collect(),
+            Self::All => Degradation::PAPER
+                .into_iter()
+                .map(|k| spec(k, ALL_PROBABILITY))
+                .collect(),
+            Self::Single(kind) => vec![spec(kind, SINGLE_PROBABILITY)],
+        }
+    }
+}
+
+impl std::fmt::Display for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = DegradeError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::from_name(s)
+    }
+}
+
+impl From<Preset> for String {
+    fn from(p: Preset) -> Self {
+        p.name().to_string()
+    }
+}
+
+impl TryFrom<String> for Preset {
+    type Error = DegradeError;
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        Self::from_name(&s)
+    }
+}
+
 impl DegradeConfig {
     /// No degradation.
     pub fn clean(seed: u64) -> Self {
@@ -94,50 +199,20 @@ impl DegradeConfig {
         }
     }
 
-    /// A preset: `clean`; `vision` (occlusion, blur, missing images at 10% each); `all` (the
-    /// paper's seven at 5% each); or a type name for that type alone at 30% (the authors'
-    /// per-type study), all at the paper's severity.
+    /// The config of a named preset: `clean`; `vision` (occlusion, blur, missing images at 10%
+    /// each); `all` (the paper's seven at 5% each); or a type name for that type alone at 30%
+    /// (the authors' per-type study), all at the paper's severity.
     pub fn preset(name: &str, seed: u64) -> Result<Self, DegradeError> {
-        let spec = |kind, probability| DegradationSpec {
-            kind,
-            probability,
-            severity: PAPER_SEVERITY,
-            frames: None,
-            severity_mode: SeverityMode::Static,
-        };
-        let specs = match name {
-            "clean" => Vec::new(),
-            "vision" => [
-                Degradation::Occlusion,
-                Degradation::Blur,
-                Degradation::MissingImage,
-            ]
-            .into_iter()
-            .map(|k| spec(k, 0.1))
-            .collect(),
-            "all" => Degradation::PAPER
-                .into_iter()
-                .map(|k| spec(k, 0.05))
-                .collect(),
-            other => match Degradation::from_name(other) {
-                Ok(kind) => vec![spec(kind, 0.3)],
-                Err(_) => {
-                    return Err(DegradeError::UnknownPreset {
-                        name: other.to_string(),
-                        valid: format!(
-                            "{}, or a degradation name: {}",
-                            PRESET_NAMES.join(", "),
-                            super::valid_names()
-                        ),
-                    });
-                }
-            },
-        };
-        Ok(Self {
+        Ok(Self::from_preset(Preset::from_name(name)?, seed))
+    }
+
+    /// The config of a preset.
+    pub fn from_preset(preset: Preset, seed: u64) -> Self {
+        Self {
             seed,
-            specs,
+            specs: preset.specs(),
             ..Self::default()
-        })
+        }
     }
 
     /// Parses the CLI syntax `name=probability[:severity][@first-last]`, comma-separated, e.g.

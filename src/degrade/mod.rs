@@ -10,7 +10,7 @@ mod sensors_extra;
 mod stream;
 
 pub use config::{
-    BlurModel, DegradationSpec, DegradeConfig, PRESET_NAMES, SeverityMode, TemporalModel,
+    BlurModel, DegradationSpec, DegradeConfig, PRESET_NAMES, Preset, SeverityMode, TemporalModel,
 };
 pub use kind::{Degradation, PAPER_SEVERITY, SEVERITY_LEVELS, Target, valid_names};
 pub use stream::{Applied, DegradedPair, DegradedPairs, Degrader, Detail};

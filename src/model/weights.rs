@@ -18,15 +18,14 @@ pub fn save_model(varmap: &VarMap, cfg: &ModelConfig, path: &Path) -> Result<()>
         path: p.to_path_buf(),
         message: e,
     };
-    let tmp = path.with_extension("safetensors.tmp");
-    varmap.save(&tmp).map_err(|e| err(path, e.to_string()))?;
-    std::fs::rename(&tmp, path).map_err(|e| err(path, e.to_string()))?;
+    crate::atomic_file::write_via_tmp(
+        path,
+        |tmp| varmap.save(tmp).map_err(|e| err(path, e.to_string())),
+        |e| err(path, e.to_string()),
+    )?;
     let json = serde_json::to_string_pretty(cfg).map_err(|e| err(path, e.to_string()))?;
     let cpath = config_path(path);
-    let ctmp = cpath.with_extension("json.tmp");
-    std::fs::write(&ctmp, json)
-        .and_then(|_| std::fs::rename(&ctmp, &cpath))
-        .map_err(|e| err(&cpath, e.to_string()))
+    crate::atomic_file::write_bytes(&cpath, json.as_bytes()).map_err(|e| err(&cpath, e.to_string()))
 }
 
 /// Reads tensors from a `.safetensors` file or a PyTorch `.pth` / `.pt` state dict.

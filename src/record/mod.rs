@@ -163,15 +163,15 @@ pub fn write_run(
     let builder = rerun::RecordingStreamBuilder::new("selectfusion")
         .with_default_blueprint(default_blueprint(&masked));
     match sink {
-        RecordSink::File(path) => {
-            let tmp = path.with_extension("rrd.tmp");
-            {
-                let rec = builder.save(&tmp).map_err(|e| err(&e))?;
+        RecordSink::File(path) => crate::atomic_file::write_via_tmp(
+            path,
+            |tmp| {
+                let rec = builder.save(tmp).map_err(|e| err(&e))?;
                 log_run(&rec, ctx, results, models).map_err(|e| err(&e))?;
-                rec.flush_blocking().map_err(|e| err(&e))?;
-            }
-            std::fs::rename(&tmp, path).map_err(|e| err(&e))
-        }
+                rec.flush_blocking().map_err(|e| err(&e))
+            },
+            |e| err(&e),
+        ),
         RecordSink::Spawn | RecordSink::Connect(_) => {
             let rec = match sink {
                 RecordSink::Spawn => builder.spawn(),

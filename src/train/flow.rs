@@ -259,6 +259,7 @@ pub(super) fn pretrain(
     recipe: &super::Recipe,
     fp: &FlowPretrain,
     stop: &std::sync::atomic::AtomicBool,
+    report: super::Reporter<'_>,
 ) -> Result<Vec<FlowEpochLog>> {
     let device = candle_core::Device::Cpu;
     let cfg = model.config();
@@ -275,7 +276,7 @@ pub(super) fn pretrain(
         _ => &cfg.flownet,
     };
     let taps = fp.taps()?;
-    let pb = super::trainer::bar(0, format!("{} flow data", recipe.name));
+    report.begin(format!("{} flow data", recipe.name), 0);
     // The encoder's inputs and flow targets per tap (scaled) of every clean pair with depth
     // (or LIDAR scans) and ground truth.
     let (h, w) = (fcfg.height, fcfg.width);
@@ -299,12 +300,12 @@ pub(super) fn pretrain(
         needs: "flow pre-training needs pairs with a depth image (a LIDAR scan for the lidar encoder), camera intrinsics and ground-truth poses (the synthetic worlds have them)",
     };
     let train = dense_set(&recipe.data.train, cfg, &spec, &device, |n| {
-        pb.set_position(n as u64)
+        report.step(n as u64, String::new())
     })?;
     let val = dense_set(&recipe.data.validation, cfg, &spec, &device, |n| {
-        pb.set_position(n as u64)
+        report.step(n as u64, String::new())
     })?;
-    pb.finish_and_clear();
+    report.end();
     let head_map = candle_nn::VarMap::new();
     let heads = FlowHeads::new(
         &taps,
@@ -347,7 +348,7 @@ pub(super) fn pretrain(
                 zero_flow_epe_px,
                 seconds: d.seconds,
             };
-            eprintln!(
+            report.note(format!(
                 "{} flow epoch {}: train {:.5} val {:.5} (end-point error {:.2} px at {}, zero flow {:.2}) ({:.0} s)",
                 recipe.name,
                 epoch + 1,
@@ -357,10 +358,11 @@ pub(super) fn pretrain(
                 LAYER_NAMES[taps[0]],
                 e.zero_flow_epe_px,
                 e.seconds
-            );
+            ));
             logs.push(e);
         },
         stop,
+        report,
     )?;
     Ok(logs)
 }

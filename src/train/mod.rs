@@ -7,13 +7,15 @@
 mod dataset;
 pub mod flow;
 mod pretext;
+mod progress;
 mod recipe;
 pub mod scene_coords;
 mod trainer;
 
 pub use dataset::{CacheStage, Dataset, build_dataset, reversed_input};
-pub use recipe::{ConvInit, DataSpec, Recipe, TemperatureSchedule};
-pub use trainer::{TrainOutcome, train};
+pub use progress::{Reporter, TrainEvent};
+pub use recipe::{Augment, ConvInit, DataSpec, Recipe, TemperatureSchedule};
+pub use trainer::{TrainOutcome, train, train_reporting};
 
 use std::path::PathBuf;
 
@@ -40,6 +42,17 @@ pub enum TrainError {
         /// What is wrong.
         message: String,
     },
+    /// The recipe's options do not fit the model or the data.
+    #[error("recipe {name}: {message}")]
+    Recipe {
+        /// The recipe's name.
+        name: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The model's variables are unusable: a thread panicked while holding their lock.
+    #[error("the model's variables lock is poisoned (a thread panicked while training)")]
+    VariablesLocked,
 }
 
 /// Result alias of the training layer.

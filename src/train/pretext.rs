@@ -221,6 +221,7 @@ pub(super) fn fit(
     metric: impl Fn(&Tensor, &Tensor) -> candle_core::Result<Vec<f32>>,
     mut on_epoch: impl FnMut(usize, &DenseEpoch),
     stop: &std::sync::atomic::AtomicBool,
+    report: super::Reporter<'_>,
 ) -> Result<()> {
     use candle_nn::Optimizer;
     use rand::seq::SliceRandom;
@@ -251,8 +252,7 @@ pub(super) fn fit(
             &format!("{}-order", cfg.what),
             epoch as u64,
         ));
-        let pb = super::trainer::bar(
-            n.div_ceil(batch) as u64,
+        report.begin(
             format!(
                 "{} {} epoch {}/{}",
                 cfg.name,
@@ -260,6 +260,7 @@ pub(super) fn fit(
                 epoch + 1,
                 cfg.epochs
             ),
+            n.div_ceil(batch) as u64,
         );
         let (mut sum, mut count) = (0.0, 0usize);
         for (i, ids) in order.chunks(batch).enumerate() {
@@ -268,13 +269,15 @@ pub(super) fn fit(
             opt.backward_step(&l)?;
             sum += l.to_scalar::<f32>()? as f64;
             count += 1;
-            pb.set_position(i as u64 + 1);
-            pb.set_message(format!("{} loss {:.5}", cfg.what, sum / count as f64));
+            report.step(
+                i as u64 + 1,
+                format!("{} loss {:.5}", cfg.what, sum / count as f64),
+            );
             if stop.load(std::sync::atomic::Ordering::SeqCst) {
                 break;
             }
         }
-        pb.finish_and_clear();
+        report.end();
         let (mut vl, mut vn, mut values) = (0.0, 0usize, Vec::new());
         let nv = val.inputs.dim(0)?;
         for s in (0..nv).step_by(batch) {

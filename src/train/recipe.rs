@@ -1,6 +1,7 @@
 //! Training recipes (TOML).
 
 use super::{Result, TrainError};
+use crate::degrade::DegradeConfig;
 use crate::model::{ModelKind, Preset, Task};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -16,7 +17,72 @@ pub struct DataSpec {
     /// Degradation augmentation of the training sequences: a preset name or the CLI syntax
     /// (empty: clean). Validation stays clean.
     #[serde(default)]
-    pub augment: String,
+    pub augment: Augment,
+}
+
+/// A recipe's degradation augmentation, parsed when the recipe is read (written back as the
+/// text it was read from).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum Augment {
+    /// No augmentation (an empty string).
+    #[default]
+    Clean,
+    /// A named preset (`vision`, `all`, a type name at 30%).
+    Preset(crate::degrade::Preset),
+    /// Degradations in the CLI syntax (`occlusion=0.1,imu-noise=0.05`), with the parsed specs.
+    Specs {
+        /// The text as written.
+        text: String,
+        /// What it parses to.
+        specs: Vec<crate::degrade::DegradationSpec>,
+    },
+}
+
+impl Augment {
+    /// Parses a preset name, the CLI syntax (any item with `=`) or an empty string.
+    pub fn parse(text: &str) -> std::result::Result<Self, crate::degrade::DegradeError> {
+        let text = text.trim();
+        if text.is_empty() {
+            Ok(Self::Clean)
+        } else if text.contains('=') {
+            Ok(Self::Specs {
+                text: text.to_string(),
+                specs: DegradeConfig::parse_cli(text, 0)?.specs,
+            })
+        } else {
+            Ok(Self::Preset(crate::degrade::Preset::from_name(text)?))
+        }
+    }
+
+    /// The degradation config, seeded by `seed`.
+    pub fn config(&self, seed: u64) -> DegradeConfig {
+        match self {
+            Self::Clean => DegradeConfig::clean(seed),
+            Self::Preset(p) => DegradeConfig::from_preset(*p, seed),
+            Self::Specs { specs, .. } => DegradeConfig {
+                specs: specs.clone(),
+                ..DegradeConfig::clean(seed)
+            },
+        }
+    }
+}
+
+impl TryFrom<String> for Augment {
+    type Error = crate::degrade::DegradeError;
+    fn try_from(text: String) -> std::result::Result<Self, Self::Error> {
+        Self::parse(&text)
+    }
+}
+
+impl From<Augment> for String {
+    fn from(a: Augment) -> Self {
+        match a {
+            Augment::Clean => String::new(),
+            Augment::Preset(p) => p.name().to_string(),
+            Augment::Specs { text, .. } => text,
+        }
+    }
 }
 
 /// Gumbel-softmax temperature over training.

@@ -157,6 +157,7 @@ pub(super) fn pretrain(
     recipe: &super::Recipe,
     sp: &SceneCoordPretrain,
     stop: &std::sync::atomic::AtomicBool,
+    report: super::Reporter<'_>,
 ) -> Result<Vec<SceneCoordEpochLog>> {
     let device = candle_core::Device::Cpu;
     let cfg = model.config();
@@ -173,7 +174,7 @@ pub(super) fn pretrain(
         _ => cfg.depth_resnet.stage_widths,
     };
     let taps = sp.taps()?;
-    let pb = super::trainer::bar(0, format!("{} scene-coordinate data", recipe.name));
+    report.begin(format!("{} scene-coordinate data", recipe.name), 0);
     // The modality's inputs and scene-coordinate targets per tap of every clean frame pair
     // with a complete depth image and ground truth.
     let (h, w) = match m {
@@ -192,12 +193,12 @@ pub(super) fn pretrain(
         needs: "scene-coordinate pre-training needs frames with a complete depth image, camera intrinsics and ground-truth poses (the synthetic room has them)",
     };
     let train = dense_set(&recipe.data.train, cfg, &spec, &device, |n| {
-        pb.set_position(n as u64)
+        report.step(n as u64, String::new())
     })?;
     let val = dense_set(&recipe.data.validation, cfg, &spec, &device, |n| {
-        pb.set_position(n as u64)
+        report.step(n as u64, String::new())
     })?;
-    pb.finish_and_clear();
+    report.end();
     let head_map = candle_nn::VarMap::new();
     let heads = TapHeads::new(
         &taps,
@@ -248,7 +249,7 @@ pub(super) fn pretrain(
                 mean_error_m,
                 seconds: d.seconds,
             };
-            eprintln!(
+            report.note(format!(
                 "{} scene epoch {}: train {:.4} val {:.4} (median cell error {:.3} m at {}, mean coordinate {:.3} m) ({:.0} s)",
                 recipe.name,
                 epoch + 1,
@@ -258,10 +259,11 @@ pub(super) fn pretrain(
                 STAGE_NAMES[taps[0]],
                 e.mean_error_m,
                 e.seconds
-            );
+            ));
             logs.push(e);
         },
         stop,
+        report,
     )?;
     Ok(logs)
 }

@@ -1,15 +1,14 @@
 //! The optimiser loop.
 
-use super::{CacheStage, ConvInit, Dataset, Recipe, Result, TrainError, build_dataset};
+use super::{CacheStage, ConvInit, Dataset, Recipe, Reporter, Result, TrainError, build_dataset};
 use crate::degrade::DegradeConfig;
 use crate::model::heads::{odometry_loss, relocalization_loss, window_translation_loss};
 use crate::model::{
-    ForwardContext, Modality, ModelConfig, SelectFusion, Task, TemporalState, save_model,
+    ForwardContext, Modality, ModelConfig, ModelKind, SelectFusion, Task, TemporalState, save_model,
 };
 use crate::rng::rng_for;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Optimizer, VarBuilder, VarMap};
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::Rng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
@@ -76,10 +75,10 @@ pub struct TrainOutcome {
 /// generator): Xavier-uniform convolution and linear weights with zero biases (the authors'
 /// `init_weights`), PyTorch's `U(-1/sqrt(h), 1/sqrt(h))` for LSTMs, identity BatchNorm.
 pub(super) fn seeded_init(varmap: &VarMap, seed: u64, conv_init: ConvInit) -> Result<()> {
-    let data = varmap.data().lock().map_err(|_| TrainError::File {
-        path: "varmap".into(),
-        message: "lock poisoned".into(),
-    })?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| TrainError::VariablesLocked)?;
     let mut names: Vec<&String> = data.keys().collect();
     names.sort();
     for name in names {
@@ -121,10 +120,10 @@ pub(super) fn vars_where(
     varmap: &VarMap,
     keep: impl Fn(&str) -> bool,
 ) -> Result<Vec<candle_core::Var>> {
-    let data = varmap.data().lock().map_err(|_| TrainError::File {
-        path: "varmap".into(),
-        message: "lock poisoned".into(),
-    })?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| TrainError::VariablesLocked)?;
     let mut named: Vec<(&String, &candle_core::Var)> = data
         .iter()
         .filter(|(k, v)| keep(k) && v.dtype() == DType::F32)
@@ -135,10 +134,10 @@ pub(super) fn vars_where(
 
 fn copy_matching(varmap: &VarMap, path: &Path, device: &Device) -> Result<usize> {
     let tensors = crate::model::read_tensors(path, device)?;
-    let data = varmap.data().lock().map_err(|_| TrainError::File {
-        path: path.into(),
-        message: "lock poisoned".into(),
-    })?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| TrainError::VariablesLocked)?;
     let mut copied = 0;
     for (name, var) in data.iter() {
         if let Some(t) = tensors.get(name).filter(|t| t.dims() == var.dims()) {
@@ -159,6 +158,34 @@ fn loss_of(cfg: &ModelConfig, pose: &Tensor, target: &Tensor) -> candle_core::Re
         ),
         _ => odometry_loss(pose, target, cfg.rotation_loss_weight),
     }
+}
+
+/// Checks the recipe's options against the model they train, before any data is built.
+fn check_recipe(recipe: &Recipe, cfg: &ModelConfig) -> Result<()> {
+    let invalid = |message: String| {
+        Err(TrainError::Recipe {
+            name: recipe.name.clone(),
+            message,
+        })
+    };
+    if recipe.mask_penalty.is_some() && !cfg.kind.has_mask() {
+        return invalid("mask_penalty is set but the model has no mask".into());
+    }
+    if recipe.hard_keep_bias.is_some() && cfg.kind != ModelKind::Fused(crate::model::Fusion::Hard) {
+        return invalid("hard_keep_bias is set but the model has no hard mask".into());
+    }
+    if let Some(run) = recipe.carry_state
+        && (run == 0 || recipe.window_stride != recipe.sequence_length)
+    {
+        return invalid(format!(
+            "carry_state = {run} needs a positive run length and window_stride == sequence_length (windows {} pairs every {})",
+            recipe.sequence_length, recipe.window_stride
+        ));
+    }
+    if recipe.window_translation_weight.is_some() && cfg.task == Task::Reloc {
+        return invalid("window_translation_weight is for odometry, not relocalization".into());
+    }
+    Ok(())
 }
 
 fn file_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
@@ -289,16 +316,6 @@ fn cache_features(
     Ok(())
 }
 
-pub(super) fn bar(len: u64, prefix: String) -> ProgressBar {
-    let pb = ProgressBar::new(len);
-    pb.set_style(
-        ProgressStyle::with_template("{prefix} {bar:30} {pos}/{len} {msg} ETA {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    pb.set_prefix(prefix);
-    pb
-}
-
 /// Sets the hard mask's last-layer bias to `keep_bias` for every "keep" score and 0 for every
 /// "drop" score (scores are laid out `(feature, class)`, class [`KEEP_CLASS`] keeps).
 fn init_hard_keep_bias(varmap: &VarMap, keep_bias: f64, out: &Path) -> Result<()> {
@@ -306,16 +323,16 @@ fn init_hard_keep_bias(varmap: &VarMap, keep_bias: f64, out: &Path) -> Result<()
     let data = varmap
         .data()
         .lock()
-        .map_err(|_| file_err(out, "lock poisoned"))?;
+        .map_err(|_| TrainError::VariablesLocked)?;
     let Some(var) = data
         .iter()
         .find(|(k, _)| k.ends_with("hard_mask.fc.2.bias"))
         .map(|(_, v)| v)
     else {
-        return Err(file_err(
-            out,
-            "hard_keep_bias is set but the model has no hard mask",
-        ));
+        return Err(TrainError::Recipe {
+            name: out.display().to_string(),
+            message: "hard_keep_bias is set but the model has no hard mask".into(),
+        });
     };
     let n = var.elem_count();
     let values: Vec<f32> = (0..n)
@@ -334,6 +351,16 @@ fn init_hard_keep_bias(varmap: &VarMap, keep_bias: f64, out: &Path) -> Result<()
 /// Runs a recipe. With `resume`, continues from `<out_dir>/<name>.last.safetensors`. Setting
 /// `stop` (Ctrl-C) ends the run after the current step with a saved last checkpoint.
 pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOutcome> {
+    train_reporting(recipe, resume, stop, Reporter::silent())
+}
+
+/// [`train`], sending its progress (stages, steps, per-epoch lines) to `report`.
+pub fn train_reporting(
+    recipe: &Recipe,
+    resume: bool,
+    stop: &AtomicBool,
+    report: Reporter<'_>,
+) -> Result<TrainOutcome> {
     let device = Device::Cpu;
     let mut cfg = ModelConfig::preset(recipe.preset, recipe.task, recipe.kind);
     cfg.hard_logits = recipe.hard_logits;
@@ -346,37 +373,15 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         .join(format!("{}.last.safetensors", recipe.name));
     let log_path = recipe.out_dir.join(format!("{}.log.json", recipe.name));
     let varmap = VarMap::new();
+    check_recipe(recipe, &cfg)?;
     let model = SelectFusion::new(&cfg, VarBuilder::from_varmap(&varmap, DType::F32, &device))?;
     seeded_init(&varmap, recipe.seed, recipe.conv_init)?;
     if let Some(bias) = recipe.hard_keep_bias {
         init_hard_keep_bias(&varmap, bias, &best_path)?;
     }
-    if recipe.mask_penalty.is_some() && !cfg.kind.has_mask() {
-        return Err(file_err(
-            &best_path,
-            "mask_penalty is set but the model has no mask",
-        ));
-    }
-    if let Some(run) = recipe.carry_state
-        && (run == 0 || recipe.window_stride != recipe.sequence_length)
-    {
-        return Err(file_err(
-            &best_path,
-            format!(
-                "carry_state = {run} needs a positive run length and window_stride == sequence_length (windows {} pairs every {})",
-                recipe.sequence_length, recipe.window_stride
-            ),
-        ));
-    }
-    if recipe.window_translation_weight.is_some() && cfg.task == Task::Reloc {
-        return Err(file_err(
-            &best_path,
-            "window_translation_weight is for odometry, not relocalization",
-        ));
-    }
     for init in recipe.init_from.iter().chain(&recipe.init_also) {
         let n = copy_matching(&varmap, init, &device)?;
-        eprintln!("initialised {n} tensors from {}", init.display());
+        report.note(format!("initialised {n} tensors from {}", init.display()));
     }
     let mut log = TrainLog {
         recipe: recipe.clone(),
@@ -393,27 +398,24 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
             log = serde_json::from_str(&text).map_err(|e| file_err(&log_path, e))?;
             log.interrupted = false;
         }
-        eprintln!("resuming after epoch {}", log.epochs.len());
+        report.note(format!("resuming after epoch {}", log.epochs.len()));
     }
     // Flow pre-training; a resumed run whose checkpoint came after it keeps its weights.
     if let Some(fp) = &recipe.flow_pretrain
         && log.epochs.is_empty()
     {
-        log.flow_epochs = super::flow::pretrain(&model, &varmap, recipe, fp, stop)?;
+        log.flow_epochs = super::flow::pretrain(&model, &varmap, recipe, fp, stop, report)?;
     }
     if let Some(sp) = &recipe.scene_coord_pretrain
         && log.epochs.is_empty()
     {
-        log.scene_coord_epochs = super::scene_coords::pretrain(&model, &varmap, recipe, sp, stop)?;
+        log.scene_coord_epochs =
+            super::scene_coords::pretrain(&model, &varmap, recipe, sp, stop, report)?;
     }
     let t = recipe.sequence_length;
     let t0 = Instant::now();
-    let augment = match recipe.data.augment.trim() {
-        "" => DegradeConfig::clean(recipe.seed),
-        s if !s.contains('=') => DegradeConfig::preset(s, recipe.seed)?,
-        s => DegradeConfig::parse_cli(s, recipe.seed)?,
-    };
-    let pb = bar(0, format!("{} data", recipe.name));
+    let augment = recipe.data.augment.config(recipe.seed);
+    report.begin(format!("{} data", recipe.name), 0);
     let mut train_set = build_dataset(
         &recipe.data.train,
         &cfg,
@@ -422,7 +424,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         recipe.window_stride,
         recipe.reverse_sequences,
         &device,
-        |n| pb.set_position(n as u64),
+        |n| report.step(n as u64, String::new()),
     )?;
     let mut val_set = build_dataset(
         &recipe.data.validation,
@@ -432,9 +434,9 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         t,
         false,
         &device,
-        |n| pb.set_position(n as u64),
+        |n| report.step(n as u64, String::new()),
     )?;
-    pb.finish_and_clear();
+    report.end();
     for &m in &recipe.freeze {
         let stage = if recipe.train_projection && m.projection_prefix().is_some() {
             CacheStage::Trunk
@@ -471,20 +473,20 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         let start = Instant::now();
         let plan = epoch_plan(&train_set, recipe, epoch);
         if plan.is_empty() {
-            return Err(file_err(
-                &best_path,
-                format!(
+            return Err(TrainError::Recipe {
+                name: recipe.name.clone(),
+                message: format!(
                     "no training windows (carry_state {:?}, {} windows)",
                     recipe.carry_state,
                     train_set.windows.len()
                 ),
-            ));
+            });
         }
         let iters = plan.len();
         let mut rng = rng_for(recipe.seed, "train-noise", epoch as u64);
-        let pb = bar(
-            iters as u64,
+        report.begin(
             format!("{} epoch {}/{}", recipe.name, epoch + 1, recipe.epochs),
+            iters as u64,
         );
         let (mut sum, mut count, mut mask_sum) = (0.0, 0usize, 0.0);
         let mut temperature = cfg.temperature;
@@ -538,16 +540,15 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
                 mask_sum += mean.to_scalar::<f32>()? as f64;
             }
             count += 1;
-            pb.set_position(i as u64 + 1);
-            pb.set_message(format!(
-                "loss {:.5} tau {temperature:.3}",
-                sum / count as f64
-            ));
+            report.step(
+                i as u64 + 1,
+                format!("loss {:.5} tau {temperature:.3}", sum / count as f64),
+            );
             if stop.load(Ordering::SeqCst) {
                 break;
             }
         }
-        pb.finish_and_clear();
+        report.end();
         let interrupted = stop.load(Ordering::SeqCst);
         let val_loss = validate(
             &model,
@@ -569,7 +570,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
             learning_rate,
             mask_mean: cfg.kind.has_mask().then(|| mask_sum / count.max(1) as f64),
         };
-        eprintln!(
+        report.note(format!(
             "{} epoch {}: train {:.5} val {:.5} tau {:.3}{} ({:.0} s, {:.0} pairs/s)",
             recipe.name,
             epoch + 1,
@@ -581,7 +582,7 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
                 .unwrap_or_default(),
             e.seconds,
             e.pairs_per_s
-        );
+        ));
         log.epochs.push(e);
         save_model(&varmap, &cfg, &last_path)?;
         if best.is_none_or(|(_, b)| val_loss < b) {
@@ -592,7 +593,10 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
         log.interrupted = interrupted;
         write_json(&log_path, &log)?;
         if interrupted {
-            eprintln!("interrupted: last checkpoint {}", last_path.display());
+            report.note(format!(
+                "interrupted: last checkpoint {}",
+                last_path.display()
+            ));
             break;
         }
     }

@@ -2,7 +2,6 @@
 
 use super::messages::*;
 use super::{McapTopics, frame_ids};
-use crate::data::kitti::tmp_path;
 use crate::data::{DataError, Result, Sequence};
 use crate::geometry::{Pose, quaternion_xyzw};
 use crate::sensors::{
@@ -75,19 +74,13 @@ pub fn write_sequence_mcap(
     topics: &McapTopics,
     mut on_frame: impl FnMut(usize),
 ) -> Result<McapWriteStats> {
-    let tmp = tmp_path(path);
-    let result = write_to(seq, &tmp, path, topics, &mut on_frame);
-    match result {
-        Ok(mut stats) => {
-            std::fs::rename(&tmp, path).map_err(|e| DataError::io(path, e))?;
-            stats.bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
-            Ok(stats)
-        }
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
-        }
-    }
+    let mut stats = crate::atomic_file::write_via_tmp(
+        path,
+        |tmp| write_to(seq, tmp, path, topics, &mut on_frame),
+        |e| DataError::io(path, e),
+    )?;
+    stats.bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    Ok(stats)
 }
 
 type FileWriter = mcap::Writer<BufWriter<std::fs::File>>;

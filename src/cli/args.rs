@@ -1,0 +1,128 @@
+//! Argument groups shared by several subcommands: MCAP topics (reading sequences) and
+//! degradations (wherever a stream is degraded); output-folder creation.
+
+use anyhow::{Context, Result};
+use selectfusion::data::OpenOptions;
+use selectfusion::data::mcap::McapTopics;
+use selectfusion::degrade::{BlurModel, DegradeConfig, Preset, TemporalModel};
+use std::path::{Path, PathBuf};
+
+/// MCAP topic names (defaults are what `generate` writes).
+#[derive(clap::Args, Clone)]
+pub struct TopicArgs {
+    /// Camera topic (sensor_msgs/Image or CompressedImage).
+    #[arg(long, default_value = "/camera/image_raw")]
+    topic_image: String,
+    /// Depth topic (sensor_msgs/Image, 32FC1 metres or 16UC1 millimetres).
+    #[arg(long, default_value = "/camera/depth/image_raw")]
+    topic_depth: String,
+    /// LIDAR topic (sensor_msgs/PointCloud2).
+    #[arg(long, default_value = "/lidar/points")]
+    topic_lidar: String,
+    /// IMU topic (sensor_msgs/Imu).
+    #[arg(long, default_value = "/imu/data")]
+    topic_imu: String,
+    /// Ground-truth topic (geometry_msgs/PoseStamped, body pose in the world).
+    #[arg(long, default_value = "/ground_truth/pose")]
+    topic_pose: String,
+}
+
+impl TopicArgs {
+    /// The topics as the MCAP reader and writer take them.
+    pub fn topics(&self) -> McapTopics {
+        let Self {
+            topic_image,
+            topic_depth,
+            topic_lidar,
+            topic_imu,
+            topic_pose,
+        } = self;
+        McapTopics {
+            image: topic_image.clone(),
+            depth: topic_depth.clone(),
+            lidar: topic_lidar.clone(),
+            imu: topic_imu.clone(),
+            pose: topic_pose.clone(),
+            ..McapTopics::default()
+        }
+    }
+
+    /// Options for opening a sequence with these topics.
+    pub fn open_options(&self, kitti_poses: Option<PathBuf>) -> OpenOptions {
+        OpenOptions {
+            topics: self.topics(),
+            kitti_poses,
+        }
+    }
+}
+
+/// Sensor degradations (the same flags wherever a stream is degraded).
+#[derive(clap::Args, Clone)]
+pub struct DegradeArgs {
+    /// Degradations as `name=probability[:severity][@first-last]`, comma-separated, e.g.
+    /// `occlusion=0.1,imu-noise=0.05:3,blur=1@100-200`. Severity 1-5, 3 = the paper's setting.
+    /// Names: occlusion, blur, missing-image, imu-noise, imu-missing, spatial-misalignment,
+    /// temporal-misalignment, image-noise, brightness, darkness, frozen-frame, frame-drop,
+    /// imu-scale, imu-bias-drift, imu-saturation, imu-dropout, lidar-point-dropout,
+    /// lidar-beam-dropout, lidar-noise, depth-holes, depth-noise.
+    #[arg(long)]
+    degrade: Option<String>,
+    /// A named test set: `clean`, `vision` (occlusion, blur, missing images at 10%), `all`
+    /// (the paper's seven at 5%), or a degradation name (that type alone at 30%).
+    #[arg(long, conflicts_with = "degrade")]
+    degrade_preset: Option<Preset>,
+    /// A TOML or JSON degradation config file (seed, blur, temporal, [[degradation]] entries).
+    #[arg(long, conflicts_with_all = ["degrade", "degrade_preset"])]
+    degrade_file: Option<PathBuf>,
+    /// Seed of the degradation schedules and draws (default 0; `run` uses its `--seed`).
+    #[arg(long)]
+    degrade_seed: Option<u64>,
+    /// Motion blur model: ego-motion (from the camera's motion) or the authors' box blur.
+    #[arg(long, value_enum)]
+    blur_model: Option<BlurModel>,
+    /// Temporal misalignment model: a real time shift, or the authors' per-sample zeroing.
+    #[arg(long, value_enum)]
+    temporal_model: Option<TemporalModel>,
+}
+
+impl DegradeArgs {
+    /// The config, seeded by `--degrade-seed` or else by `default_seed` (a config file keeps
+    /// its own seed).
+    pub fn config_seeded(&self, default_seed: u64) -> Result<DegradeConfig> {
+        let Self {
+            degrade,
+            degrade_preset,
+            degrade_file,
+            degrade_seed,
+            blur_model,
+            temporal_model,
+        } = self;
+        let seed = degrade_seed.unwrap_or(default_seed);
+        let mut cfg = if let Some(path) = degrade_file {
+            DegradeConfig::from_file(path)?
+        } else if let Some(p) = degrade_preset {
+            DegradeConfig::from_preset(*p, seed)
+        } else if let Some(d) = degrade {
+            DegradeConfig::parse_cli(d, seed)?
+        } else {
+            DegradeConfig::clean(seed)
+        };
+        if let Some(b) = blur_model {
+            cfg.blur = *b;
+        }
+        if let Some(t) = temporal_model {
+            cfg.temporal = *t;
+        }
+        Ok(cfg)
+    }
+}
+
+/// Creates the folder `path` will be written into, if it names one.
+pub fn create_parent_dir(path: &Path) -> Result<()> {
+    match path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(dir) => {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))
+        }
+        None => Ok(()),
+    }
+}

@@ -1,0 +1,46 @@
+//! `selectfusion preview`: a contact sheet of some frames of a sequence.
+
+use super::args::TopicArgs;
+use anyhow::{Context, Result};
+use selectfusion::data::open_sequence;
+use selectfusion::data::preview::{contact_sheet, save_png};
+use std::path::PathBuf;
+
+/// Write a contact sheet PNG of some frames of a sequence: camera image, depth (when
+/// present) and the LIDAR range image (when present), one row per frame.
+#[derive(clap::Args)]
+pub struct PreviewArgs {
+    /// The sequence (as for `info`).
+    path: String,
+    /// Frame indices to show.
+    #[arg(long, value_delimiter = ',', default_value = "0")]
+    frames: Vec<usize>,
+    /// Output PNG.
+    #[arg(long, default_value = "recordings/preview.png")]
+    out: PathBuf,
+    #[command(flatten)]
+    topics: TopicArgs,
+}
+
+impl PreviewArgs {
+    /// Renders the sheet and writes it.
+    pub fn run(self) -> Result<()> {
+        let Self {
+            path,
+            frames,
+            out,
+            topics,
+        } = self;
+        let seq = open_sequence(&path, &topics.open_options(None))
+            .with_context(|| format!("opening {path}"))?;
+        let sheet = contact_sheet(seq.as_ref(), &frames)?;
+        save_png(&sheet, &out)?;
+        println!(
+            "wrote {} ({} x {})",
+            out.display(),
+            sheet.width,
+            sheet.height
+        );
+        Ok(())
+    }
+}

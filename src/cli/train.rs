@@ -1,0 +1,99 @@
+//! `selectfusion train`: train a model from a recipe.
+
+use super::progress::styled;
+use anyhow::{Context, Result};
+use indicatif::ProgressBar;
+use selectfusion::train::{Recipe, Reporter, TrainEvent, train_reporting};
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Train a model from a recipe (TOML): task, fusion, preset, data, epochs, batch, sequence
+/// length, optimiser, temperature schedule, augmentation, seed. Writes the best weights
+/// (by validation loss) to <out_dir>/<name>.safetensors with the config JSON and a training
+/// log beside them, and a last checkpoint every epoch; Ctrl-C stops after the current step
+/// with that checkpoint saved.
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// The recipe, e.g. assets/recipes/vio-hard.toml.
+    #[arg(long)]
+    recipe: PathBuf,
+    /// Continue from <out_dir>/<name>.last.safetensors and its log.
+    #[arg(long)]
+    resume: bool,
+    /// Override the recipe's epochs.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Override the recipe's output folder.
+    #[arg(long)]
+    out_dir: Option<PathBuf>,
+}
+
+/// Set by Ctrl-C; the trainer stops after the current step.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+impl TrainArgs {
+    /// Trains and prints where the best weights went.
+    pub fn run(self) -> Result<()> {
+        let Self {
+            recipe,
+            resume,
+            epochs,
+            out_dir,
+        } = self;
+        let mut r = Recipe::from_file(&recipe)?;
+        if let Some(e) = epochs {
+            r.epochs = e;
+        }
+        if let Some(d) = out_dir {
+            r.out_dir = d;
+        }
+        ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst))
+            .context("installing the Ctrl-C handler")?;
+        let start = std::time::Instant::now();
+        let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
+        let render = |event: TrainEvent| render_event(&bar, event);
+        let out = train_reporting(&r, resume, &STOP, Reporter::new(&render))?;
+        let best = out
+            .log
+            .best
+            .map(|(e, l)| format!("epoch {} (validation loss {l:.5})", e + 1))
+            .unwrap_or_else(|| "none".into());
+        println!(
+            "{}: best {best}; weights {}; {:.0} s",
+            r.name,
+            out.weights.display(),
+            start.elapsed().as_secs_f64()
+        );
+        Ok(())
+    }
+}
+
+/// Renders one training event: a bar per stage, notes as lines above it.
+fn render_event(bar: &Mutex<Option<ProgressBar>>, event: TrainEvent) {
+    let Ok(mut bar) = bar.lock() else {
+        return;
+    };
+    match event {
+        TrainEvent::Begin { label, total } => {
+            let pb = styled(total, "{prefix} {bar:30} {pos}/{len} {msg} ETA {eta}");
+            pb.set_prefix(label);
+            *bar = Some(pb);
+        }
+        TrainEvent::Step { done, status } => {
+            if let Some(pb) = bar.as_ref() {
+                pb.set_position(done);
+                pb.set_message(status);
+            }
+        }
+        TrainEvent::End => {
+            if let Some(pb) = bar.take() {
+                pb.finish_and_clear();
+            }
+        }
+        TrainEvent::Note(line) => match bar.as_ref() {
+            Some(pb) => pb.suspend(|| eprintln!("{line}")),
+            None => eprintln!("{line}"),
+        },
+    }
+}

@@ -1,0 +1,92 @@
+//! The run loop: a model gives the same outputs alone as beside models that share its encoder
+//! features, and a runner's snapshot resumes its stream bit for bit.
+
+use selectfusion::data::open_sequence;
+use selectfusion::degrade::DegradeConfig;
+use selectfusion::pipeline::{FrameResult, ModelFrame, ModelRunner, Stepper, run};
+use std::path::PathBuf;
+
+const SEQUENCE: &str = "synthetic:driving?seed=103&frames=30&width=192&height=64&lidar=0";
+
+fn load(names: &[&str]) -> Vec<ModelRunner> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+    names
+        .iter()
+        .map(|m| ModelRunner::load(&dir.join(format!("{m}.safetensors")), 0).unwrap())
+        .collect()
+}
+
+fn degradation() -> DegradeConfig {
+    DegradeConfig::parse_cli("occlusion=0.3,missing-image=0.3,imu-noise=0.3", 5).unwrap()
+}
+
+/// Bit-for-bit equality of two model outputs.
+fn same(a: &ModelFrame, b: &ModelFrame) -> bool {
+    a.prev_from_curr.to_homogeneous() == b.prev_from_curr.to_homogeneous()
+        && a.world_from_body.to_homogeneous() == b.world_from_body.to_homogeneous()
+        && a.selection_rates == b.selection_rates
+        && a.mask == b.mask
+}
+
+#[test]
+fn a_model_alone_matches_itself_beside_models_sharing_its_encoders() {
+    let seq = open_sequence(SEQUENCE, &Default::default()).unwrap();
+    // vio-direct, vio-soft and vio-hard share the frozen vio-vision and vio-imu encoder trunks.
+    let together = ["vio-vision", "vio-direct", "vio-soft", "vio-hard"];
+    let shared = run(seq.as_ref(), &mut load(&together), degradation(), |_| {}).unwrap();
+    assert!(
+        shared.iter().any(|r| !r.applied.is_empty()),
+        "the stream is degraded"
+    );
+    for (i, name) in together.iter().enumerate() {
+        let alone = run(seq.as_ref(), &mut load(&[name]), degradation(), |_| {}).unwrap();
+        assert_eq!(alone.len(), shared.len());
+        for (a, s) in alone.iter().zip(&shared) {
+            assert!(
+                same(&a.models[0], &s.models[i]),
+                "{name}: pair {} differs alone and shared",
+                a.pair.index
+            );
+        }
+    }
+}
+
+fn outputs(results: &[FrameResult]) -> Vec<ModelFrame> {
+    results.iter().map(|r| r.models[0].clone()).collect()
+}
+
+fn steps(stepper: &mut Stepper, models: &mut [ModelRunner], n: usize) -> Vec<FrameResult> {
+    (0..n)
+        .map(|_| stepper.step(models).unwrap().unwrap())
+        .collect()
+}
+
+#[test]
+fn a_snapshot_resumes_a_runner_bit_for_bit() {
+    let seq = open_sequence(SEQUENCE, &Default::default()).unwrap();
+    // vio-hard: temporal state, Gumbel noise and the integrated estimate all carry over.
+    let mut models = load(&["vio-hard"]);
+    let mut stepper = Stepper::new(seq.as_ref(), &models, degradation()).unwrap();
+    steps(&mut stepper, &mut models, 10);
+    let snapshot = models[0].snapshot();
+    let continued = outputs(&steps(&mut stepper, &mut models, 10));
+
+    // Back to the snapshot, on a stream that starts where it was taken.
+    models[0].restore(&snapshot);
+    let mut resumed_stream =
+        Stepper::starting_at(seq.as_ref(), &models, degradation(), 10).unwrap();
+    let resumed = outputs(&steps(&mut resumed_stream, &mut models, 10));
+    assert_eq!(resumed.len(), continued.len());
+    for (k, (a, b)) in continued.iter().zip(&resumed).enumerate() {
+        assert!(same(a, b), "pair {} after the snapshot differs", 10 + k);
+    }
+
+    // Without the snapshot the same frames give other outputs: the state is what carries.
+    models[0].reset(0).unwrap();
+    let mut fresh_stream = Stepper::starting_at(seq.as_ref(), &models, degradation(), 10).unwrap();
+    let fresh = outputs(&steps(&mut fresh_stream, &mut models, 10));
+    assert!(
+        fresh.iter().zip(&continued).any(|(a, b)| !same(a, b)),
+        "a fresh runner reproduced the resumed stream"
+    );
+}
