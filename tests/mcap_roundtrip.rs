@@ -91,6 +91,7 @@ fn configured_topics_and_fallback_to_the_only_topic_of_a_type() {
 }
 
 #[test]
+#[ignore = "full tier: needs the Python mcap packages, which .ci/test installs"]
 fn independent_reader_decodes_our_messages() {
     let seq = small_driving();
     let dir = tempfile::tempdir().unwrap();

@@ -52,6 +52,7 @@ fn step_frames(h: &mut Harness<'static, PanelApp>, n: usize) {
 }
 
 #[test]
+#[ignore = "full tier: needs a Vulkan driver (lavapipe), which .ci/test installs"]
 fn panel_steps_toggles_a_degradation_and_compares_with_the_clean_stream() {
     let mut h = harness();
     assert_eq!(h.state().status, "4 models on 40 frames");

@@ -72,6 +72,7 @@ impl Run {
 }
 
 #[test]
+#[ignore = "full tier: needs the Rerun CLI 0.36.3, which .ci/test installs"]
 fn recording_verifies_and_holds_what_the_pipeline_computed() {
     let recorded = Run::new(
         &["vio-vision", "vio-hard"],
@@ -195,6 +196,7 @@ fn recording_verifies_and_holds_what_the_pipeline_computed() {
 }
 
 #[test]
+#[ignore = "full tier: needs the Rerun CLI 0.36.3, which .ci/test installs"]
 fn lidar_runs_record_point_clouds_every_other_frame() {
     let recorded = Run::new(
         &["lvo-hard"],
@@ -274,6 +276,7 @@ fn scalar_series(printed: &str, entity: &str) -> Vec<(i64, f64)> {
 }
 
 #[test]
+#[ignore = "full tier: needs the Rerun CLI 0.36.3, which .ci/test installs"]
 fn streams_to_a_running_viewer() {
     // A headless Rerun gRPC server of the pinned version on a free local port.
     let port = std::net::TcpListener::bind("127.0.0.1:0")

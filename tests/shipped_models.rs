@@ -125,6 +125,7 @@ const LVO_MODELS: [&str; 5] = [
 /// ahead in t_rel: 30.2 vs 31.3%), so the LVO check drives on through the turns and asks for
 /// both t_rel and ATE below every baseline.
 #[test]
+#[ignore = "slow tier (several seconds): .ci/test runs it"]
 fn shipped_lvo_models_run_and_beat_trivial_baselines() {
     let (metrics, baselines) = run_shipped(
         &LVO_MODELS,
@@ -172,6 +173,7 @@ const RELOC_MODELS: [&str; 5] = [
 /// 0.72 / 65.1, mean pose 0.47 / 10.5. Not every take is this good: on take 100 the fused models
 /// are 0.91-0.97 m off against first pose's 0.84 (docs/experiments.md, "RGB-depth relocalization").
 #[test]
+#[ignore = "slow tier (several seconds): .ci/test runs it"]
 fn shipped_reloc_models_run_and_beat_trivial_baselines() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
     let mut runners: Vec<ModelRunner> = RELOC_MODELS

@@ -24,6 +24,7 @@ fn config() -> StudyConfig {
 }
 
 #[test]
+#[ignore = "slow tier (several seconds): .ci/test runs it"]
 fn study_writes_the_paper_tables_with_spreads_and_mask_response() {
     let cfg = config();
     let result = run_study(&cfg, |_, _, _| {}).unwrap();

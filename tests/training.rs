@@ -214,6 +214,7 @@ fn cosine_learning_rate_and_keep_bias_initialisation() {
 }
 
 #[test]
+#[ignore = "slow tier (several seconds): .ci/test runs it"]
 fn mask_penalty_lowers_the_kept_fraction() {
     let stop = AtomicBool::new(false);
     let kept = |penalty: Option<f64>| {
@@ -395,6 +396,7 @@ fn sequences_played_backwards_carry_the_inverse_motion() {
 }
 
 #[test]
+#[ignore = "slow tier (several seconds): .ci/test runs it"]
 fn flow_pretraining_teaches_the_visual_encoder_and_needs_one() {
     use selectfusion::train::flow::FlowPretrain;
     let stop = AtomicBool::new(false);

@@ -354,6 +354,260 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
     train_reporting(recipe, resume, stop, Reporter::silent())
 }
 
+/// The files of a run: best weights, last checkpoint, log.
+struct RunFiles {
+    best: PathBuf,
+    last: PathBuf,
+    log: PathBuf,
+}
+
+impl RunFiles {
+    fn new(recipe: &Recipe) -> Self {
+        let dir = &recipe.out_dir;
+        Self {
+            best: dir.join(format!("{}.safetensors", recipe.name)),
+            last: dir.join(format!("{}.last.safetensors", recipe.name)),
+            log: dir.join(format!("{}.log.json", recipe.name)),
+        }
+    }
+}
+
+/// The network of a recipe, with its variables seeded and initialised as the recipe says.
+fn initialised_model(
+    recipe: &Recipe,
+    cfg: &ModelConfig,
+    files: &RunFiles,
+    device: &Device,
+    report: Reporter<'_>,
+) -> Result<(VarMap, SelectFusion)> {
+    let varmap = VarMap::new();
+    let model = SelectFusion::new(cfg, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
+    seeded_init(&varmap, recipe.seed, recipe.conv_init)?;
+    if let Some(bias) = recipe.hard_keep_bias {
+        init_hard_keep_bias(&varmap, bias, &files.best)?;
+    }
+    for init in recipe.init_from.iter().chain(&recipe.init_also) {
+        let n = copy_matching(&varmap, init, device)?;
+        report.note(format!("initialised {n} tensors from {}", init.display()));
+    }
+    Ok((varmap, model))
+}
+
+/// A fresh log, or with `resume` the one beside the last checkpoint (whose weights are loaded).
+fn start_log(
+    recipe: &Recipe,
+    resume: bool,
+    files: &RunFiles,
+    varmap: &VarMap,
+    device: &Device,
+    report: Reporter<'_>,
+) -> Result<TrainLog> {
+    let mut log = TrainLog {
+        recipe: recipe.clone(),
+        epochs: Vec::new(),
+        best: None,
+        data: (0, 0, 0.0),
+        interrupted: false,
+        flow_epochs: Vec::new(),
+        scene_coord_epochs: Vec::new(),
+    };
+    if resume && files.last.is_file() {
+        copy_matching(varmap, &files.last, device)?;
+        if let Ok(text) = std::fs::read_to_string(&files.log) {
+            log = serde_json::from_str(&text).map_err(|e| file_err(&files.log, e))?;
+            log.interrupted = false;
+        }
+        report.note(format!("resuming after epoch {}", log.epochs.len()));
+    }
+    Ok(log)
+}
+
+/// The training and validation windows (training ones augmented), with the frozen encoders'
+/// features cached; also records their sizes and build time in `log`.
+fn training_data(
+    recipe: &Recipe,
+    cfg: &ModelConfig,
+    model: &SelectFusion,
+    device: &Device,
+    log: &mut TrainLog,
+    report: Reporter<'_>,
+) -> Result<(Dataset, Dataset)> {
+    let t = recipe.sequence_length;
+    let t0 = Instant::now();
+    let augment = recipe.data.augment.config(recipe.seed);
+    report.begin(format!("{} data", recipe.name), 0);
+    let mut train_set = build_dataset(
+        &recipe.data.train,
+        cfg,
+        &augment,
+        t,
+        recipe.window_stride,
+        recipe.reverse_sequences,
+        device,
+        |n| report.step(n as u64, String::new()),
+    )?;
+    let mut val_set = build_dataset(
+        &recipe.data.validation,
+        cfg,
+        &DegradeConfig::clean(recipe.seed),
+        t,
+        t,
+        false,
+        device,
+        |n| report.step(n as u64, String::new()),
+    )?;
+    report.end();
+    for &m in &recipe.freeze {
+        let stage = if recipe.train_projection && m.projection_prefix().is_some() {
+            CacheStage::Trunk
+        } else {
+            CacheStage::Output
+        };
+        cache_features(model, &mut train_set, m, stage)?;
+        cache_features(model, &mut val_set, m, stage)?;
+    }
+    log.data = (train_set.len, val_set.len, t0.elapsed().as_secs_f64());
+    Ok((train_set, val_set))
+}
+
+/// Adam without weight decay over every variable but the frozen encoders' (their projections
+/// included where the recipe trains them).
+fn optimiser(recipe: &Recipe, varmap: &VarMap) -> Result<candle_nn::AdamW> {
+    let frozen: Vec<&str> = recipe
+        .freeze
+        .iter()
+        .flat_map(|m| m.encoder_prefixes().iter().copied())
+        .collect();
+    let trained_projections: Vec<&str> = recipe
+        .freeze
+        .iter()
+        .filter(|_| recipe.train_projection)
+        .filter_map(|m| m.projection_prefix())
+        .collect();
+    let vars = vars_where(varmap, |k| {
+        !frozen.iter().any(|p| k.starts_with(p))
+            || trained_projections.iter().any(|p| k.starts_with(p))
+    })?;
+    let params = candle_nn::ParamsAdamW {
+        lr: recipe.learning_rate,
+        weight_decay: 0.0,
+        ..Default::default()
+    };
+    Ok(candle_nn::AdamW::new(vars, params)?)
+}
+
+/// What one epoch's steps add up to.
+struct EpochSums {
+    loss: f64,
+    mask: f64,
+    steps: usize,
+    pairs: usize,
+    temperature: f64,
+    learning_rate: f64,
+}
+
+/// The training steps of one epoch (until `stop` is set).
+#[allow(clippy::too_many_arguments)]
+fn train_epoch(
+    recipe: &Recipe,
+    cfg: &ModelConfig,
+    model: &SelectFusion,
+    opt: &mut candle_nn::AdamW,
+    train_set: &Dataset,
+    epoch: usize,
+    stop: &AtomicBool,
+    report: Reporter<'_>,
+) -> Result<EpochSums> {
+    let t = recipe.sequence_length;
+    let plan = epoch_plan(train_set, recipe, epoch);
+    if plan.is_empty() {
+        return Err(TrainError::Recipe {
+            name: recipe.name.clone(),
+            message: format!(
+                "no training windows (carry_state {:?}, {} windows)",
+                recipe.carry_state,
+                train_set.windows.len()
+            ),
+        });
+    }
+    let iters = plan.len();
+    let mut rng = rng_for(recipe.seed, "train-noise", epoch as u64);
+    report.begin(
+        format!("{} epoch {}/{}", recipe.name, epoch + 1, recipe.epochs),
+        iters as u64,
+    );
+    let mut sums = EpochSums {
+        loss: 0.0,
+        mask: 0.0,
+        steps: 0,
+        pairs: 0,
+        temperature: cfg.temperature,
+        learning_rate: recipe.learning_rate,
+    };
+    let mut state: Option<TemporalState> = None;
+    for (i, step) in plan.iter().enumerate() {
+        let ids = &step.ids[..];
+        let temperature = recipe.temperature.at(epoch, recipe.epochs, i, iters);
+        sums.temperature = temperature;
+        if let Some(end) = recipe.learning_rate_end {
+            let progress = (epoch * iters + i) as f64
+                / (recipe.epochs * iters).saturating_sub(1).max(1) as f64;
+            sums.learning_rate = end
+                + 0.5
+                    * (recipe.learning_rate - end)
+                    * (1.0 + (std::f64::consts::PI * progress).cos());
+            opt.set_learning_rate(sums.learning_rate);
+        }
+        let (inputs, target) = train_set.batch(ids, t)?;
+        let mut ctx = ForwardContext {
+            train: true,
+            temperature,
+            rng: &mut rng,
+        };
+        let init = match (&state, step.fresh) {
+            (Some(s), false) => s.clone(),
+            _ => model.zero_state(ids.len())?,
+        };
+        let out = model.forward_window(&inputs, ids.len(), t, &init, &mut ctx)?;
+        if recipe.carry_state.is_some() {
+            state = Some(out.state.detach());
+        }
+        sums.pairs += ids.len() * t;
+        let target = target.reshape(out.pose.dims())?;
+        let mut pose_loss = loss_of(cfg, &out.pose, &target)?;
+        if let Some(weight) = recipe.window_translation_weight {
+            let window = window_translation_loss(&out.pose, &target)?;
+            pose_loss = (pose_loss + (window * weight)?)?;
+        }
+        let mask_mean = match &out.masks {
+            Some(m) => Some(m.full.mean_all()?),
+            None => None,
+        };
+        let loss = match (&mask_mean, recipe.mask_penalty) {
+            (Some(mean), Some(weight)) => (&pose_loss + (mean * weight)?)?,
+            _ => pose_loss.clone(),
+        };
+        opt.backward_step(&loss)?;
+        sums.loss += pose_loss.to_scalar::<f32>()? as f64;
+        if let Some(mean) = mask_mean {
+            sums.mask += mean.to_scalar::<f32>()? as f64;
+        }
+        sums.steps += 1;
+        report.step(
+            i as u64 + 1,
+            format!(
+                "loss {:.5} tau {temperature:.3}",
+                sums.loss / sums.steps as f64
+            ),
+        );
+        if stop.load(Ordering::SeqCst) {
+            break;
+        }
+    }
+    report.end();
+    Ok(sums)
+}
+
 /// [`train`], sending its progress (stages, steps, per-epoch lines) to `report`.
 pub fn train_reporting(
     recipe: &Recipe,
@@ -367,40 +621,11 @@ pub fn train_reporting(
     cfg.quaternion_loss = recipe.quaternion_loss;
     cfg.seed = recipe.seed;
     std::fs::create_dir_all(&recipe.out_dir).map_err(|e| file_err(&recipe.out_dir, e))?;
-    let best_path = recipe.out_dir.join(format!("{}.safetensors", recipe.name));
-    let last_path = recipe
-        .out_dir
-        .join(format!("{}.last.safetensors", recipe.name));
-    let log_path = recipe.out_dir.join(format!("{}.log.json", recipe.name));
-    let varmap = VarMap::new();
+    let files = RunFiles::new(recipe);
     check_recipe(recipe, &cfg)?;
-    let model = SelectFusion::new(&cfg, VarBuilder::from_varmap(&varmap, DType::F32, &device))?;
-    seeded_init(&varmap, recipe.seed, recipe.conv_init)?;
-    if let Some(bias) = recipe.hard_keep_bias {
-        init_hard_keep_bias(&varmap, bias, &best_path)?;
-    }
-    for init in recipe.init_from.iter().chain(&recipe.init_also) {
-        let n = copy_matching(&varmap, init, &device)?;
-        report.note(format!("initialised {n} tensors from {}", init.display()));
-    }
-    let mut log = TrainLog {
-        recipe: recipe.clone(),
-        epochs: Vec::new(),
-        best: None,
-        data: (0, 0, 0.0),
-        interrupted: false,
-        flow_epochs: Vec::new(),
-        scene_coord_epochs: Vec::new(),
-    };
-    if resume && last_path.is_file() {
-        copy_matching(&varmap, &last_path, &device)?;
-        if let Ok(text) = std::fs::read_to_string(&log_path) {
-            log = serde_json::from_str(&text).map_err(|e| file_err(&log_path, e))?;
-            log.interrupted = false;
-        }
-        report.note(format!("resuming after epoch {}", log.epochs.len()));
-    }
-    // Flow pre-training; a resumed run whose checkpoint came after it keeps its weights.
+    let (varmap, model) = initialised_model(recipe, &cfg, &files, &device, report)?;
+    let mut log = start_log(recipe, resume, &files, &varmap, &device, report)?;
+    // Pre-training; a resumed run whose checkpoint came after it keeps its weights.
     if let Some(fp) = &recipe.flow_pretrain
         && log.epochs.is_empty()
     {
@@ -413,142 +638,14 @@ pub fn train_reporting(
             super::scene_coords::pretrain(&model, &varmap, recipe, sp, stop, report)?;
     }
     let t = recipe.sequence_length;
-    let t0 = Instant::now();
-    let augment = recipe.data.augment.config(recipe.seed);
-    report.begin(format!("{} data", recipe.name), 0);
-    let mut train_set = build_dataset(
-        &recipe.data.train,
-        &cfg,
-        &augment,
-        t,
-        recipe.window_stride,
-        recipe.reverse_sequences,
-        &device,
-        |n| report.step(n as u64, String::new()),
-    )?;
-    let mut val_set = build_dataset(
-        &recipe.data.validation,
-        &cfg,
-        &DegradeConfig::clean(recipe.seed),
-        t,
-        t,
-        false,
-        &device,
-        |n| report.step(n as u64, String::new()),
-    )?;
-    report.end();
-    for &m in &recipe.freeze {
-        let stage = if recipe.train_projection && m.projection_prefix().is_some() {
-            CacheStage::Trunk
-        } else {
-            CacheStage::Output
-        };
-        cache_features(&model, &mut train_set, m, stage)?;
-        cache_features(&model, &mut val_set, m, stage)?;
-    }
-    log.data = (train_set.len, val_set.len, t0.elapsed().as_secs_f64());
-    let frozen: Vec<&str> = recipe
-        .freeze
-        .iter()
-        .flat_map(|m| m.encoder_prefixes().iter().copied())
-        .collect();
-    let trained_projections: Vec<&str> = recipe
-        .freeze
-        .iter()
-        .filter(|_| recipe.train_projection)
-        .filter_map(|m| m.projection_prefix())
-        .collect();
-    let vars = vars_where(&varmap, |k| {
-        !frozen.iter().any(|p| k.starts_with(p))
-            || trained_projections.iter().any(|p| k.starts_with(p))
-    })?;
-    let params = candle_nn::ParamsAdamW {
-        lr: recipe.learning_rate,
-        weight_decay: 0.0,
-        ..Default::default()
-    };
-    let mut opt = candle_nn::AdamW::new(vars, params)?;
+    let (train_set, val_set) = training_data(recipe, &cfg, &model, &device, &mut log, report)?;
+    let mut opt = optimiser(recipe, &varmap)?;
     let mut best = log.best;
     for epoch in log.epochs.len()..recipe.epochs {
         let start = Instant::now();
-        let plan = epoch_plan(&train_set, recipe, epoch);
-        if plan.is_empty() {
-            return Err(TrainError::Recipe {
-                name: recipe.name.clone(),
-                message: format!(
-                    "no training windows (carry_state {:?}, {} windows)",
-                    recipe.carry_state,
-                    train_set.windows.len()
-                ),
-            });
-        }
-        let iters = plan.len();
-        let mut rng = rng_for(recipe.seed, "train-noise", epoch as u64);
-        report.begin(
-            format!("{} epoch {}/{}", recipe.name, epoch + 1, recipe.epochs),
-            iters as u64,
-        );
-        let (mut sum, mut count, mut mask_sum) = (0.0, 0usize, 0.0);
-        let mut temperature = cfg.temperature;
-        let mut learning_rate = recipe.learning_rate;
-        let mut state: Option<TemporalState> = None;
-        let mut pairs = 0usize;
-        for (i, step) in plan.iter().enumerate() {
-            let ids = &step.ids[..];
-            temperature = recipe.temperature.at(epoch, recipe.epochs, i, iters);
-            if let Some(end) = recipe.learning_rate_end {
-                let progress = (epoch * iters + i) as f64
-                    / (recipe.epochs * iters).saturating_sub(1).max(1) as f64;
-                learning_rate = end
-                    + 0.5
-                        * (recipe.learning_rate - end)
-                        * (1.0 + (std::f64::consts::PI * progress).cos());
-                opt.set_learning_rate(learning_rate);
-            }
-            let (inputs, target) = train_set.batch(ids, t)?;
-            let mut ctx = ForwardContext {
-                train: true,
-                temperature,
-                rng: &mut rng,
-            };
-            let init = match (&state, step.fresh) {
-                (Some(s), false) => s.clone(),
-                _ => model.zero_state(ids.len())?,
-            };
-            let out = model.forward_window(&inputs, ids.len(), t, &init, &mut ctx)?;
-            if recipe.carry_state.is_some() {
-                state = Some(out.state.detach());
-            }
-            pairs += ids.len() * t;
-            let target = target.reshape(out.pose.dims())?;
-            let mut pose_loss = loss_of(&cfg, &out.pose, &target)?;
-            if let Some(weight) = recipe.window_translation_weight {
-                let window = window_translation_loss(&out.pose, &target)?;
-                pose_loss = (pose_loss + (window * weight)?)?;
-            }
-            let mask_mean = match &out.masks {
-                Some(m) => Some(m.full.mean_all()?),
-                None => None,
-            };
-            let loss = match (&mask_mean, recipe.mask_penalty) {
-                (Some(mean), Some(weight)) => (&pose_loss + (mean * weight)?)?,
-                _ => pose_loss.clone(),
-            };
-            opt.backward_step(&loss)?;
-            sum += pose_loss.to_scalar::<f32>()? as f64;
-            if let Some(mean) = mask_mean {
-                mask_sum += mean.to_scalar::<f32>()? as f64;
-            }
-            count += 1;
-            report.step(
-                i as u64 + 1,
-                format!("loss {:.5} tau {temperature:.3}", sum / count as f64),
-            );
-            if stop.load(Ordering::SeqCst) {
-                break;
-            }
-        }
-        report.end();
+        let sums = train_epoch(
+            recipe, &cfg, &model, &mut opt, &train_set, epoch, stop, report,
+        )?;
         let interrupted = stop.load(Ordering::SeqCst);
         let val_loss = validate(
             &model,
@@ -562,13 +659,16 @@ pub fn train_reporting(
         let seconds = start.elapsed().as_secs_f64();
         let e = EpochLog {
             epoch,
-            train_loss: sum / count.max(1) as f64,
+            train_loss: sums.loss / sums.steps.max(1) as f64,
             val_loss,
-            temperature,
+            temperature: sums.temperature,
             seconds,
-            pairs_per_s: pairs as f64 / seconds,
-            learning_rate,
-            mask_mean: cfg.kind.has_mask().then(|| mask_sum / count.max(1) as f64),
+            pairs_per_s: sums.pairs as f64 / seconds,
+            learning_rate: sums.learning_rate,
+            mask_mean: cfg
+                .kind
+                .has_mask()
+                .then(|| sums.mask / sums.steps.max(1) as f64),
         };
         report.note(format!(
             "{} epoch {}: train {:.5} val {:.5} tau {:.3}{} ({:.0} s, {:.0} pairs/s)",
@@ -584,24 +684,24 @@ pub fn train_reporting(
             e.pairs_per_s
         ));
         log.epochs.push(e);
-        save_model(&varmap, &cfg, &last_path)?;
+        save_model(&varmap, &cfg, &files.last)?;
         if best.is_none_or(|(_, b)| val_loss < b) {
             best = Some((epoch, val_loss));
-            save_model(&varmap, &cfg, &best_path)?;
+            save_model(&varmap, &cfg, &files.best)?;
         }
         log.best = best;
         log.interrupted = interrupted;
-        write_json(&log_path, &log)?;
+        write_json(&files.log, &log)?;
         if interrupted {
             report.note(format!(
                 "interrupted: last checkpoint {}",
-                last_path.display()
+                files.last.display()
             ));
             break;
         }
     }
     Ok(TrainOutcome {
-        weights: best_path,
+        weights: files.best,
         log,
     })
 }
