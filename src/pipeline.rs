@@ -46,7 +46,43 @@ pub struct ModelRunner {
     world_from_body: Option<Pose>,
 }
 
+/// What identifies a loaded model wherever models are listed: the study's files, the panel's
+/// model list.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ModelDescriptor {
+    /// Name (`vio-hard`).
+    pub name: String,
+    /// Content hash of the weights file.
+    pub hash: String,
+    /// Task.
+    pub task: Task,
+    /// Fusion or single modality (JSON `fusion`: `direct`, `soft`, `hard` or the modality).
+    #[serde(rename = "fusion", serialize_with = "crate::analysis::serialize_kind_name")]
+    pub kind: crate::model::ModelKind,
+    /// Whether it has masks (soft, hard).
+    pub masked: bool,
+    /// Modality names in rate order.
+    pub modalities: Vec<String>,
+}
+
 impl ModelRunner {
+    /// The model's descriptor.
+    pub fn descriptor(&self) -> ModelDescriptor {
+        let cfg = self.config();
+        ModelDescriptor {
+            name: self.name.clone(),
+            hash: self.hash.clone(),
+            task: cfg.task,
+            kind: cfg.kind,
+            masked: cfg.kind.has_mask(),
+            modalities: cfg
+                .modalities()
+                .iter()
+                .map(|m| m.name().to_string())
+                .collect(),
+        }
+    }
+
     /// Loads `path` (config JSON beside it); `seed` drives inference-time Gumbel noise.
     pub fn load(path: &Path, seed: u64) -> Result<Self, PipelineError> {
         let (model, varmap) = crate::model::load_model(path, &Device::Cpu)?;
@@ -120,13 +156,7 @@ fn encoder_fingerprints(
     names.sort();
     let mut out = Vec::new();
     for m in cfg.modalities() {
-        let encoder_cfg = match m {
-            Modality::Visual => format!("{:?}", cfg.flownet),
-            Modality::Lidar => format!("{:?}", cfg.lidar_flownet),
-            Modality::Inertial => format!("{:?}", cfg.imu),
-            Modality::Rgb => format!("{:?}", cfg.rgb_resnet),
-            Modality::Depth => format!("{:?}", cfg.depth_resnet),
-        };
+        let encoder_cfg = format!("{:?}", cfg.encoder(m));
         let mut h = fnv1a(FNV1A_OFFSET, encoder_cfg.as_bytes());
         let projection = m.projection_prefix();
         for name in names.iter().filter(|n| {

@@ -193,24 +193,11 @@ pub struct StudyRun {
 /// A model of the study, as recorded.
 #[derive(Debug, Clone, Serialize)]
 pub struct StudyModel {
-    /// Name.
-    pub name: String,
+    /// Name, hash, task, kind, modalities.
+    #[serde(flatten)]
+    pub model: crate::pipeline::ModelDescriptor,
     /// File.
     pub path: PathBuf,
-    /// Weights hash.
-    pub hash: String,
-    /// Task.
-    pub task: Task,
-    /// Fusion or single modality (JSON `fusion`: `direct`/`soft`/`hard` or the modality).
-    #[serde(
-        rename = "fusion",
-        serialize_with = "crate::analysis::serialize_kind_name"
-    )]
-    pub kind: crate::model::ModelKind,
-    /// Whether it has masks (soft, hard).
-    pub masked: bool,
-    /// Modalities in rate order.
-    pub modalities: Vec<String>,
 }
 
 /// Everything a study produced.
@@ -263,18 +250,8 @@ pub fn run_study(
         .iter()
         .zip(&cfg.models)
         .map(|(m, p)| StudyModel {
-            name: m.name.clone(),
+            model: m.descriptor(),
             path: p.clone(),
-            hash: m.hash.clone(),
-            task,
-            kind: m.config().kind,
-            masked: m.config().kind.has_mask(),
-            modalities: m
-                .config()
-                .modalities()
-                .iter()
-                .map(|x| x.name().into())
-                .collect(),
         })
         .collect();
     let total = cfg.seeds.len() * cfg.sequences.len() * cfg.test_sets.len();
@@ -478,7 +455,7 @@ impl StudyResult {
     ) -> Table {
         let names = self.baseline_names();
         let mut header = vec!["test set".to_string()];
-        header.extend(self.models.iter().map(|m| m.name.clone()));
+        header.extend(self.models.iter().map(|m| m.model.name.clone()));
         header.extend(names.iter().cloned());
         let mut t = Table::new(&header.iter().map(|s| s.as_str()).collect::<Vec<_>>());
         for set in self
@@ -541,7 +518,7 @@ impl StudyResult {
     /// Models with masks (soft and hard).
     fn masked(&self) -> Vec<usize> {
         (0..self.models.len())
-            .filter(|&i| self.models[i].masked)
+            .filter(|&i| self.models[i].model.masked)
             .collect()
     }
 
@@ -555,7 +532,7 @@ impl StudyResult {
             "clean set",
         ]);
         for i in self.masked() {
-            let mods = &self.models[i].modalities;
+            let mods = &self.models[i].model.modalities;
             let clean: Vec<String> = (0..mods.len())
                 .map(|k| {
                     let v = self.aggregate("clean", i, |_, m| {
@@ -581,7 +558,7 @@ impl StudyResult {
                     .collect();
                 t.push(vec![
                     set.clone(),
-                    self.models[i].name.clone(),
+                    self.models[i].model.name.clone(),
                     rates.join(", "),
                     clean.join(", "),
                 ]);
@@ -600,7 +577,7 @@ impl StudyResult {
             "translation Pearson / Spearman",
         ]);
         for i in self.masked() {
-            for (k, md) in self.models[i].modalities.iter().enumerate() {
+            for (k, md) in self.models[i].model.modalities.iter().enumerate() {
                 let get = |rot: bool, spear: bool| {
                     self.aggregate("clean", i, |_, m| {
                         let c = m.motion.as_ref()?;
@@ -610,7 +587,7 @@ impl StudyResult {
                     })
                 };
                 t.push(vec![
-                    self.models[i].name.clone(),
+                    self.models[i].model.name.clone(),
                     md.clone(),
                     format!("{} / {}", fmt(get(true, false), 2), fmt(get(true, true), 2)),
                     format!(
@@ -643,7 +620,7 @@ impl StudyResult {
             };
             let name = set.name();
             for i in self.masked() {
-                for (k, md) in self.models[i].modalities.iter().enumerate() {
+                for (k, md) in self.models[i].model.modalities.iter().enumerate() {
                     let all: Vec<&MaskResponse> = self
                         .runs
                         .iter()
@@ -657,7 +634,7 @@ impl StudyResult {
                     let shifted = all.iter().filter(|r| r.onset_pairs[k].is_some()).count();
                     t.push(vec![
                         kind.name().into(),
-                        self.models[i].name.clone(),
+                        self.models[i].model.name.clone(),
                         md.clone(),
                         fmt(pick(&|r| Some(r.before[k])), 2),
                         fmt(pick(&|r| Some(r.inside[k])), 2),
@@ -684,7 +661,7 @@ impl StudyResult {
                             r.seed.to_string(),
                             r.sequence.clone(),
                             r.test_set.clone(),
-                            self.models[i].name.clone(),
+                            self.models[i].model.name.clone(),
                             metric,
                             v.map(|v| format!("{v}")).unwrap_or_default(),
                         ]);
@@ -758,9 +735,9 @@ impl StudyResult {
         let mut models = Table::new(&["model", "fusion", "hash", "file"]);
         for m in &self.models {
             models.push(vec![
-                m.name.clone(),
-                m.kind.name().to_string(),
-                m.hash.clone(),
+                m.model.name.clone(),
+                m.model.kind.name().to_string(),
+                m.model.hash.clone(),
                 m.path.display().to_string(),
             ]);
         }

@@ -30,8 +30,8 @@ fn study_writes_the_paper_tables_with_spreads_and_mask_response() {
     let result = run_study(&cfg, |_, _, _| {}).unwrap();
     assert_eq!(result.runs.len(), 2 * 3);
     assert_eq!(result.task, selectfusion::model::Task::Vio);
-    assert_eq!(result.models[1].kind.name(), "hard");
-    assert_eq!(result.models[1].hash.len(), 16);
+    assert_eq!(result.models[1].model.kind.name(), "hard");
+    assert_eq!(result.models[1].model.hash.len(), 16);
 
     // Errors: one row per non-window set; two seeds give mean ± std.
     let errors = result.error_table();

@@ -13,7 +13,8 @@ pub use error::AppError;
 pub use settings::{DegradationToggle, PanelSettings};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use worker::{Command, FrameView, ModelInfo, Update, WorkerHandle};
+use crate::pipeline::ModelDescriptor;
+use worker::{Command, FrameView, Update, WorkerHandle};
 
 /// Colour of the `i`-th strategy: the recordings' palette.
 pub fn strategy_colour(i: usize) -> Color32 {
@@ -44,7 +45,7 @@ pub struct PanelApp {
     saved_settings: PanelSettings,
     worker: Option<WorkerHandle>,
     /// Loaded models.
-    pub models: Vec<ModelInfo>,
+    pub models: Vec<ModelDescriptor>,
     /// Frames of the sequence.
     pub total_frames: usize,
     /// Pairs of the live run, in order.

@@ -8,7 +8,7 @@ use crate::data::{OpenOptions, Sequence, open_sequence};
 use crate::degrade::DegradeConfig;
 use crate::eval::KittiConfig;
 use crate::geometry::{Pose, rotation_angle_rad};
-use crate::pipeline::{FrameResult, ModelRunner, Stepper};
+use crate::pipeline::{FrameResult, ModelDescriptor, ModelRunner, Stepper};
 use crate::record::{RecordSink, RunContext, write_run};
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, Sender, SyncSender, TryRecvError, channel, sync_channel};
@@ -75,26 +75,13 @@ pub struct FrameView {
     pub models: Vec<ModelView>,
 }
 
-/// A model as loaded.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ModelInfo {
-    /// Name.
-    pub name: String,
-    /// Modality names in rate order.
-    pub modalities: Vec<String>,
-    /// `direct`, `soft`, `hard` or the single modality.
-    pub fusion: String,
-    /// Whether it has masks (soft, hard).
-    pub masked: bool,
-}
-
 /// What the worker reports.
 #[derive(Debug, Clone)]
 pub enum Update {
     /// Loaded: the models and the number of frames.
     Loaded {
         /// Models.
-        models: Vec<ModelInfo>,
+        models: Vec<ModelDescriptor>,
         /// Frames of the sequence.
         frames: usize,
     },
@@ -241,17 +228,7 @@ fn work(
     let mut runners = load(model_paths, seed)?;
     let infos = runners
         .iter()
-        .map(|r| ModelInfo {
-            name: r.name.clone(),
-            modalities: r
-                .config()
-                .modalities()
-                .iter()
-                .map(|m| m.name().to_string())
-                .collect(),
-            fusion: r.config().kind.name().to_string(),
-            masked: r.config().kind.has_mask(),
-        })
+        .map(ModelRunner::descriptor)
         .collect();
     let send = |u: Update| -> bool {
         let ok = updates.send(u).is_ok();

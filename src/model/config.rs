@@ -166,6 +166,38 @@ pub enum Preset {
     Compact,
 }
 
+/// One modality's encoder configuration (see [`ModelConfig::encoder`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EncoderConfig<'a> {
+    /// FlowNetS over a stacked image or range-image pair.
+    FlowNet(&'a FlowNetConfig),
+    /// BiLSTM over an IMU window.
+    Imu(&'a ImuEncoderConfig),
+    /// ResNet18 over one RGB or depth image.
+    ResNet(&'a ResNetConfig),
+}
+
+impl EncoderConfig<'_> {
+    /// Dimension of the features it outputs.
+    pub fn feature_dim(self) -> usize {
+        match self {
+            Self::FlowNet(c) => c.feature_dim,
+            Self::Imu(c) => c.output_dim(),
+            Self::ResNet(c) => c.feature_dim,
+        }
+    }
+
+    /// Shape of one input, without the batch: `[channels, height, width]` for images,
+    /// `[samples, values per sample]` for IMU windows.
+    pub fn input_shape(self) -> Vec<usize> {
+        match self {
+            Self::FlowNet(c) => vec![c.in_channels, c.height, c.width],
+            Self::Imu(c) => vec![c.window, c.input_dim],
+            Self::ResNet(c) => vec![c.in_channels, c.height, c.width],
+        }
+    }
+}
+
 /// The whole network configuration, stored beside the weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -274,15 +306,20 @@ impl ModelConfig {
         cfg
     }
 
+    /// The config of a modality's encoder: the one place that maps modalities to encoders.
+    pub fn encoder(&self, m: Modality) -> EncoderConfig<'_> {
+        match m {
+            Modality::Visual => EncoderConfig::FlowNet(&self.flownet),
+            Modality::Lidar => EncoderConfig::FlowNet(&self.lidar_flownet),
+            Modality::Inertial => EncoderConfig::Imu(&self.imu),
+            Modality::Rgb => EncoderConfig::ResNet(&self.rgb_resnet),
+            Modality::Depth => EncoderConfig::ResNet(&self.depth_resnet),
+        }
+    }
+
     /// Feature dimension of a modality's encoder.
     pub fn feature_dim(&self, m: Modality) -> usize {
-        match m {
-            Modality::Visual => self.flownet.feature_dim,
-            Modality::Lidar => self.lidar_flownet.feature_dim,
-            Modality::Inertial => self.imu.output_dim(),
-            Modality::Rgb => self.rgb_resnet.feature_dim,
-            Modality::Depth => self.depth_resnet.feature_dim,
-        }
+        self.encoder(m).feature_dim()
     }
 
     /// Modalities the network reads, in concatenation order.

@@ -16,7 +16,8 @@ pub mod temporal;
 mod weights;
 
 pub use config::{
-    HardInference, HardLogits, Modality, ModelConfig, ModelKind, Preset, QuaternionLoss, Task,
+    EncoderConfig, HardInference, HardLogits, Modality, ModelConfig, ModelKind, Preset,
+    QuaternionLoss, Task,
 };
 pub use fusion::{Fusion, FusionOutput, KEEP_CLASS};
 pub use network::ModelInputs;
@@ -62,12 +63,37 @@ pub enum ModelError {
         message: String,
     },
     /// A config or weights file cannot be read or written.
-    #[error("{path}: {message}")]
-    File {
+    #[error("{path}: {source}", path = path.display())]
+    Io {
         /// The file.
         path: PathBuf,
-        /// What is wrong.
-        message: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A weights file cannot be decoded or encoded (safetensors, PyTorch pickle).
+    #[error("{path}: {source}", path = path.display())]
+    Weights {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: candle_core::Error,
+    },
+    /// A config file is not a valid model config.
+    #[error("{path}: line {line}: {source}", path = path.display(), line = source.line())]
+    Config {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The model's variables are unusable: a thread panicked while holding their lock.
+    #[error("{path}: the model's variables lock is poisoned", path = path.display())]
+    VariablesLocked {
+        /// The weights file being loaded.
+        path: PathBuf,
     },
     /// A tensor operation failed.
     #[error(transparent)]

@@ -233,44 +233,7 @@ impl SelectFusion {
 
     fn check(&self, m: Modality, x: &Tensor) -> Result<()> {
         let dims = x.dims();
-        let (name, expected): (&'static str, Vec<usize>) = match m {
-            Modality::Visual => (
-                "visual",
-                vec![
-                    self.cfg.flownet.in_channels,
-                    self.cfg.flownet.height,
-                    self.cfg.flownet.width,
-                ],
-            ),
-            Modality::Lidar => (
-                "lidar",
-                vec![
-                    self.cfg.lidar_flownet.in_channels,
-                    self.cfg.lidar_flownet.height,
-                    self.cfg.lidar_flownet.width,
-                ],
-            ),
-            Modality::Inertial => (
-                "inertial",
-                vec![self.cfg.imu.window, self.cfg.imu.input_dim],
-            ),
-            Modality::Rgb => (
-                "rgb",
-                vec![
-                    self.cfg.rgb_resnet.in_channels,
-                    self.cfg.rgb_resnet.height,
-                    self.cfg.rgb_resnet.width,
-                ],
-            ),
-            Modality::Depth => (
-                "depth",
-                vec![
-                    self.cfg.depth_resnet.in_channels,
-                    self.cfg.depth_resnet.height,
-                    self.cfg.depth_resnet.width,
-                ],
-            ),
-        };
+        let (name, expected) = (m.name(), self.cfg.encoder(m).input_shape());
         if dims.len() != expected.len() + 1 || dims[1..] != expected[..] {
             let what = match m {
                 Modality::Inertial => "(N, window, channels)",

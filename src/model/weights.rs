@@ -14,32 +14,38 @@ pub fn config_path(weights: &Path) -> PathBuf {
 
 /// Saves weights (safetensors) and the config JSON beside them, each via a temporary file.
 pub fn save_model(varmap: &VarMap, cfg: &ModelConfig, path: &Path) -> Result<()> {
-    let err = |p: &Path, e: String| ModelError::File {
-        path: p.to_path_buf(),
-        message: e,
-    };
     crate::atomic_file::write_via_tmp(
         path,
-        |tmp| varmap.save(tmp).map_err(|e| err(path, e.to_string())),
-        |e| err(path, e.to_string()),
+        |tmp| {
+            varmap.save(tmp).map_err(|source| ModelError::Weights {
+                path: path.to_path_buf(),
+                source,
+            })
+        },
+        |source| ModelError::Io {
+            path: path.to_path_buf(),
+            source,
+        },
     )?;
-    let json = serde_json::to_string_pretty(cfg).map_err(|e| err(path, e.to_string()))?;
+    // A config is plain data: serialising it cannot fail.
+    let json = serde_json::to_string_pretty(cfg).unwrap_or_default();
     let cpath = config_path(path);
-    crate::atomic_file::write_bytes(&cpath, json.as_bytes()).map_err(|e| err(&cpath, e.to_string()))
+    crate::atomic_file::write_bytes(&cpath, json.as_bytes())
+        .map_err(|source| ModelError::Io { path: cpath, source })
 }
 
 /// Reads tensors from a `.safetensors` file or a PyTorch `.pth` / `.pt` state dict.
 pub fn read_tensors(path: &Path, device: &Device) -> Result<HashMap<String, Tensor>> {
-    let err = |e: String| ModelError::File {
+    let err = |source| ModelError::Weights {
         path: path.to_path_buf(),
-        message: e,
+        source,
     };
     match path.extension().and_then(|e| e.to_str()) {
         Some("pth") | Some("pt") => {
-            let v = candle_core::pickle::read_all(path).map_err(|e| err(e.to_string()))?;
+            let v = candle_core::pickle::read_all(path).map_err(err)?;
             Ok(v.into_iter().collect())
         }
-        _ => candle_core::safetensors::load(path, device).map_err(|e| err(e.to_string())),
+        _ => candle_core::safetensors::load(path, device).map_err(err),
     }
 }
 
@@ -54,10 +60,12 @@ pub fn load_with_config(
     let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
     let model = SelectFusion::new(cfg, vb)?;
     let tensors = read_tensors(path, device)?;
-    let data = varmap.data().lock().map_err(|_| ModelError::File {
-        path: path.to_path_buf(),
-        message: "weights lock poisoned".into(),
-    })?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| ModelError::VariablesLocked {
+            path: path.to_path_buf(),
+        })?;
     let mut names: Vec<&String> = data.keys().collect();
     names.sort();
     for name in names {
@@ -85,22 +93,22 @@ pub fn load_with_config(
 /// Loads `path` with the config JSON beside it.
 pub fn load_model(path: &Path, device: &Device) -> Result<(SelectFusion, VarMap)> {
     let cpath = config_path(path);
-    let text = std::fs::read_to_string(&cpath).map_err(|e| ModelError::File {
+    let text = std::fs::read_to_string(&cpath).map_err(|source| ModelError::Io {
         path: cpath.clone(),
-        message: e.to_string(),
+        source,
     })?;
-    let cfg: ModelConfig = serde_json::from_str(&text).map_err(|e| ModelError::File {
+    let cfg: ModelConfig = serde_json::from_str(&text).map_err(|source| ModelError::Config {
         path: cpath.clone(),
-        message: format!("line {}: {e}", e.line()),
+        source,
     })?;
     load_with_config(&cfg, path, device)
 }
 
 /// A short content hash of a file (FNV-1a 64, hex), recorded with results.
 pub fn model_hash(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|e| ModelError::File {
+    let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source,
     })?;
     let h = crate::rng::fnv1a(crate::rng::FNV1A_OFFSET, &bytes);
     Ok(format!("{h:016x}"))
