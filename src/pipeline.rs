@@ -57,7 +57,10 @@ pub struct ModelDescriptor {
     /// Task.
     pub task: Task,
     /// Fusion or single modality (JSON `fusion`: `direct`, `soft`, `hard` or the modality).
-    #[serde(rename = "fusion", serialize_with = "crate::analysis::serialize_kind_name")]
+    #[serde(
+        rename = "fusion",
+        serialize_with = "crate::analysis::serialize_kind_name"
+    )]
     pub kind: crate::model::ModelKind,
     /// Whether it has masks (soft, hard).
     pub masked: bool,

@@ -6,6 +6,7 @@ mod error;
 pub mod settings;
 pub mod worker;
 
+use crate::pipeline::ModelDescriptor;
 use eframe::egui;
 use egui::{Color32, Id};
 use egui_plot::{Legend, Line, LineStyle, MarkerShape, Plot, PlotPoints, Points, Span};
@@ -13,7 +14,6 @@ pub use error::AppError;
 pub use settings::{DegradationToggle, PanelSettings};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use crate::pipeline::ModelDescriptor;
 use worker::{Command, FrameView, Update, WorkerHandle};
 
 /// Colour of the `i`-th strategy: the recordings' palette.

@@ -226,10 +226,7 @@ fn work(
             }
         })?;
     let mut runners = load(model_paths, seed)?;
-    let infos = runners
-        .iter()
-        .map(ModelRunner::descriptor)
-        .collect();
+    let infos = runners.iter().map(ModelRunner::descriptor).collect();
     let send = |u: Update| -> bool {
         let ok = updates.send(u).is_ok();
         repaint();

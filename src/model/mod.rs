@@ -76,9 +76,9 @@ pub enum ModelError {
     Weights {
         /// The file.
         path: PathBuf,
-        /// Why.
+        /// Why (boxed: candle's error is large and this one is rare).
         #[source]
-        source: candle_core::Error,
+        source: Box<candle_core::Error>,
     },
     /// A config file is not a valid model config.
     #[error("{path}: line {line}: {source}", path = path.display(), line = source.line())]

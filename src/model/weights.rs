@@ -19,7 +19,7 @@ pub fn save_model(varmap: &VarMap, cfg: &ModelConfig, path: &Path) -> Result<()>
         |tmp| {
             varmap.save(tmp).map_err(|source| ModelError::Weights {
                 path: path.to_path_buf(),
-                source,
+                source: Box::new(source),
             })
         },
         |source| ModelError::Io {
@@ -30,15 +30,17 @@ pub fn save_model(varmap: &VarMap, cfg: &ModelConfig, path: &Path) -> Result<()>
     // A config is plain data: serialising it cannot fail.
     let json = serde_json::to_string_pretty(cfg).unwrap_or_default();
     let cpath = config_path(path);
-    crate::atomic_file::write_bytes(&cpath, json.as_bytes())
-        .map_err(|source| ModelError::Io { path: cpath, source })
+    crate::atomic_file::write_bytes(&cpath, json.as_bytes()).map_err(|source| ModelError::Io {
+        path: cpath,
+        source,
+    })
 }
 
 /// Reads tensors from a `.safetensors` file or a PyTorch `.pth` / `.pt` state dict.
 pub fn read_tensors(path: &Path, device: &Device) -> Result<HashMap<String, Tensor>> {
     let err = |source| ModelError::Weights {
         path: path.to_path_buf(),
-        source,
+        source: Box::new(source),
     };
     match path.extension().and_then(|e| e.to_str()) {
         Some("pth") | Some("pt") => {
