@@ -249,13 +249,41 @@ pub fn default_blueprint(masked_models: &[String]) -> rerun::blueprint::Blueprin
     ]))
 }
 
+type LogResult<T = ()> = Result<T, Box<dyn std::error::Error>>;
+
 fn log_run(
     rec: &rerun::RecordingStream,
     ctx: &RunContext,
     results: &[FrameResult],
     models: &[ModelRunner],
-) -> Result<(), Box<dyn std::error::Error>> {
-    let (sequence_name, degrade, metrics) = (ctx.sequence_name, ctx.degrade, ctx.metrics);
+) -> LogResult {
+    log_properties(rec, ctx, models)?;
+    rec.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
+    let Some(first) = results.first() else {
+        return Ok(());
+    };
+    if let Some(k) = &ctx.calibration.camera {
+        log_pinhole(rec, k, first)?;
+    }
+    let clock = log_frames(rec, ctx.calibration, results, models)?;
+    log_trajectories_and_series(rec, results, models, &clock)?;
+    log_masks(rec, results, models)?;
+    log_degradation_lanes(rec, results, &clock)?;
+    let doc = crate::analysis::metrics_table(ctx.metrics).to_markdown();
+    rec.log_static(
+        ANALYSIS_METRICS,
+        &rerun::TextDocument::new(doc).with_media_type(rerun::MediaType::markdown()),
+    )?;
+    Ok(())
+}
+
+/// The recording's name and its `run` property: versions, sequence, degradation, seeds, models.
+fn log_properties(
+    rec: &rerun::RecordingStream,
+    ctx: &RunContext,
+    models: &[ModelRunner],
+) -> LogResult {
+    let (sequence_name, degrade) = (ctx.sequence_name, ctx.degrade);
     rec.send_recording_name(format!("selectfusion: {sequence_name}"))?;
     let props = serde_json::json!({
         "tool_version": env!("CARGO_PKG_VERSION"),
@@ -270,37 +298,67 @@ fn log_run(
         &rerun::TextDocument::new(serde_json::to_string_pretty(&props)?)
             .with_media_type(rerun::MediaType::markdown()),
     )?;
-    rec.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
+    Ok(())
+}
+
+/// The camera frustum: the image's pinhole, sized to the logged image (its resolution may
+/// differ from the calibration's when frames were rendered or resized to another size).
+fn log_pinhole(
+    rec: &rerun::RecordingStream,
+    k: &crate::sensors::CameraIntrinsics,
+    first: &FrameResult,
+) -> LogResult {
+    let (w, h) = first
+        .pair
+        .curr
+        .image
+        .as_ref()
+        .map(|i| (i.width as f32, i.height as f32))
+        .unwrap_or((k.width as f32, k.height as f32));
+    let (sx, sy) = (w / k.width as f32, h / k.height as f32);
+    rec.log_static(
+        WORLD_CAMERA,
+        &rerun::Pinhole::from_focal_length_and_resolution(
+            [k.fx as f32 * sx, k.fy as f32 * sy],
+            [w, h],
+        )
+        .with_principal_point([k.cx as f32 * sx, k.cy as f32 * sy])
+        .with_image_plane_distance(2.0),
+    )?;
+    Ok(())
+}
+
+/// Each frame's position on the three timelines, for the columnar series.
+struct Clock {
+    frames: Vec<i64>,
+    seconds: Vec<f64>,
+    distances_cm: Vec<i64>,
+}
+
+impl Clock {
+    fn columns(&self) -> [rerun::TimeColumn; 3] {
+        timelines(&self.frames, &self.seconds, &self.distances_cm)
+    }
+}
+
+/// Per frame: the image, the current poses (ground truth, camera, LIDAR, every model) and the
+/// degradation events.
+fn log_frames(
+    rec: &rerun::RecordingStream,
+    calib: &crate::sensors::Calibration,
+    results: &[FrameResult],
+    models: &[ModelRunner],
+) -> LogResult<Clock> {
     let Some(first) = results.first() else {
-        return Ok(());
+        return Ok(Clock {
+            frames: Vec::new(),
+            seconds: Vec::new(),
+            distances_cm: Vec::new(),
+        });
     };
     let t0 = first.pair.prev.t_ns;
-    let calib = ctx.calibration;
-    if let Some(k) = &calib.camera {
-        // Frustum: the image's pinhole, sized to the logged image (resolution may differ from
-        // the calibration's when frames were rendered or resized to another size).
-        let (w, h) = first
-            .pair
-            .curr
-            .image
-            .as_ref()
-            .map(|i| (i.width as f32, i.height as f32))
-            .unwrap_or((k.width as f32, k.height as f32));
-        let (sx, sy) = (w / k.width as f32, h / k.height as f32);
-        rec.log_static(
-            WORLD_CAMERA,
-            &rerun::Pinhole::from_focal_length_and_resolution(
-                [k.fx as f32 * sx, k.fy as f32 * sy],
-                [w, h],
-            )
-            .with_principal_point([k.cx as f32 * sx, k.cy as f32 * sy])
-            .with_image_plane_distance(2.0),
-        )?;
-    }
-    // Per-frame data: image, current poses, degradation events.
     let mut distance_cm = 0i64;
     let mut last_gt: Option<Pose> = first.pair.world_from_prev;
-    // The three timelines per frame, for the columnar series below.
     let (mut seconds, mut distances) = (Vec::new(), Vec::new());
     for r in results {
         let k = r.pair.curr.index as i64;
@@ -347,7 +405,21 @@ fn log_run(
             )?;
         }
     }
-    // Static trajectories.
+    Ok(Clock {
+        frames: results.iter().map(|r| r.pair.curr.index as i64).collect(),
+        seconds,
+        distances_cm: distances,
+    })
+}
+
+/// Static trajectories (ground truth, each model), and each model's errors and selection
+/// rates as columnar series.
+fn log_trajectories_and_series(
+    rec: &rerun::RecordingStream,
+    results: &[FrameResult],
+    models: &[ModelRunner],
+    clock: &Clock,
+) -> LogResult {
     let gt: Vec<[f32; 3]> = crate::analysis::reference_poses(results)
         .unwrap_or_default()
         .iter()
@@ -357,7 +429,6 @@ fn log_run(
         WORLD_GROUND_TRUTH,
         &rerun::LineStrips3D::new([gt]).with_colors([rerun::Color::from_rgb(240, 240, 240)]),
     )?;
-    let frames: Vec<i64> = results.iter().map(|r| r.pair.curr.index as i64).collect();
     for (i, m) in models.iter().enumerate() {
         let c = COLOURS[i % COLOURS.len()];
         let strip: Vec<[f32; 3]> = results
@@ -369,17 +440,15 @@ fn log_run(
             &rerun::LineStrips3D::new([strip])
                 .with_colors([rerun::Color::from_rgb(c[0], c[1], c[2])]),
         )?;
-        // Series through the columnar API.
-        let times = || timelines(&frames, &seconds, &distances);
         let (terr, rerr): (Vec<f64>, Vec<f64>) = results.iter().map(|r| r.pose_error(i)).unzip();
         rec.send_columns(
             error_series(&m.name, "translation"),
-            times(),
+            clock.columns(),
             rerun::Scalars::new(terr).columns_of_unit_batches()?,
         )?;
         rec.send_columns(
             error_series(&m.name, "rotation"),
-            times(),
+            clock.columns(),
             rerun::Scalars::new(rerr).columns_of_unit_batches()?,
         )?;
         for (k, md) in m.config().modalities().iter().enumerate() {
@@ -390,13 +459,21 @@ fn log_run(
             if rates.len() == results.len() {
                 rec.send_columns(
                     mask_rate(&m.name, md.name()),
-                    times(),
+                    clock.columns(),
                     rerun::Scalars::new(rates).columns_of_unit_batches()?,
                 )?;
             }
         }
     }
-    log_masks(rec, results, models)?;
+    Ok(())
+}
+
+/// A 0/1 lane per degradation type that occurred.
+fn log_degradation_lanes(
+    rec: &rerun::RecordingStream,
+    results: &[FrameResult],
+    clock: &Clock,
+) -> LogResult {
     let kinds: std::collections::BTreeSet<_> = results
         .iter()
         .flat_map(|r| r.applied.iter().map(|a| a.kind))
@@ -408,15 +485,10 @@ fn log_run(
             .collect();
         rec.send_columns(
             degradation_lane(kind.name()),
-            timelines(&frames, &seconds, &distances),
+            clock.columns(),
             rerun::Scalars::new(lane).columns_of_unit_batches()?,
         )?;
     }
-    let doc = crate::analysis::metrics_table(metrics).to_markdown();
-    rec.log_static(
-        ANALYSIS_METRICS,
-        &rerun::TextDocument::new(doc).with_media_type(rerun::MediaType::markdown()),
-    )?;
     Ok(())
 }
 

@@ -83,199 +83,34 @@ impl McapSequence {
     /// Opens `path`, resolving `topics` (a configured topic that is absent falls back to the
     /// only topic of the right message type).
     pub fn open(path: &Path, topics: &McapTopics) -> Result<Self> {
-        // One streaming pass: schema names per topic, small messages, frame stamps.
-        let mut schema_of: BTreeMap<String, String> = BTreeMap::new();
-        let mut imu = Vec::new();
-        let mut ground_truth = Vec::new();
-        let mut image_stamps: HashMap<String, Vec<i64>> = HashMap::new();
-        let mut camera_info: Option<RosCameraInfo> = None;
-        let mut tf: Vec<RosTransformStamped> = Vec::new();
-        let mut counts: HashMap<String, usize> = HashMap::new();
-        let mut imu_meta: BTreeMap<String, String> = BTreeMap::new();
-        let mut messages: Vec<(String, RosType, i64, Vec<u8>)> = Vec::new();
-        for msg in message_reader(path)? {
-            let msg = msg.map_err(|e| mcap_err(path, e))?;
-            let topic = msg.channel.topic.clone();
-            let schema = msg
-                .channel
-                .schema
-                .as_ref()
-                .map(|s| s.name.clone())
-                .unwrap_or_default();
-            schema_of
-                .entry(topic.clone())
-                .or_insert_with(|| schema.clone());
-            let index = {
-                let c = counts.entry(topic.clone()).or_default();
-                *c += 1;
-                *c - 1
-            };
-            let Some(ty) = RosType::from_schema_name(&schema) else {
-                continue;
-            };
-            if msg.channel.message_encoding != "cdr" {
-                return Err(msg_err(
-                    path,
-                    &topic,
-                    index,
-                    format!(
-                        "message encoding '{}' is not cdr",
-                        msg.channel.message_encoding
-                    ),
-                ));
-            }
-            match ty {
-                RosType::Imu | RosType::PoseStamped | RosType::CameraInfo | RosType::TfMessage => {
-                    if ty == RosType::Imu && imu_meta.is_empty() {
-                        imu_meta = msg.channel.metadata.clone();
-                    }
-                    // Decoded after topic resolution; these are small.
-                    messages.push((topic, ty, msg.log_time as i64, msg.data.into_owned()));
-                }
-                RosType::Image | RosType::CompressedImage | RosType::PointCloud2 => {
-                    let h: HeaderOnly = from_cdr(&msg.data).map_err(|e| {
-                        msg_err(path, &topic, index, format!("bad CDR header: {e}"))
-                    })?;
-                    image_stamps
-                        .entry(topic)
-                        .or_default()
-                        .push(h.header.stamp.nanos());
-                }
-            }
-        }
-        let resolved = resolve_topics(topics, &schema_of);
-        let mut per_topic_index: HashMap<String, usize> = HashMap::new();
-        for (topic, ty, _log_time, data) in messages {
-            let index = {
-                let c = per_topic_index.entry(topic.clone()).or_default();
-                *c += 1;
-                *c - 1
-            };
-            let bad = |e: String| {
-                msg_err(
-                    path,
-                    &topic,
-                    index,
-                    format!("cannot decode {}: {e}", ty.schema_name()),
-                )
-            };
-            match ty {
-                RosType::Imu if Some(&topic) == resolved.imu.as_ref() => {
-                    let m: RosImu = from_cdr(&data).map_err(bad)?;
-                    let v = [
-                        m.angular_velocity.x,
-                        m.angular_velocity.y,
-                        m.angular_velocity.z,
-                        m.linear_acceleration.x,
-                        m.linear_acceleration.y,
-                        m.linear_acceleration.z,
-                    ];
-                    if v.iter().any(|x| !x.is_finite()) {
-                        return Err(msg_err(path, &topic, index, "IMU value is not finite"));
-                    }
-                    imu.push(ImuSample {
-                        t_ns: m.header.stamp.nanos(),
-                        gyro_rad_per_s: Vector3::new(v[0], v[1], v[2]),
-                        accel_m_per_s2: Vector3::new(v[3], v[4], v[5]),
-                    });
-                }
-                RosType::PoseStamped if Some(&topic) == resolved.pose.as_ref() => {
-                    let m: RosPoseStamped = from_cdr(&data).map_err(bad)?;
-                    let p = m.pose.position;
-                    let q = m.pose.orientation;
-                    let pose = pose_from_translation_quaternion_xyzw(
-                        [p.x, p.y, p.z],
-                        [q.x, q.y, q.z, q.w],
-                    )
-                    .ok_or_else(|| {
-                        msg_err(
-                            path,
-                            &topic,
-                            index,
-                            "pose is not finite or has a zero quaternion",
-                        )
-                    })?;
-                    ground_truth.push(PoseStamped {
-                        t_ns: m.header.stamp.nanos(),
-                        world_from_body: pose,
-                    });
-                }
-                RosType::CameraInfo
-                    if Some(&topic) == resolved.camera_info.as_ref() && camera_info.is_none() =>
-                {
-                    camera_info = Some(from_cdr(&data).map_err(bad)?);
-                }
-                RosType::TfMessage if Some(&topic) == resolved.tf_static.as_ref() => {
-                    let m: RosTfMessage = from_cdr(&data).map_err(bad)?;
-                    tf.extend(m.transforms);
-                }
-                _ => {}
-            }
-        }
-        let path_s = path.display().to_string();
-        let check = |topic: &Option<String>, times: &[i64]| -> Result<()> {
-            let labels: Vec<String> = (0..times.len()).map(|i| format!("message {i}")).collect();
-            check_strictly_increasing(
-                &format!("{path_s}: topic {}", topic.as_deref().unwrap_or("?")),
-                times,
-                &labels,
-            )
-        };
-        check(
-            &resolved.imu,
-            &imu.iter().map(|s| s.t_ns).collect::<Vec<_>>(),
-        )?;
-        check(
-            &resolved.pose,
-            &ground_truth.iter().map(|s| s.t_ns).collect::<Vec<_>>(),
-        )?;
+        let scan = scan(path)?;
+        let resolved = resolve_topics(topics, &scan.schema_of);
+        let small = decode_small(path, scan.messages, &resolved)?;
         let frame_times_ns = resolved
             .image
             .as_ref()
-            .and_then(|t| image_stamps.get(t))
+            .and_then(|t| scan.image_stamps.get(t))
             .cloned()
             .unwrap_or_default();
-        check(&resolved.image, &frame_times_ns)?;
+        check_stamps(path, &resolved, &small, &frame_times_ns)?;
         let attach_tolerance_ns = median_period_ns(&frame_times_ns)
             .map(|p| p / 2)
             .unwrap_or(50_000_000);
-        let transform = |child: &str| -> Option<Pose> {
-            tf.iter()
-                .find(|t| t.header.frame_id == frame_ids::BODY && t.child_frame_id == child)
-                .and_then(|t| {
-                    let (tr, q) = (t.transform.translation, t.transform.rotation);
-                    pose_from_translation_quaternion_xyzw([tr.x, tr.y, tr.z], [q.x, q.y, q.z, q.w])
-                })
+        let has = |t: &Option<String>| {
+            t.as_ref()
+                .is_some_and(|t| scan.image_stamps.contains_key(t))
         };
-        let camera = camera_info.map(|ci| CameraIntrinsics {
-            width: ci.width,
-            height: ci.height,
-            fx: ci.k[0],
-            fy: ci.k[4],
-            cx: ci.k[2],
-            cy: ci.k[5],
-            distortion: if ci.d.iter().all(|d| *d == 0.0) {
-                Vec::new()
+        let sensors = SensorSet {
+            camera: None,
+            depth: has(&resolved.depth),
+            lidar: has(&resolved.lidar),
+            imu: if small.imu.is_empty() {
+                ImuKind::None
             } else {
-                ci.d
+                ImuKind::Full
             },
-        });
-        let meta = |k: &str| imu_meta.get(k).and_then(|v| v.parse::<f64>().ok());
-        let imu_noise = match (
-            meta("gyroscope_noise_density"),
-            meta("gyroscope_random_walk"),
-            meta("accelerometer_noise_density"),
-            meta("accelerometer_random_walk"),
-        ) {
-            (Some(a), Some(b), Some(c), Some(d)) => Some(ImuNoise {
-                gyro_noise_density: a,
-                gyro_random_walk: b,
-                accel_noise_density: c,
-                accel_random_walk: d,
-            }),
-            _ => None,
+            ground_truth: !small.ground_truth.is_empty(),
         };
-        let has = |t: &Option<String>| t.as_ref().is_some_and(|t| image_stamps.contains_key(t));
         let mut seq = Self {
             streams: SequenceStreams {
                 info: SequenceInfo {
@@ -285,28 +120,12 @@ impl McapSequence {
                         .unwrap_or_else(|| "mcap".into()),
                     source: path.to_path_buf(),
                     format: SourceFormat::Mcap,
-                    calibration: Calibration {
-                        camera,
-                        body_from_camera: transform(frame_ids::CAMERA)
-                            .unwrap_or_else(Pose::identity),
-                        body_from_lidar: transform(frame_ids::LIDAR),
-                        imu_noise,
-                    },
-                    sensors: SensorSet {
-                        camera: None,
-                        depth: has(&resolved.depth),
-                        lidar: has(&resolved.lidar),
-                        imu: if imu.is_empty() {
-                            ImuKind::None
-                        } else {
-                            ImuKind::Full
-                        },
-                        ground_truth: !ground_truth.is_empty(),
-                    },
+                    calibration: calibration(small.camera_info, &small.tf, &scan.imu_meta),
+                    sensors,
                 },
                 frame_times_ns,
-                imu,
-                ground_truth,
+                imu: small.imu,
+                ground_truth: small.ground_truth,
             },
             path: path.to_path_buf(),
             topics: resolved,
@@ -341,6 +160,244 @@ fn median_period_ns(times: &[i64]) -> Option<i64> {
     }
     d.sort_unstable();
     Some(d[d.len() / 2])
+}
+
+/// What one streaming pass over a file finds: each topic's schema, the small messages (decoded
+/// once the topics are resolved), the frame stamps of every image-like topic, IMU metadata.
+struct Scan {
+    schema_of: BTreeMap<String, String>,
+    messages: Vec<(String, RosType, Vec<u8>)>,
+    image_stamps: HashMap<String, Vec<i64>>,
+    imu_meta: BTreeMap<String, String>,
+}
+
+fn scan(path: &Path) -> Result<Scan> {
+    let mut out = Scan {
+        schema_of: BTreeMap::new(),
+        messages: Vec::new(),
+        image_stamps: HashMap::new(),
+        imu_meta: BTreeMap::new(),
+    };
+    let mut counts: HashMap<String, usize> = HashMap::new();
+    for msg in message_reader(path)? {
+        let msg = msg.map_err(|e| mcap_err(path, e))?;
+        let topic = msg.channel.topic.clone();
+        let schema = msg
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.clone())
+            .unwrap_or_default();
+        out.schema_of
+            .entry(topic.clone())
+            .or_insert_with(|| schema.clone());
+        let index = {
+            let c = counts.entry(topic.clone()).or_default();
+            *c += 1;
+            *c - 1
+        };
+        let Some(ty) = RosType::from_schema_name(&schema) else {
+            continue;
+        };
+        if msg.channel.message_encoding != "cdr" {
+            return Err(msg_err(
+                path,
+                &topic,
+                index,
+                format!(
+                    "message encoding '{}' is not cdr",
+                    msg.channel.message_encoding
+                ),
+            ));
+        }
+        match ty {
+            RosType::Imu | RosType::PoseStamped | RosType::CameraInfo | RosType::TfMessage => {
+                if ty == RosType::Imu && out.imu_meta.is_empty() {
+                    out.imu_meta = msg.channel.metadata.clone();
+                }
+                // Decoded after topic resolution; these are small.
+                out.messages.push((topic, ty, msg.data.into_owned()));
+            }
+            RosType::Image | RosType::CompressedImage | RosType::PointCloud2 => {
+                let h: HeaderOnly = from_cdr(&msg.data)
+                    .map_err(|e| msg_err(path, &topic, index, format!("bad CDR header: {e}")))?;
+                out.image_stamps
+                    .entry(topic)
+                    .or_default()
+                    .push(h.header.stamp.nanos());
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The small streams of the resolved topics, decoded.
+struct SmallStreams {
+    imu: Vec<ImuSample>,
+    ground_truth: Vec<PoseStamped>,
+    camera_info: Option<RosCameraInfo>,
+    tf: Vec<RosTransformStamped>,
+}
+
+fn decode_small(
+    path: &Path,
+    messages: Vec<(String, RosType, Vec<u8>)>,
+    resolved: &ResolvedTopics,
+) -> Result<SmallStreams> {
+    let mut out = SmallStreams {
+        imu: Vec::new(),
+        ground_truth: Vec::new(),
+        camera_info: None,
+        tf: Vec::new(),
+    };
+    let mut per_topic_index: HashMap<String, usize> = HashMap::new();
+    for (topic, ty, data) in messages {
+        let index = {
+            let c = per_topic_index.entry(topic.clone()).or_default();
+            *c += 1;
+            *c - 1
+        };
+        let bad = |e: String| {
+            msg_err(
+                path,
+                &topic,
+                index,
+                format!("cannot decode {}: {e}", ty.schema_name()),
+            )
+        };
+        match ty {
+            RosType::Imu if Some(&topic) == resolved.imu.as_ref() => {
+                let m: RosImu = from_cdr(&data).map_err(bad)?;
+                let v = [
+                    m.angular_velocity.x,
+                    m.angular_velocity.y,
+                    m.angular_velocity.z,
+                    m.linear_acceleration.x,
+                    m.linear_acceleration.y,
+                    m.linear_acceleration.z,
+                ];
+                if v.iter().any(|x| !x.is_finite()) {
+                    return Err(msg_err(path, &topic, index, "IMU value is not finite"));
+                }
+                out.imu.push(ImuSample {
+                    t_ns: m.header.stamp.nanos(),
+                    gyro_rad_per_s: Vector3::new(v[0], v[1], v[2]),
+                    accel_m_per_s2: Vector3::new(v[3], v[4], v[5]),
+                });
+            }
+            RosType::PoseStamped if Some(&topic) == resolved.pose.as_ref() => {
+                let m: RosPoseStamped = from_cdr(&data).map_err(bad)?;
+                let p = m.pose.position;
+                let q = m.pose.orientation;
+                let pose =
+                    pose_from_translation_quaternion_xyzw([p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
+                        .ok_or_else(|| {
+                            msg_err(
+                                path,
+                                &topic,
+                                index,
+                                "pose is not finite or has a zero quaternion",
+                            )
+                        })?;
+                out.ground_truth.push(PoseStamped {
+                    t_ns: m.header.stamp.nanos(),
+                    world_from_body: pose,
+                });
+            }
+            RosType::CameraInfo
+                if Some(&topic) == resolved.camera_info.as_ref() && out.camera_info.is_none() =>
+            {
+                out.camera_info = Some(from_cdr(&data).map_err(bad)?);
+            }
+            RosType::TfMessage if Some(&topic) == resolved.tf_static.as_ref() => {
+                let m: RosTfMessage = from_cdr(&data).map_err(bad)?;
+                out.tf.extend(m.transforms);
+            }
+            _ => {}
+        }
+    }
+    Ok(out)
+}
+
+/// IMU, ground-truth and frame stamps must increase strictly, per topic.
+fn check_stamps(
+    path: &Path,
+    resolved: &ResolvedTopics,
+    small: &SmallStreams,
+    frame_times_ns: &[i64],
+) -> Result<()> {
+    let path_s = path.display().to_string();
+    let check = |topic: &Option<String>, times: &[i64]| -> Result<()> {
+        let labels: Vec<String> = (0..times.len()).map(|i| format!("message {i}")).collect();
+        check_strictly_increasing(
+            &format!("{path_s}: topic {}", topic.as_deref().unwrap_or("?")),
+            times,
+            &labels,
+        )
+    };
+    check(
+        &resolved.imu,
+        &small.imu.iter().map(|s| s.t_ns).collect::<Vec<_>>(),
+    )?;
+    check(
+        &resolved.pose,
+        &small
+            .ground_truth
+            .iter()
+            .map(|s| s.t_ns)
+            .collect::<Vec<_>>(),
+    )?;
+    check(&resolved.image, frame_times_ns)
+}
+
+/// The calibration from the camera info, the static transforms and the IMU topic's metadata.
+fn calibration(
+    camera_info: Option<RosCameraInfo>,
+    tf: &[RosTransformStamped],
+    imu_meta: &BTreeMap<String, String>,
+) -> Calibration {
+    let transform = |child: &str| -> Option<Pose> {
+        tf.iter()
+            .find(|t| t.header.frame_id == frame_ids::BODY && t.child_frame_id == child)
+            .and_then(|t| {
+                let (tr, q) = (t.transform.translation, t.transform.rotation);
+                pose_from_translation_quaternion_xyzw([tr.x, tr.y, tr.z], [q.x, q.y, q.z, q.w])
+            })
+    };
+    let camera = camera_info.map(|ci| CameraIntrinsics {
+        width: ci.width,
+        height: ci.height,
+        fx: ci.k[0],
+        fy: ci.k[4],
+        cx: ci.k[2],
+        cy: ci.k[5],
+        distortion: if ci.d.iter().all(|d| *d == 0.0) {
+            Vec::new()
+        } else {
+            ci.d
+        },
+    });
+    let meta = |k: &str| imu_meta.get(k).and_then(|v| v.parse::<f64>().ok());
+    let imu_noise = match (
+        meta("gyroscope_noise_density"),
+        meta("gyroscope_random_walk"),
+        meta("accelerometer_noise_density"),
+        meta("accelerometer_random_walk"),
+    ) {
+        (Some(a), Some(b), Some(c), Some(d)) => Some(ImuNoise {
+            gyro_noise_density: a,
+            gyro_random_walk: b,
+            accel_noise_density: c,
+            accel_random_walk: d,
+        }),
+        _ => None,
+    };
+    Calibration {
+        camera,
+        body_from_camera: transform(frame_ids::CAMERA).unwrap_or_else(Pose::identity),
+        body_from_lidar: transform(frame_ids::LIDAR),
+        imu_noise,
+    }
 }
 
 fn resolve_topics(cfg: &McapTopics, schema_of: &BTreeMap<String, String>) -> ResolvedTopics {
