@@ -2,7 +2,6 @@
 //! per degradation type, as the paper's interpretation figures.
 
 use crate::degrade::Degradation;
-use crate::geometry::rotation_angle_rad;
 use crate::pipeline::FrameResult;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -113,14 +112,13 @@ pub fn motion_correlation(
 ) -> Option<MotionCorrelation> {
     let (mut rot, mut trans, mut rates) = (Vec::new(), Vec::new(), Vec::new());
     for r in results {
-        let (Some(rel), Some(rate)) = (
-            r.pair.prev_from_curr(),
-            r.models.get(i)?.selection_rates.as_ref(),
-        ) else {
+        let (Some(motion), Some(rate)) =
+            (r.pair.motion(), r.models.get(i)?.selection_rates.as_ref())
+        else {
             continue;
         };
-        rot.push(rotation_angle_rad(&rel.rotation).to_degrees());
-        trans.push(rel.translation.vector.norm());
+        rot.push(motion.rotation_deg);
+        trans.push(motion.translation_m);
         rates.push(rate.iter().map(|&x| x as f64).collect::<Vec<f64>>());
     }
     if rates.is_empty() {

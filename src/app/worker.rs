@@ -7,7 +7,7 @@ use crate::analysis::model_metrics;
 use crate::data::{OpenOptions, Sequence, open_sequence};
 use crate::degrade::DegradeConfig;
 use crate::eval::KittiConfig;
-use crate::geometry::{Pose, rotation_angle_rad};
+use crate::geometry::Pose;
 use crate::pipeline::{FrameResult, ModelDescriptor, ModelRunner, Stepper};
 use crate::record::{RecordSink, RunContext, write_run};
 use std::path::PathBuf;
@@ -170,15 +170,13 @@ fn view(r: &FrameResult, t0_ns: i64) -> FrameView {
         let t = pose.translation.vector;
         [t.x, t.y, t.z]
     };
-    let rel = r.pair.prev_from_curr();
+    let motion = r.pair.motion();
     FrameView {
         frame: r.pair.curr.index,
         t_s: (r.pair.curr.t_ns - t0_ns) as f64 * 1e-9,
         ground_truth: r.pair.world_from_curr.as_ref().map(p),
-        rotation_deg: rel
-            .map(|m| rotation_angle_rad(&m.rotation).to_degrees())
-            .unwrap_or(0.0),
-        translation_m: rel.map(|m| m.translation.vector.norm()).unwrap_or(0.0),
+        rotation_deg: motion.map_or(0.0, |m| m.rotation_deg),
+        translation_m: motion.map_or(0.0, |m| m.translation_m),
         applied: r.applied.iter().map(|a| a.kind.name()).collect(),
         image: r.pair.curr.image.as_ref().map(|i| {
             let rgb = i.to_rgb();

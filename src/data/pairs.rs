@@ -52,6 +52,25 @@ impl FramePair {
             &self.world_from_curr?,
         ))
     }
+
+    /// How far the body turned and moved over the pair (ground truth), when both poses are
+    /// known: what the mask analysis correlates selection rates with.
+    pub fn motion(&self) -> Option<PairMotion> {
+        let rel = self.prev_from_curr()?;
+        Some(PairMotion {
+            rotation_deg: crate::geometry::rotation_angle_rad(&rel.rotation).to_degrees(),
+            translation_m: rel.translation.vector.norm(),
+        })
+    }
+}
+
+/// The ground-truth motion over one frame pair.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairMotion {
+    /// Rotation angle, degrees.
+    pub rotation_deg: f64,
+    /// Translation length, metres.
+    pub translation_m: f64,
 }
 
 /// Iterator over the frame pairs of a sequence; holds only the previous frame.

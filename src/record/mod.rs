@@ -561,10 +561,10 @@ fn log_masks(
         let motion: Vec<(f64, f64, &Vec<f32>)> = results
             .iter()
             .filter_map(|r| {
-                let rel = r.pair.prev_from_curr()?;
+                let motion = r.pair.motion()?;
                 Some((
-                    crate::geometry::rotation_angle_rad(&rel.rotation).to_degrees(),
-                    rel.translation.vector.norm(),
+                    motion.rotation_deg,
+                    motion.translation_m,
                     r.models[i].selection_rates.as_ref()?,
                 ))
             })
