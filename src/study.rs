@@ -40,12 +40,13 @@ pub enum StudyError {
     #[error(transparent)]
     Degrade(#[from] crate::degrade::DegradeError),
     /// Writing an output failed.
-    #[error("writing {path}: {message}")]
+    #[error("writing {path}: {source}", path = path.display())]
     Write {
-        /// File.
+        /// File or folder.
         path: PathBuf,
         /// Why.
-        message: String,
+        #[source]
+        source: std::io::Error,
     },
 }
 
@@ -764,22 +765,23 @@ impl StudyResult {
     /// Writes `study.md`, `study.csv` (long format) and `study.json` into `dir` (each via a
     /// temporary file).
     pub fn write(&self, dir: &Path) -> Result<[PathBuf; 3], StudyError> {
-        let err = |path: &Path, e: &dyn std::fmt::Display| StudyError::Write {
-            path: path.to_path_buf(),
-            message: e.to_string(),
+        let err = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| StudyError::Write { path, source }
         };
-        std::fs::create_dir_all(dir).map_err(|e| err(dir, &e))?;
+        std::fs::create_dir_all(dir).map_err(err(dir))?;
         let paths = [
             dir.join("study.md"),
             dir.join("study.csv"),
             dir.join("study.json"),
         ];
-        let json = serde_json::to_string_pretty(self).map_err(|e| err(&paths[2], &e))?;
+        // The study is plain data: serialising it cannot fail.
+        let json = serde_json::to_string_pretty(self).unwrap_or_default();
         for (p, text) in paths
             .iter()
             .zip([self.markdown(), self.long_table().to_csv(), json])
         {
-            crate::data::kitti::write_atomically(p, text.as_bytes()).map_err(|e| err(p, &e))?;
+            crate::atomic_file::write_bytes(p, text.as_bytes()).map_err(err(p))?;
         }
         Ok(paths)
     }

@@ -206,10 +206,7 @@ impl KittiOdometrySequence {
             }
             Err(_) => None,
         };
-        let seq_name = dir
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "kitti".into());
+        let seq_name = SequenceInfo::name_from_path(dir, "kitti");
         let default_poses = dir.join("../../poses").join(format!("{seq_name}.txt"));
         let poses_path = poses
             .map(Path::to_path_buf)

@@ -138,10 +138,7 @@ impl KittiRawSequence {
         Ok(Self {
             streams: SequenceStreams {
                 info: SequenceInfo {
-                    name: dir
-                        .file_name()
-                        .map(|n| n.to_string_lossy().into_owned())
-                        .unwrap_or_else(|| "kitti-raw".into()),
+                    name: SequenceInfo::name_from_path(dir, "kitti-raw"),
                     source: dir.to_path_buf(),
                     format: SourceFormat::KittiRaw,
                     calibration: Calibration {

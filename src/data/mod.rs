@@ -92,6 +92,16 @@ pub struct SequenceInfo {
     pub sensors: SensorSet,
 }
 
+impl SequenceInfo {
+    /// A reader's sequence name: the last component of `path` (its folder), or `fallback` when
+    /// the path has none (`/`, `..`).
+    pub fn name_from_path(path: &std::path::Path, fallback: &str) -> String {
+        path.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| fallback.into())
+    }
+}
+
 /// One camera frame with whatever was captured with it.
 #[derive(Debug, Clone)]
 pub struct Frame {

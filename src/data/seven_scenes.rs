@@ -84,10 +84,7 @@ impl SevenScenesSequence {
         Ok(Self {
             streams: SequenceStreams {
                 info: SequenceInfo {
-                    name: dir
-                        .file_name()
-                        .map(|n| n.to_string_lossy().into_owned())
-                        .unwrap_or_else(|| "7scenes".into()),
+                    name: SequenceInfo::name_from_path(dir, "7scenes"),
                     source: dir.to_path_buf(),
                     format: SourceFormat::SevenScenes,
                     calibration: Calibration {

@@ -108,10 +108,7 @@ impl TumSequence {
         Ok(Self {
             streams: SequenceStreams {
                 info: SequenceInfo {
-                    name: dir
-                        .file_name()
-                        .map(|n| n.to_string_lossy().into_owned())
-                        .unwrap_or_else(|| "tum".into()),
+                    name: SequenceInfo::name_from_path(dir, "tum"),
                     source: dir.to_path_buf(),
                     format: SourceFormat::TumRgbd,
                     calibration: Calibration {
