@@ -368,7 +368,6 @@ impl<'a> Degrader<'a> {
         curr: &Frame,
         pairing: &PairingConfig,
     ) -> Result<(Vec<ImuSample>, Vec<Applied>)> {
-        use Degradation::*;
         let imu = self.seq.imu();
         let k = curr.index;
         let mut applied = Vec::new();
@@ -376,28 +375,51 @@ impl<'a> Degrader<'a> {
             return Ok((Vec::new(), applied));
         }
         let mut times = pairing.imu_window.sample_times_ns(prev.t_ns, curr.t_ns);
-        if let Some(s) = self
+        self.shift_window(&mut times, k, &mut applied);
+        let mut window = self.resample_window(&times, prev, k, &mut applied)?;
+        self.degrade_window(&mut window, k, &mut applied);
+        Ok((window, applied))
+    }
+
+    /// Temporal misalignment as a real time shift: moves the window's sample times (kept
+    /// inside the IMU stream).
+    fn shift_window(&self, times: &mut [i64], k: usize, applied: &mut Vec<Applied>) {
+        use Degradation::TemporalMisalignment;
+        let imu = self.seq.imu();
+        let Some(s) = self
             .active(TemporalMisalignment, k)
             .filter(|_| self.cfg.temporal == TemporalModel::Shift)
-        {
-            let mut r = self.rng(TemporalMisalignment, k);
-            let max_ns = TemporalMisalignment.magnitude(s) * 1e6;
-            let sign = if r.random_bool(0.5) { 1.0 } else { -1.0 };
-            let mut shift = (sign * r.random_range(0.5..=1.0) * max_ns) as i64;
-            // Keep the shifted window inside the IMU stream.
-            let (first, last) = (imu[0].t_ns, imu[imu.len() - 1].t_ns);
-            shift = shift.clamp(first - times[0], last - times[times.len() - 1]);
-            for t in times.iter_mut() {
-                *t += shift;
-            }
-            applied.push(Applied {
-                kind: TemporalMisalignment,
-                severity: s,
-                frame: k,
-                detail: Detail::TimeShift { shift_ns: shift },
-            });
+        else {
+            return;
+        };
+        let mut r = self.rng(TemporalMisalignment, k);
+        let max_ns = TemporalMisalignment.magnitude(s) * 1e6;
+        let sign = if r.random_bool(0.5) { 1.0 } else { -1.0 };
+        let mut shift = (sign * r.random_range(0.5..=1.0) * max_ns) as i64;
+        let (first, last) = (imu[0].t_ns, imu[imu.len() - 1].t_ns);
+        shift = shift.clamp(first - times[0], last - times[times.len() - 1]);
+        for t in times.iter_mut() {
+            *t += shift;
         }
-        let mut window = if let Some(s) = self.active(ImuDropout, k) {
+        applied.push(Applied {
+            kind: TemporalMisalignment,
+            severity: s,
+            frame: k,
+            detail: Detail::TimeShift { shift_ns: shift },
+        });
+    }
+
+    /// The IMU resampled at `times`, after dropping samples (IMU dropout) where that is on.
+    fn resample_window(
+        &self,
+        times: &[i64],
+        prev: &Frame,
+        k: usize,
+        applied: &mut Vec<Applied>,
+    ) -> Result<Vec<ImuSample>> {
+        use Degradation::ImuDropout;
+        let imu = self.seq.imu();
+        let window = if let Some(s) = self.active(ImuDropout, k) {
             let mut r = self.rng(ImuDropout, k);
             let p = ImuDropout.magnitude(s);
             let (t0, t1) = (times[0], times[times.len() - 1]);
@@ -420,11 +442,11 @@ impl<'a> Degrader<'a> {
                 frame: k,
                 detail: Detail::Count { count: dropped },
             });
-            resample_imu_window(&kept, &times)
+            resample_imu_window(&kept, times)
         } else {
-            resample_imu_window(imu, &times)
-        }
-        .ok_or_else(|| DataError::Frame {
+            resample_imu_window(imu, times)
+        };
+        window.ok_or_else(|| DataError::Frame {
             sequence: self.seq.info().name.clone(),
             frame: prev.index,
             message: format!(
@@ -432,7 +454,14 @@ impl<'a> Degrader<'a> {
                 times[0],
                 times[times.len() - 1]
             ),
-        })?;
+        })
+    }
+
+    /// The degradations that act on the resampled window, in order: a missing window ends
+    /// there; then noise, spatial misalignment, per-sample zeroing, scale, bias drift,
+    /// saturation.
+    fn degrade_window(&self, window: &mut [ImuSample], k: usize, applied: &mut Vec<Applied>) {
+        use Degradation::*;
         let mut note = |kind, severity, detail| {
             applied.push(Applied {
                 kind,
@@ -442,16 +471,12 @@ impl<'a> Degrader<'a> {
             })
         };
         if let Some(s) = self.active(ImuMissing, k) {
-            sx::imu_zero(&mut window);
+            sx::imu_zero(window);
             note(ImuMissing, s, Detail::None);
-            return Ok((window, applied));
+            return;
         }
         if let Some(s) = self.active(ImuNoise, k) {
-            let b = sx::imu_noise(
-                &mut window,
-                ImuNoise.magnitude(s),
-                &mut self.rng(ImuNoise, k),
-            );
+            let b = sx::imu_noise(window, ImuNoise.magnitude(s), &mut self.rng(ImuNoise, k));
             note(
                 ImuNoise,
                 s,
@@ -462,7 +487,7 @@ impl<'a> Degrader<'a> {
         }
         if let Some(s) = self.active(SpatialMisalignment, k) {
             let (axis, angle_deg) = sx::imu_misalign(
-                &mut window,
+                window,
                 SpatialMisalignment.magnitude(s),
                 &mut self.rng(SpatialMisalignment, k),
             );
@@ -473,15 +498,11 @@ impl<'a> Degrader<'a> {
             .filter(|_| self.cfg.temporal == TemporalModel::ZeroSamples)
         {
             let p = TemporalMisalignment.magnitude(s) / 100.0;
-            let n = sx::imu_zero_samples(&mut window, p, &mut self.rng(TemporalMisalignment, k));
+            let n = sx::imu_zero_samples(window, p, &mut self.rng(TemporalMisalignment, k));
             note(TemporalMisalignment, s, Detail::Count { count: n });
         }
         if let Some(s) = self.active(ImuScale, k) {
-            sx::imu_scale(
-                &mut window,
-                ImuScale.magnitude(s),
-                &mut self.rng(ImuScale, k),
-            );
+            sx::imu_scale(window, ImuScale.magnitude(s), &mut self.rng(ImuScale, k));
             note(
                 ImuScale,
                 s,
@@ -504,7 +525,7 @@ impl<'a> Degrader<'a> {
                 .copied()
                 .unwrap_or(0);
             sx::imu_bias_drift(
-                &mut window,
+                window,
                 ImuBiasDrift.magnitude(s),
                 onset_ns,
                 self.gyro_drift_dir,
@@ -520,10 +541,9 @@ impl<'a> Degrader<'a> {
         }
         if let Some(s) = self.active(ImuSaturation, k) {
             let g = ImuSaturation.magnitude(s);
-            sx::imu_saturate(&mut window, g, (8.0 * g).max(4.0));
+            sx::imu_saturate(window, g, (8.0 * g).max(4.0));
             note(ImuSaturation, s, Detail::Value { value: g });
         }
-        Ok((window, applied))
     }
 }
 
