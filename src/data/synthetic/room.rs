@@ -48,41 +48,23 @@ pub fn build_room(rng: &mut impl Rng) -> Room {
     let lx = rng.random_range(5.0..7.0f32);
     let ly = rng.random_range(4.0..6.0f32);
     let lz = rng.random_range(2.6..3.0f32);
+    let seeds: Vec<u32> = (0..16).map(|_| rng.random::<u32>()).collect();
+    let mut prims = room_shell(rng, [lx, ly, lz], &seeds);
+    prims.extend(posters(rng, [lx, ly, lz]));
+    prims.extend(furniture(rng, lx, ly));
+    prims.push(rug(rng, lx, ly));
+    Room {
+        scene: Scene::new(prims, None, 1.0),
+        camera_min: [1.3, 1.3, 1.1],
+        camera_max: [(lx - 1.3) as f64, (ly - 1.3) as f64, 1.7],
+    }
+}
+
+/// Floor, ceiling and four walls of an `lx` x `ly` x `lz` room: boxes outside the interior,
+/// seen from inside.
+fn room_shell(rng: &mut impl Rng, [lx, ly, lz]: [f32; 3], seeds: &[u32]) -> Vec<Primitive> {
     const T: f32 = 0.1; // wall thickness
     let mut prims = Vec::new();
-    let mut s = || -> u32 { rng.random() };
-    let wall_material = |rng: &mut dyn rand::RngCore, seed: u32| -> Material {
-        let a = [
-            rng.random_range(0.5..0.9),
-            rng.random_range(0.5..0.9),
-            rng.random_range(0.5..0.9),
-        ];
-        let b = [a[0] * 0.7, a[1] * 0.7, a[2] * 0.75];
-        match rng.random_range(0..3) {
-            0 => Material::Pattern {
-                a,
-                b,
-                period_m: rng.random_range(0.08..0.25),
-                tiles: false,
-                seed,
-            },
-            1 => Material::Pattern {
-                a,
-                b,
-                period_m: rng.random_range(0.2..0.4),
-                tiles: true,
-                seed,
-            },
-            _ => Material::Noise {
-                a: b,
-                b: a,
-                freq: rng.random_range(2.0..6.0),
-                seed,
-            },
-        }
-    };
-    let seeds: Vec<u32> = (0..16).map(|_| s()).collect();
-    // Floor, ceiling, four walls (boxes outside the interior, seen from inside).
     prims.push(aabox(
         [-T, -T, -T],
         [lx + T, ly + T, 0.0],
@@ -112,6 +94,12 @@ pub fn build_room(rng: &mut impl Rng) -> Room {
         let m = wall_material(rng, seeds[2 + k]);
         prims.push(aabox(*min, *max, m));
     }
+    prims
+}
+
+/// Six posters on the walls.
+fn posters(rng: &mut impl Rng, [lx, ly, lz]: [f32; 3]) -> Vec<Primitive> {
+    let mut prims = Vec::new();
     // Posters on the walls.
     for k in 0..6 {
         let w = rng.random_range(0.5..1.2f32);
@@ -146,7 +134,12 @@ pub fn build_room(rng: &mut impl Rng) -> Room {
         };
         prims.push(p);
     }
-    // Furniture against the walls: shelves, cabinets, a desk, a sofa, a plant.
+    prims
+}
+
+/// Furniture against the walls: a shelf, a cabinet, a desk, a sofa, a plant.
+fn furniture(rng: &mut impl Rng, lx: f32, ly: f32) -> Vec<Primitive> {
+    let mut prims = Vec::new();
     let shelf_x = rng.random_range(0.3..(lx - 1.8));
     prims.push(aabox(
         [shelf_x, ly - 0.45, 0.0],
@@ -247,6 +240,11 @@ pub fn build_room(rng: &mut impl Rng) -> Room {
             seed: rng.random(),
         },
     });
+    prims
+}
+
+/// A rug in the middle of the floor.
+fn rug(rng: &mut impl Rng, lx: f32, ly: f32) -> Primitive {
     // A rug in the middle of the floor.
     let rug = Material::Pattern {
         a: colour(rng),
@@ -255,14 +253,37 @@ pub fn build_room(rng: &mut impl Rng) -> Room {
         tiles: true,
         seed: rng.random(),
     };
-    prims.push(aabox(
-        [lx * 0.3, ly * 0.3, 0.0],
-        [lx * 0.7, ly * 0.7, 0.01],
-        rug,
-    ));
-    Room {
-        scene: Scene::new(prims, None, 1.0),
-        camera_min: [1.3, 1.3, 1.1],
-        camera_max: [(lx - 1.3) as f64, (ly - 1.3) as f64, 1.7],
+    aabox([lx * 0.3, ly * 0.3, 0.0], [lx * 0.7, ly * 0.7, 0.01], rug)
+}
+
+/// A wall's material: noise, stripes or tiles in a random pale colour.
+fn wall_material(rng: &mut dyn rand::RngCore, seed: u32) -> Material {
+    let a = [
+        rng.random_range(0.5..0.9),
+        rng.random_range(0.5..0.9),
+        rng.random_range(0.5..0.9),
+    ];
+    let b = [a[0] * 0.7, a[1] * 0.7, a[2] * 0.75];
+    match rng.random_range(0..3) {
+        0 => Material::Pattern {
+            a,
+            b,
+            period_m: rng.random_range(0.08..0.25),
+            tiles: false,
+            seed,
+        },
+        1 => Material::Pattern {
+            a,
+            b,
+            period_m: rng.random_range(0.2..0.4),
+            tiles: true,
+            seed,
+        },
+        _ => Material::Noise {
+            a: b,
+            b: a,
+            freq: rng.random_range(2.0..6.0),
+            seed,
+        },
     }
 }
