@@ -152,128 +152,26 @@ pub fn build_town(traj: &SplineTrajectory, t_end: f64, rng: &mut impl Rng) -> Sc
         let mut next_car = rng.random_range(5.0..30.0f32);
         let mut next_tree = rng.random_range(5.0..25.0f32);
         for p in &path {
-            let (nx, ny) = (-p.yaw.sin() * side, p.yaw.cos() * side); // lateral unit vector
-            let (fx, fy) = (p.yaw.cos(), p.yaw.sin());
+            let at = Roadside {
+                p,
+                n: (-p.yaw.sin() * side, p.yaw.cos() * side),
+                f: (p.yaw.cos(), p.yaw.sin()),
+                field: &field,
+            };
             // Frontage buildings, and a taller back row that fills junctions and gaps.
-            for row in 0..2 {
-                let next_building = &mut next_building[row];
-                if p.along_m >= *next_building {
-                    let width = rng.random_range(8.0..22.0f32);
-                    let depth = rng.random_range(8.0..16.0f32);
-                    let height = rng.random_range(6.0..22.0f32) * if row == 1 { 1.5 } else { 1.0 };
-                    let setback = if row == 0 {
-                        rng.random_range(9.5..14.0f32)
-                    } else {
-                        rng.random_range(26.0..34.0f32)
-                    };
-                    let lat = setback + depth / 2.0;
-                    let (cx, cy) = (
-                        p.x + nx * lat + fx * width / 2.0,
-                        p.y + ny * lat + fy * width / 2.0,
-                    );
-                    if rng.random_bool(0.85)
-                        && clear_of_road(&field, cx, cy, p.yaw, [width / 2.0, depth / 2.0], 8.5)
-                    {
-                        let cell_w = rng.random_range(2.2..3.5f32);
-                        let cell_h = rng.random_range(2.8..3.5f32);
-                        let wall = FACADE_COLOURS[rng.random_range(0..FACADE_COLOURS.len())];
-                        prims.push(Primitive {
-                            shape: Shape::Box {
-                                c: [cx, cy, height / 2.0],
-                                h: [width / 2.0, depth / 2.0, height / 2.0],
-                                cos_yaw: p.yaw.cos(),
-                                sin_yaw: p.yaw.sin(),
-                            },
-                            material: Material::Facade {
-                                wall,
-                                glass: [0.25, 0.3, 0.38],
-                                cell_w_m: cell_w,
-                                cell_h_m: cell_h,
-                                seed: rng_seed(rng),
-                            },
-                        });
-                    }
-                    *next_building = p.along_m
-                        + width
-                        + rng.random_range(1.0..7.0) * if row == 1 { 3.0 } else { 1.0 };
+            for (row, next) in next_building.iter_mut().enumerate() {
+                if p.along_m >= *next {
+                    *next = building(&at, row, rng, &mut prims);
                 }
             }
             if p.along_m >= next_pole {
-                let lat = rng.random_range(5.6..6.2f32);
-                let (x, y) = (p.x + nx * lat, p.y + ny * lat);
-                if field.sample(x, y).0 > 5.3 {
-                    prims.push(Primitive {
-                        shape: Shape::Cylinder {
-                            x,
-                            y,
-                            r: 0.12,
-                            z0: 0.0,
-                            z1: rng.random_range(5.0..8.0),
-                        },
-                        material: Material::Noise {
-                            a: [0.3, 0.3, 0.32],
-                            b: [0.55, 0.55, 0.58],
-                            freq: 4.0,
-                            seed: rng_seed(rng),
-                        },
-                    });
-                }
-                next_pole = p.along_m + rng.random_range(18.0..35.0);
+                next_pole = pole(&at, rng, &mut prims);
             }
             if p.along_m >= next_car {
-                let lat = rng.random_range(5.0..5.4f32);
-                let (cx, cy) = (p.x + nx * lat, p.y + ny * lat);
-                let half = [2.1f32, 0.9];
-                if clear_of_road(&field, cx, cy, p.yaw, half, ROAD_HALF_WIDTH_M) {
-                    let paint = CAR_COLOURS[rng.random_range(0..CAR_COLOURS.len())];
-                    let s = rng_seed(rng);
-                    prims.push(Primitive {
-                        shape: Shape::Box {
-                            c: [cx, cy, 0.75],
-                            h: [half[0], half[1], 0.75],
-                            cos_yaw: p.yaw.cos(),
-                            sin_yaw: p.yaw.sin(),
-                        },
-                        material: Material::Car { paint, seed: s },
-                    });
-                }
-                next_car = p.along_m + rng.random_range(6.0..45.0);
+                next_car = parked_car(&at, rng, &mut prims);
             }
             if p.along_m >= next_tree {
-                let lat = rng.random_range(7.0..9.0f32);
-                let (x, y) = (p.x + nx * lat, p.y + ny * lat);
-                if field.sample(x, y).0 > 6.6 {
-                    let trunk_h = rng.random_range(2.0..3.5f32);
-                    let crown_r = rng.random_range(1.2..2.4f32);
-                    prims.push(Primitive {
-                        shape: Shape::Cylinder {
-                            x,
-                            y,
-                            r: 0.2,
-                            z0: 0.0,
-                            z1: trunk_h + crown_r * 0.5,
-                        },
-                        material: Material::Noise {
-                            a: [0.2, 0.14, 0.08],
-                            b: [0.4, 0.3, 0.2],
-                            freq: 5.0,
-                            seed: rng_seed(rng),
-                        },
-                    });
-                    prims.push(Primitive {
-                        shape: Shape::Sphere {
-                            c: [x, y, trunk_h + crown_r],
-                            r: crown_r,
-                        },
-                        material: Material::Noise {
-                            a: [0.06, 0.2, 0.05],
-                            b: [0.3, 0.5, 0.15],
-                            freq: 3.0,
-                            seed: rng_seed(rng),
-                        },
-                    });
-                }
-                next_tree = p.along_m + rng.random_range(8.0..30.0);
+                next_tree = tree(&at, rng, &mut prims);
             }
         }
     }
@@ -282,6 +180,148 @@ pub fn build_town(traj: &SplineTrajectory, t_end: f64, rng: &mut impl Rng) -> Sc
         seed: rng_seed(rng),
     };
     Scene::new(prims, Some(ground), 4.0)
+}
+
+/// A point of the drive with the directions to place things beside it.
+struct Roadside<'a> {
+    p: &'a PathPoint,
+    /// Lateral unit vector towards this side of the road.
+    n: (f32, f32),
+    /// Forward unit vector.
+    f: (f32, f32),
+    field: &'a RoadField,
+}
+
+/// Maybe a building of row `row` (0: frontage, 1: the taller back row) beside `at`; returns
+/// where along the drive the next one of that row goes.
+fn building(at: &Roadside, row: usize, rng: &mut impl Rng, prims: &mut Vec<Primitive>) -> f32 {
+    let (p, field) = (at.p, at.field);
+    let ((nx, ny), (fx, fy)) = (at.n, at.f);
+    let width = rng.random_range(8.0..22.0f32);
+    let depth = rng.random_range(8.0..16.0f32);
+    let height = rng.random_range(6.0..22.0f32) * if row == 1 { 1.5 } else { 1.0 };
+    let setback = if row == 0 {
+        rng.random_range(9.5..14.0f32)
+    } else {
+        rng.random_range(26.0..34.0f32)
+    };
+    let lat = setback + depth / 2.0;
+    let (cx, cy) = (
+        p.x + nx * lat + fx * width / 2.0,
+        p.y + ny * lat + fy * width / 2.0,
+    );
+    if rng.random_bool(0.85)
+        && clear_of_road(field, cx, cy, p.yaw, [width / 2.0, depth / 2.0], 8.5)
+    {
+        let cell_w = rng.random_range(2.2..3.5f32);
+        let cell_h = rng.random_range(2.8..3.5f32);
+        let wall = FACADE_COLOURS[rng.random_range(0..FACADE_COLOURS.len())];
+        prims.push(Primitive {
+            shape: Shape::Box {
+                c: [cx, cy, height / 2.0],
+                h: [width / 2.0, depth / 2.0, height / 2.0],
+                cos_yaw: p.yaw.cos(),
+                sin_yaw: p.yaw.sin(),
+            },
+            material: Material::Facade {
+                wall,
+                glass: [0.25, 0.3, 0.38],
+                cell_w_m: cell_w,
+                cell_h_m: cell_h,
+                seed: rng_seed(rng),
+            },
+        });
+    }
+    p.along_m + width + rng.random_range(1.0..7.0) * if row == 1 { 3.0 } else { 1.0 }
+}
+
+/// Maybe a lamp pole at the kerb; returns where the next one goes.
+fn pole(at: &Roadside, rng: &mut impl Rng, prims: &mut Vec<Primitive>) -> f32 {
+    let (p, field) = (at.p, at.field);
+    let (nx, ny) = at.n;
+    let lat = rng.random_range(5.6..6.2f32);
+    let (x, y) = (p.x + nx * lat, p.y + ny * lat);
+    if field.sample(x, y).0 > 5.3 {
+        prims.push(Primitive {
+            shape: Shape::Cylinder {
+                x,
+                y,
+                r: 0.12,
+                z0: 0.0,
+                z1: rng.random_range(5.0..8.0),
+            },
+            material: Material::Noise {
+                a: [0.3, 0.3, 0.32],
+                b: [0.55, 0.55, 0.58],
+                freq: 4.0,
+                seed: rng_seed(rng),
+            },
+        });
+    }
+    p.along_m + rng.random_range(18.0..35.0)
+}
+
+/// Maybe a car parked at the kerb; returns where the next one goes.
+fn parked_car(at: &Roadside, rng: &mut impl Rng, prims: &mut Vec<Primitive>) -> f32 {
+    let (p, field) = (at.p, at.field);
+    let (nx, ny) = at.n;
+    let lat = rng.random_range(5.0..5.4f32);
+    let (cx, cy) = (p.x + nx * lat, p.y + ny * lat);
+    let half = [2.1f32, 0.9];
+    if clear_of_road(field, cx, cy, p.yaw, half, ROAD_HALF_WIDTH_M) {
+        let paint = CAR_COLOURS[rng.random_range(0..CAR_COLOURS.len())];
+        let s = rng_seed(rng);
+        prims.push(Primitive {
+            shape: Shape::Box {
+                c: [cx, cy, 0.75],
+                h: [half[0], half[1], 0.75],
+                cos_yaw: p.yaw.cos(),
+                sin_yaw: p.yaw.sin(),
+            },
+            material: Material::Car { paint, seed: s },
+        });
+    }
+    p.along_m + rng.random_range(6.0..45.0)
+}
+
+/// Maybe a tree on the verge; returns where the next one goes.
+fn tree(at: &Roadside, rng: &mut impl Rng, prims: &mut Vec<Primitive>) -> f32 {
+    let (p, field) = (at.p, at.field);
+    let (nx, ny) = at.n;
+    let lat = rng.random_range(7.0..9.0f32);
+    let (x, y) = (p.x + nx * lat, p.y + ny * lat);
+    if field.sample(x, y).0 > 6.6 {
+        let trunk_h = rng.random_range(2.0..3.5f32);
+        let crown_r = rng.random_range(1.2..2.4f32);
+        prims.push(Primitive {
+            shape: Shape::Cylinder {
+                x,
+                y,
+                r: 0.2,
+                z0: 0.0,
+                z1: trunk_h + crown_r * 0.5,
+            },
+            material: Material::Noise {
+                a: [0.2, 0.14, 0.08],
+                b: [0.4, 0.3, 0.2],
+                freq: 5.0,
+                seed: rng_seed(rng),
+            },
+        });
+        prims.push(Primitive {
+            shape: Shape::Sphere {
+                c: [x, y, trunk_h + crown_r],
+                r: crown_r,
+            },
+            material: Material::Noise {
+                a: [0.06, 0.2, 0.05],
+                b: [0.3, 0.5, 0.15],
+                freq: 3.0,
+                seed: rng_seed(rng),
+            },
+        });
+    }
+    p.along_m + rng.random_range(8.0..30.0)
 }
 
 fn rng_seed(rng: &mut impl Rng) -> u32 {
