@@ -226,27 +226,7 @@ pub fn run_study(
             "a study needs at least one model, one sequence and one seed".into(),
         ));
     }
-    // Loaded once; every run starts them afresh with `reset` (zero state, the seed's noise).
-    let mut runners = cfg
-        .models
-        .iter()
-        .map(|p| {
-            ModelRunner::load(p, cfg.seeds[0]).map_err(|e| StudyError::Run {
-                context: format!("loading {}", p.display()),
-                source: e,
-            })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let task = runners[0].config().task;
-    if let Some(m) = runners.iter().find(|m| m.config().task != task) {
-        return Err(StudyError::Config(format!(
-            "{} is a {} model, {} is {}: a study compares models of one task",
-            m.name,
-            m.config().task.name(),
-            runners[0].name,
-            task.name()
-        )));
-    }
+    let (mut runners, task) = load_models(cfg)?;
     let models: Vec<StudyModel> = runners
         .iter()
         .zip(&cfg.models)
@@ -261,16 +241,7 @@ pub fn run_study(
         kitti.lengths_m = l.clone();
     }
     let mut runs = Vec::with_capacity(total);
-    let sequences = cfg
-        .sequences
-        .iter()
-        .map(|spec| {
-            open_sequence(spec, &OpenOptions::default()).map_err(|e| StudyError::Run {
-                context: format!("opening {spec}"),
-                source: e.into(),
-            })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let sequences = open_sequences(cfg)?;
     for &seed in &cfg.seeds {
         for (spec, seq) in cfg.sequences.iter().zip(&sequences) {
             for set in &cfg.test_sets {
@@ -309,6 +280,45 @@ pub fn run_study(
         runs,
         tool_version: env!("CARGO_PKG_VERSION").into(),
     })
+}
+
+/// The study's models, loaded once (every run starts them afresh with `reset`: zero state, the
+/// seed's noise), and the task they share.
+fn load_models(cfg: &StudyConfig) -> Result<(Vec<ModelRunner>, Task), StudyError> {
+    let runners = cfg
+        .models
+        .iter()
+        .map(|p| {
+            ModelRunner::load(p, cfg.seeds[0]).map_err(|e| StudyError::Run {
+                context: format!("loading {}", p.display()),
+                source: e,
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let task = runners[0].config().task;
+    if let Some(m) = runners.iter().find(|m| m.config().task != task) {
+        return Err(StudyError::Config(format!(
+            "{} is a {} model, {} is {}: a study compares models of one task",
+            m.name,
+            m.config().task.name(),
+            runners[0].name,
+            task.name()
+        )));
+    }
+    Ok((runners, task))
+}
+
+/// The study's sequences, opened once.
+fn open_sequences(cfg: &StudyConfig) -> Result<Vec<Box<dyn crate::data::Sequence>>, StudyError> {
+    cfg.sequences
+        .iter()
+        .map(|spec| {
+            open_sequence(spec, &OpenOptions::default()).map_err(|e| StudyError::Run {
+                context: format!("opening {spec}"),
+                source: e.into(),
+            })
+        })
+        .collect()
 }
 
 /// Every model's metrics and mask analysis on one run of test set `set`.

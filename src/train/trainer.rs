@@ -506,6 +506,31 @@ struct EpochSums {
     learning_rate: f64,
 }
 
+/// One step's losses: the pose loss (logged), the mean mask value (masked models) and the
+/// loss to minimise (the pose loss plus the recipe's window-translation and mask terms).
+fn step_loss(
+    recipe: &Recipe,
+    cfg: &ModelConfig,
+    out: &crate::model::StepOutput,
+    target: &Tensor,
+) -> Result<(Tensor, Option<Tensor>, Tensor)> {
+    let target = target.reshape(out.pose.dims())?;
+    let mut pose_loss = loss_of(cfg, &out.pose, &target)?;
+    if let Some(weight) = recipe.window_translation_weight {
+        let window = window_translation_loss(&out.pose, &target)?;
+        pose_loss = (pose_loss + (window * weight)?)?;
+    }
+    let mask_mean = match &out.masks {
+        Some(m) => Some(m.full.mean_all()?),
+        None => None,
+    };
+    let loss = match (&mask_mean, recipe.mask_penalty) {
+        (Some(mean), Some(weight)) => (&pose_loss + (mean * weight)?)?,
+        _ => pose_loss.clone(),
+    };
+    Ok((pose_loss, mask_mean, loss))
+}
+
 /// The training steps of one epoch (until `stop` is set).
 #[allow(clippy::too_many_arguments)]
 fn train_epoch(
@@ -573,20 +598,7 @@ fn train_epoch(
             state = Some(out.state.detach());
         }
         sums.pairs += ids.len() * t;
-        let target = target.reshape(out.pose.dims())?;
-        let mut pose_loss = loss_of(cfg, &out.pose, &target)?;
-        if let Some(weight) = recipe.window_translation_weight {
-            let window = window_translation_loss(&out.pose, &target)?;
-            pose_loss = (pose_loss + (window * weight)?)?;
-        }
-        let mask_mean = match &out.masks {
-            Some(m) => Some(m.full.mean_all()?),
-            None => None,
-        };
-        let loss = match (&mask_mean, recipe.mask_penalty) {
-            (Some(mean), Some(weight)) => (&pose_loss + (mean * weight)?)?,
-            _ => pose_loss.clone(),
-        };
+        let (pose_loss, mask_mean, loss) = step_loss(recipe, cfg, &out, &target)?;
         opt.backward_step(&loss)?;
         sums.loss += pose_loss.to_scalar::<f32>()? as f64;
         if let Some(mean) = mask_mean {
@@ -608,6 +620,25 @@ fn train_epoch(
     Ok(sums)
 }
 
+/// The recipe's pre-training stages (optical flow, scene coordinates), logged in `log`.
+fn pretrain(
+    recipe: &Recipe,
+    model: &SelectFusion,
+    varmap: &VarMap,
+    log: &mut TrainLog,
+    stop: &AtomicBool,
+    report: Reporter<'_>,
+) -> Result<()> {
+    if let Some(fp) = &recipe.flow_pretrain {
+        log.flow_epochs = super::flow::pretrain(model, varmap, recipe, fp, stop, report)?;
+    }
+    if let Some(sp) = &recipe.scene_coord_pretrain {
+        log.scene_coord_epochs =
+            super::scene_coords::pretrain(model, varmap, recipe, sp, stop, report)?;
+    }
+    Ok(())
+}
+
 /// [`train`], sending its progress (stages, steps, per-epoch lines) to `report`.
 pub fn train_reporting(
     recipe: &Recipe,
@@ -626,16 +657,8 @@ pub fn train_reporting(
     let (varmap, model) = initialised_model(recipe, &cfg, &files, &device, report)?;
     let mut log = start_log(recipe, resume, &files, &varmap, &device, report)?;
     // Pre-training; a resumed run whose checkpoint came after it keeps its weights.
-    if let Some(fp) = &recipe.flow_pretrain
-        && log.epochs.is_empty()
-    {
-        log.flow_epochs = super::flow::pretrain(&model, &varmap, recipe, fp, stop, report)?;
-    }
-    if let Some(sp) = &recipe.scene_coord_pretrain
-        && log.epochs.is_empty()
-    {
-        log.scene_coord_epochs =
-            super::scene_coords::pretrain(&model, &varmap, recipe, sp, stop, report)?;
+    if log.epochs.is_empty() {
+        pretrain(recipe, &model, &varmap, &mut log, stop, report)?;
     }
     let t = recipe.sequence_length;
     let (train_set, val_set) = training_data(recipe, &cfg, &model, &device, &mut log, report)?;

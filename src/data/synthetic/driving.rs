@@ -210,8 +210,7 @@ fn building(at: &Roadside, row: usize, rng: &mut impl Rng, prims: &mut Vec<Primi
         p.x + nx * lat + fx * width / 2.0,
         p.y + ny * lat + fy * width / 2.0,
     );
-    if rng.random_bool(0.85)
-        && clear_of_road(field, cx, cy, p.yaw, [width / 2.0, depth / 2.0], 8.5)
+    if rng.random_bool(0.85) && clear_of_road(field, cx, cy, p.yaw, [width / 2.0, depth / 2.0], 8.5)
     {
         let cell_w = rng.random_range(2.2..3.5f32);
         let cell_h = rng.random_range(2.8..3.5f32);
