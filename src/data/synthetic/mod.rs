@@ -190,90 +190,21 @@ pub struct SyntheticSequence {
 impl SyntheticSequence {
     /// Builds the sequence for `spec`.
     pub fn new(spec: SyntheticSpec) -> Result<Self> {
-        let (trajectory, frames, period_ns) = match spec.world {
-            World::Driving => match &spec.trajectory {
-                Some(path) => {
-                    let poses = super::kitti::read_kitti_poses(path)?;
-                    if poses.len() < 2 {
-                        return Err(DataError::Parse {
-                            path: path.clone(),
-                            line: poses.len(),
-                            message: "a trajectory needs at least 2 poses".into(),
-                        });
-                    }
-                    let traj = trajectory::follow_kitti_poses(
-                        &poses,
-                        DRIVING_FRAME_PERIOD_NS as f64 * 1e-9,
-                    );
-                    (traj, spec.frames.min(poses.len()), DRIVING_FRAME_PERIOD_NS)
-                }
-                None => {
-                    let duration = spec.frames as f64 * DRIVING_FRAME_PERIOD_NS as f64 * 1e-9 + 1.0;
-                    let traj =
-                        trajectory::generate_route(&mut rng_for(spec.seed, "route", 0), duration);
-                    (traj, spec.frames, DRIVING_FRAME_PERIOD_NS)
-                }
-            },
-            World::Room => (
-                SplineTrajectory::new(0.0, 1.0, &[[0.0; 3]; 2], &[[0.0; 3]; 2]),
-                spec.frames,
-                ROOM_FRAME_PERIOD_NS,
-            ),
-        };
+        let (trajectory, frames, period_ns) = route(&spec)?;
         let frame_times_ns: Vec<i64> = (0..frames as i64).map(|k| k * period_ns).collect();
         let t_end = *frame_times_ns.last().unwrap_or(&0) as f64 * 1e-9;
-        let (scene, trajectory, camera, lidar, lighting, body_from_camera, body_from_lidar) =
-            match spec.world {
-                World::Driving => {
-                    let scene = driving::build_town(
-                        &trajectory,
-                        t_end + 0.5,
-                        &mut rng_for(spec.seed, "town", 0),
-                    );
-                    let camera =
-                        CameraRig::with_fov(spec.width, spec.height, DRIVING_HFOV_DEG, 90.0);
-                    let lidar = spec
-                        .lidar
-                        .then(|| LidarRig::new(RangeProjection::HDL32, 80.0, 0.02));
-                    let body_from_camera = Pose::from_parts(
-                        Translation3::new(0.3, 0.0, 0.72),
-                        body_from_camera_forward_rotation(),
-                    );
-                    let body_from_lidar = Pose::translation(0.0, 0.0, 0.8);
-                    (
-                        scene,
-                        trajectory,
-                        camera,
-                        lidar,
-                        Lighting::Outdoor,
-                        body_from_camera,
-                        Some(body_from_lidar),
-                    )
-                }
-                World::Room => {
-                    let room = room::build_room(&mut rng_for(spec.seed, "room", 0));
-                    let traj = trajectory::generate_handheld(
-                        &mut rng_for(spec.seed, "handheld", spec.take),
-                        t_end + 1.0,
-                        room.camera_min,
-                        room.camera_max,
-                    );
-                    let camera = CameraRig::with_fov(spec.width, spec.height, ROOM_HFOV_DEG, 12.0);
-                    let body_from_camera = Pose::from_parts(
-                        Translation3::identity(),
-                        body_from_camera_forward_rotation(),
-                    );
-                    (
-                        room.scene,
-                        traj,
-                        camera,
-                        None,
-                        Lighting::Indoor,
-                        body_from_camera,
-                        None,
-                    )
-                }
-            };
+        let WorldParts {
+            scene,
+            trajectory,
+            camera,
+            lidar,
+            lighting,
+            body_from_camera,
+            body_from_lidar,
+        } = match spec.world {
+            World::Driving => driving_parts(&spec, trajectory, t_end),
+            World::Room => room_parts(&spec, t_end),
+        };
         let noise = ImuNoise::ADIS16448;
         let imu = simulate_imu(
             &trajectory,
@@ -383,5 +314,98 @@ impl Sequence for SyntheticSequence {
     }
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {
         Box::new((start..self.streams.frame_times_ns.len()).map(move |i| Ok(self.render_frame(i))))
+    }
+}
+
+/// What a world contributes to a sequence: the scene, the body's trajectory through it, the
+/// rigs and their mounting, the lighting.
+struct WorldParts {
+    scene: Scene,
+    trajectory: SplineTrajectory,
+    camera: CameraRig,
+    lidar: Option<LidarRig>,
+    lighting: Lighting,
+    body_from_camera: Pose,
+    body_from_lidar: Option<Pose>,
+}
+
+/// The drive's trajectory (a KITTI pose file's, or a route drawn from the seed), its frame
+/// count and period; the room's trajectory comes with the room.
+fn route(spec: &SyntheticSpec) -> Result<(SplineTrajectory, usize, i64)> {
+    Ok(match spec.world {
+        World::Driving => match &spec.trajectory {
+            Some(path) => {
+                let poses = super::kitti::read_kitti_poses(path)?;
+                if poses.len() < 2 {
+                    return Err(DataError::Parse {
+                        path: path.clone(),
+                        line: poses.len(),
+                        message: "a trajectory needs at least 2 poses".into(),
+                    });
+                }
+                let traj =
+                    trajectory::follow_kitti_poses(&poses, DRIVING_FRAME_PERIOD_NS as f64 * 1e-9);
+                (traj, spec.frames.min(poses.len()), DRIVING_FRAME_PERIOD_NS)
+            }
+            None => {
+                let duration = spec.frames as f64 * DRIVING_FRAME_PERIOD_NS as f64 * 1e-9 + 1.0;
+                let traj =
+                    trajectory::generate_route(&mut rng_for(spec.seed, "route", 0), duration);
+                (traj, spec.frames, DRIVING_FRAME_PERIOD_NS)
+            }
+        },
+        World::Room => (
+            SplineTrajectory::new(0.0, 1.0, &[[0.0; 3]; 2], &[[0.0; 3]; 2]),
+            spec.frames,
+            ROOM_FRAME_PERIOD_NS,
+        ),
+    })
+}
+
+/// The town built around the drive, the car's camera and LIDAR.
+fn driving_parts(spec: &SyntheticSpec, trajectory: SplineTrajectory, t_end: f64) -> WorldParts {
+    let scene = driving::build_town(&trajectory, t_end + 0.5, &mut rng_for(spec.seed, "town", 0));
+    let camera = CameraRig::with_fov(spec.width, spec.height, DRIVING_HFOV_DEG, 90.0);
+    let lidar = spec
+        .lidar
+        .then(|| LidarRig::new(RangeProjection::HDL32, 80.0, 0.02));
+    let body_from_camera = Pose::from_parts(
+        Translation3::new(0.3, 0.0, 0.72),
+        body_from_camera_forward_rotation(),
+    );
+    let body_from_lidar = Pose::translation(0.0, 0.0, 0.8);
+    WorldParts {
+        scene,
+        trajectory,
+        camera,
+        lidar,
+        lighting: Lighting::Outdoor,
+        body_from_camera,
+        body_from_lidar: Some(body_from_lidar),
+    }
+}
+
+/// The room and a hand-held trajectory through it, the RGB-D camera.
+fn room_parts(spec: &SyntheticSpec, t_end: f64) -> WorldParts {
+    let room = room::build_room(&mut rng_for(spec.seed, "room", 0));
+    let traj = trajectory::generate_handheld(
+        &mut rng_for(spec.seed, "handheld", spec.take),
+        t_end + 1.0,
+        room.camera_min,
+        room.camera_max,
+    );
+    let camera = CameraRig::with_fov(spec.width, spec.height, ROOM_HFOV_DEG, 12.0);
+    let body_from_camera = Pose::from_parts(
+        Translation3::identity(),
+        body_from_camera_forward_rotation(),
+    );
+    WorldParts {
+        scene: room.scene,
+        trajectory: traj,
+        camera,
+        lidar: None,
+        lighting: Lighting::Indoor,
+        body_from_camera,
+        body_from_lidar: None,
     }
 }

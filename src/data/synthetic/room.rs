@@ -140,6 +140,15 @@ fn posters(rng: &mut impl Rng, [lx, ly, lz]: [f32; 3]) -> Vec<Primitive> {
 /// Furniture against the walls: a shelf, a cabinet, a desk, a sofa, a plant.
 fn furniture(rng: &mut impl Rng, lx: f32, ly: f32) -> Vec<Primitive> {
     let mut prims = Vec::new();
+    storage(rng, lx, ly, &mut prims);
+    desk(rng, lx, &mut prims);
+    sofa(rng, lx, ly, &mut prims);
+    plant(rng, lx, &mut prims);
+    prims
+}
+
+/// A shelf against the far wall and a cabinet against the near one.
+fn storage(rng: &mut impl Rng, lx: f32, ly: f32, prims: &mut Vec<Primitive>) {
     let shelf_x = rng.random_range(0.3..(lx - 1.8));
     prims.push(aabox(
         [shelf_x, ly - 0.45, 0.0],
@@ -161,6 +170,10 @@ fn furniture(rng: &mut impl Rng, lx: f32, ly: f32) -> Vec<Primitive> {
             seed: rng.random(),
         },
     ));
+}
+
+/// A desk on four legs against a wall, with a screen on it.
+fn desk(rng: &mut impl Rng, lx: f32, prims: &mut Vec<Primitive>) {
     let desk_x = rng.random_range(0.3..(lx - 1.6));
     prims.push(aabox(
         [desk_x, 0.0, 0.72],
@@ -190,6 +203,10 @@ fn furniture(rng: &mut impl Rng, lx: f32, ly: f32) -> Vec<Primitive> {
         [desk_x + 0.9, 0.15, 1.15],
         Material::Poster { seed: rng.random() },
     ));
+}
+
+/// A sofa (seat and back) against a wall.
+fn sofa(rng: &mut impl Rng, lx: f32, ly: f32, prims: &mut Vec<Primitive>) {
     let sofa_y = rng.random_range(0.3..(ly - 2.2));
     let fabric = colour(rng);
     prims.push(aabox(
@@ -212,6 +229,10 @@ fn furniture(rng: &mut impl Rng, lx: f32, ly: f32) -> Vec<Primitive> {
             seed: rng.random(),
         },
     ));
+}
+
+/// A potted plant.
+fn plant(rng: &mut impl Rng, lx: f32, prims: &mut Vec<Primitive>) {
     let (px, py) = (rng.random_range(0.4..(lx - 0.4)), 0.35f32);
     prims.push(Primitive {
         shape: Shape::Cylinder {
@@ -240,7 +261,6 @@ fn furniture(rng: &mut impl Rng, lx: f32, ly: f32) -> Vec<Primitive> {
             seed: rng.random(),
         },
     });
-    prims
 }
 
 /// A rug in the middle of the floor.
