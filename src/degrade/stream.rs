@@ -205,6 +205,27 @@ impl<'a> Degrader<'a> {
     ) -> (Frame, Vec<Applied>) {
         let mut out = frame.clone();
         let mut applied = Vec::new();
+        if let Some(image) = out.image.as_mut() {
+            self.degrade_image(image, frame, prev_image, &mut applied);
+        }
+        if let Some(depth) = out.depth.as_mut() {
+            self.degrade_depth(depth, frame.index, &mut applied);
+        }
+        if let Some(scan) = out.lidar.as_mut() {
+            self.degrade_scan(scan, frame.index, &mut applied);
+        }
+        (out, applied)
+    }
+
+    /// The camera image's degradations: a frozen frame repeats the previous image; a missing
+    /// one is black; otherwise occlusion, blur, noise, brightness, darkness in that order.
+    fn degrade_image(
+        &self,
+        image: &mut crate::sensors::Image,
+        frame: &Frame,
+        prev_image: Option<&crate::sensors::Image>,
+        applied: &mut Vec<Applied>,
+    ) {
         let k = frame.index;
         let mut note = |kind, severity, detail| {
             applied.push(Applied {
@@ -214,107 +235,133 @@ impl<'a> Degrader<'a> {
                 detail,
             })
         };
-        if let Some(image) = out.image.as_mut() {
-            use Degradation::*;
-            if let (Some(s), Some(prev)) = (self.active(FrozenFrame, k), prev_image) {
-                *image = prev.clone();
-                note(FrozenFrame, s, Detail::None);
-            }
-            if let Some(s) = self.active(MissingImage, k) {
-                image.data.fill(0);
-                note(MissingImage, s, Detail::None);
-            } else {
-                if let Some(s) = self.active(Occlusion, k) {
-                    let (x, y, width, height) =
-                        img::occlude(image, Occlusion.magnitude(s), &mut self.rng(Occlusion, k));
-                    note(
-                        Occlusion,
-                        s,
-                        Detail::Patch {
-                            x,
-                            y,
-                            width,
-                            height,
-                        },
-                    );
-                }
-                if let Some(s) = self.active(Blur, k) {
-                    let detail = self.blur(image, frame, s);
-                    note(Blur, s, detail);
-                }
-                if let Some(s) = self.active(ImageNoise, k) {
-                    let sigma = ImageNoise.magnitude(s);
-                    img::add_noise(image, sigma, &mut self.rng(ImageNoise, k));
-                    note(ImageNoise, s, Detail::Value { value: sigma });
-                }
-                if let Some(s) = self.active(Brightness, k) {
-                    let gain = 1.0 + Brightness.magnitude(s);
-                    img::apply_gain(image, gain, 1.0);
-                    note(Brightness, s, Detail::Value { value: gain });
-                }
-                if let Some(s) = self.active(Darkness, k) {
-                    let gain = 1.0 / (1.0 + Darkness.magnitude(s));
-                    img::apply_gain(image, gain, 1.0 + Darkness.magnitude(s) * 0.5);
-                    note(Darkness, s, Detail::Value { value: gain });
-                }
-            }
+        use Degradation::*;
+        if let (Some(s), Some(prev)) = (self.active(FrozenFrame, k), prev_image) {
+            *image = prev.clone();
+            note(FrozenFrame, s, Detail::None);
         }
-        if let Some(depth) = out.depth.as_mut() {
-            use Degradation::*;
-            if let Some(s) = self.active(DepthHoles, k) {
-                let f =
-                    sx::depth_holes(depth, DepthHoles.magnitude(s), &mut self.rng(DepthHoles, k));
-                note(DepthHoles, s, Detail::Value { value: f });
-            }
-            if let Some(s) = self.active(DepthNoise, k) {
-                sx::depth_noise(depth, DepthNoise.magnitude(s), &mut self.rng(DepthNoise, k));
+        if let Some(s) = self.active(MissingImage, k) {
+            image.data.fill(0);
+            note(MissingImage, s, Detail::None);
+        } else {
+            if let Some(s) = self.active(Occlusion, k) {
+                let (x, y, width, height) =
+                    img::occlude(image, Occlusion.magnitude(s), &mut self.rng(Occlusion, k));
                 note(
-                    DepthNoise,
+                    Occlusion,
                     s,
-                    Detail::Value {
-                        value: DepthNoise.magnitude(s),
+                    Detail::Patch {
+                        x,
+                        y,
+                        width,
+                        height,
                     },
                 );
             }
-        }
-        if let Some(scan) = out.lidar.as_mut() {
-            use Degradation::*;
-            if let Some(s) = self.active(LidarPointDropout, k) {
-                let before = scan.points_in_lidar.len();
-                sx::lidar_point_dropout(
-                    scan,
-                    LidarPointDropout.magnitude(s),
-                    &mut self.rng(LidarPointDropout, k),
-                );
-                note(
-                    LidarPointDropout,
-                    s,
-                    Detail::Count {
-                        count: before - scan.points_in_lidar.len(),
-                    },
-                );
+            if let Some(s) = self.active(Blur, k) {
+                let detail = self.blur(image, frame, s);
+                note(Blur, s, detail);
             }
-            if let Some(s) = self.active(LidarBeamDropout, k) {
-                let n = sx::lidar_beam_dropout(
-                    scan,
-                    &self.lidar_projection,
-                    LidarBeamDropout.magnitude(s),
-                    &mut self.rng(LidarBeamDropout, k),
-                );
-                note(LidarBeamDropout, s, Detail::Count { count: n });
+            if let Some(s) = self.active(ImageNoise, k) {
+                let sigma = ImageNoise.magnitude(s);
+                img::add_noise(image, sigma, &mut self.rng(ImageNoise, k));
+                note(ImageNoise, s, Detail::Value { value: sigma });
             }
-            if let Some(s) = self.active(LidarNoise, k) {
-                sx::lidar_range_noise(scan, LidarNoise.magnitude(s), &mut self.rng(LidarNoise, k));
-                note(
-                    LidarNoise,
-                    s,
-                    Detail::Value {
-                        value: LidarNoise.magnitude(s),
-                    },
-                );
+            if let Some(s) = self.active(Brightness, k) {
+                let gain = 1.0 + Brightness.magnitude(s);
+                img::apply_gain(image, gain, 1.0);
+                note(Brightness, s, Detail::Value { value: gain });
+            }
+            if let Some(s) = self.active(Darkness, k) {
+                let gain = 1.0 / (1.0 + Darkness.magnitude(s));
+                img::apply_gain(image, gain, 1.0 + Darkness.magnitude(s) * 0.5);
+                note(Darkness, s, Detail::Value { value: gain });
             }
         }
-        (out, applied)
+    }
+
+    /// Holes and noise in the depth image.
+    fn degrade_depth(
+        &self,
+        depth: &mut crate::sensors::DepthImage,
+        k: usize,
+        applied: &mut Vec<Applied>,
+    ) {
+        let mut note = |kind, severity, detail| {
+            applied.push(Applied {
+                kind,
+                severity,
+                frame: k,
+                detail,
+            })
+        };
+        use Degradation::*;
+        if let Some(s) = self.active(DepthHoles, k) {
+            let f = sx::depth_holes(depth, DepthHoles.magnitude(s), &mut self.rng(DepthHoles, k));
+            note(DepthHoles, s, Detail::Value { value: f });
+        }
+        if let Some(s) = self.active(DepthNoise, k) {
+            sx::depth_noise(depth, DepthNoise.magnitude(s), &mut self.rng(DepthNoise, k));
+            note(
+                DepthNoise,
+                s,
+                Detail::Value {
+                    value: DepthNoise.magnitude(s),
+                },
+            );
+        }
+    }
+
+    /// Point dropout, beam dropout and range noise in the LIDAR scan.
+    fn degrade_scan(
+        &self,
+        scan: &mut crate::sensors::LidarScan,
+        k: usize,
+        applied: &mut Vec<Applied>,
+    ) {
+        let mut note = |kind, severity, detail| {
+            applied.push(Applied {
+                kind,
+                severity,
+                frame: k,
+                detail,
+            })
+        };
+        use Degradation::*;
+        if let Some(s) = self.active(LidarPointDropout, k) {
+            let before = scan.points_in_lidar.len();
+            sx::lidar_point_dropout(
+                scan,
+                LidarPointDropout.magnitude(s),
+                &mut self.rng(LidarPointDropout, k),
+            );
+            note(
+                LidarPointDropout,
+                s,
+                Detail::Count {
+                    count: before - scan.points_in_lidar.len(),
+                },
+            );
+        }
+        if let Some(s) = self.active(LidarBeamDropout, k) {
+            let n = sx::lidar_beam_dropout(
+                scan,
+                &self.lidar_projection,
+                LidarBeamDropout.magnitude(s),
+                &mut self.rng(LidarBeamDropout, k),
+            );
+            note(LidarBeamDropout, s, Detail::Count { count: n });
+        }
+        if let Some(s) = self.active(LidarNoise, k) {
+            sx::lidar_range_noise(scan, LidarNoise.magnitude(s), &mut self.rng(LidarNoise, k));
+            note(
+                LidarNoise,
+                s,
+                Detail::Value {
+                    value: LidarNoise.magnitude(s),
+                },
+            );
+        }
     }
 
     fn blur(&self, image: &mut crate::sensors::Image, frame: &Frame, severity: u8) -> Detail {
