@@ -158,14 +158,7 @@ impl KittiOdometrySequence {
     /// Opens `sequences/XX`; `poses` is the ground-truth file (default `../../poses/XX.txt`).
     pub fn open(dir: &Path, poses: Option<&Path>) -> Result<Self> {
         let times_path = dir.join("times.txt");
-        let text = read_text(&times_path)?;
-        let mut times = Vec::new();
-        let mut labels = Vec::new();
-        for row in rows(&text) {
-            times.push(row.seconds_as_nanos(&times_path, 0)?);
-            labels.push(format!("line {}", row.line));
-        }
-        check_strictly_increasing(&times_path.display().to_string(), &times, &labels)?;
+        let times = read_times(&times_path)?;
         let image_dir = ["image_2", "image_0"]
             .iter()
             .map(|d| dir.join(d))
@@ -212,24 +205,7 @@ impl KittiOdometrySequence {
             .map(Path::to_path_buf)
             .or_else(|| default_poses.is_file().then_some(default_poses));
         let ground_truth = match poses_path {
-            Some(p) => {
-                let poses = read_kitti_poses(&p)?;
-                if poses.len() != times.len() {
-                    return Err(DataError::Parse {
-                        path: p,
-                        line: poses.len(),
-                        message: format!("{} poses for {} frames", poses.len(), times.len()),
-                    });
-                }
-                poses
-                    .into_iter()
-                    .zip(&times)
-                    .map(|(world_from_body, &t_ns)| PoseStamped {
-                        t_ns,
-                        world_from_body,
-                    })
-                    .collect()
-            }
+            Some(p) => stamped_poses(&p, &times)?,
             None => Vec::new(),
         };
         Ok(Self {
@@ -260,6 +236,39 @@ impl KittiOdometrySequence {
             velodyne_paths,
         })
     }
+}
+
+/// The frame times of a `times.txt` (seconds, one per line), strictly increasing.
+fn read_times(times_path: &Path) -> Result<Vec<i64>> {
+    let text = read_text(times_path)?;
+    let mut times = Vec::new();
+    let mut labels = Vec::new();
+    for row in rows(&text) {
+        times.push(row.seconds_as_nanos(times_path, 0)?);
+        labels.push(format!("line {}", row.line));
+    }
+    check_strictly_increasing(&times_path.display().to_string(), &times, &labels)?;
+    Ok(times)
+}
+
+/// The poses of a KITTI pose file stamped with the frame times (one pose per frame).
+fn stamped_poses(path: &Path, times: &[i64]) -> Result<Vec<PoseStamped>> {
+    let poses = read_kitti_poses(path)?;
+    if poses.len() != times.len() {
+        return Err(DataError::Parse {
+            path: path.to_path_buf(),
+            line: poses.len(),
+            message: format!("{} poses for {} frames", poses.len(), times.len()),
+        });
+    }
+    Ok(poses
+        .into_iter()
+        .zip(times)
+        .map(|(world_from_body, &t_ns)| PoseStamped {
+            t_ns,
+            world_from_body,
+        })
+        .collect())
 }
 
 impl Sequence for KittiOdometrySequence {

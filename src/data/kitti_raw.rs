@@ -88,43 +88,7 @@ impl KittiRawSequence {
                 what: "an image for every line of image_02/timestamps.txt".into(),
             });
         }
-        let oxts_dir = dir.join("oxts");
-        let oxts_times = read_timestamps(&oxts_dir.join("timestamps.txt"))?;
-        let mut imu = Vec::with_capacity(oxts_times.len());
-        let mut ground_truth = Vec::with_capacity(oxts_times.len());
-        let mut world_from_first: Option<Pose> = None;
-        let mut mercator_scale = 1.0;
-        for (i, &t_ns) in oxts_times.iter().enumerate() {
-            let path = oxts_dir.join("data").join(format!("{i:010}.txt"));
-            let text = read_text(&path)?;
-            let row = rows(&text)
-                .next()
-                .ok_or_else(|| DataError::parse(&path, 1, "empty OXTS file"))?;
-            row.expect_fields(&path, 23)?;
-            let v: [f64; 23] = row.f64s(&path, 0)?;
-            let (lat, lon, alt, roll, pitch, yaw) = (v[0], v[1], v[2], v[3], v[4], v[5]);
-            if i == 0 {
-                mercator_scale = (lat.to_radians()).cos();
-            }
-            let tx = mercator_scale * lon.to_radians() * EARTH_RADIUS_M;
-            let ty = mercator_scale
-                * EARTH_RADIUS_M
-                * ((90.0 + lat) * std::f64::consts::PI / 360.0).tan().ln();
-            let world_from_imu = Pose::from_parts(
-                Translation3::new(tx, ty, alt),
-                rotation_from_euler_zyx([roll, pitch, yaw]),
-            );
-            let first = *world_from_first.get_or_insert(world_from_imu);
-            ground_truth.push(PoseStamped {
-                t_ns,
-                world_from_body: first.inverse() * world_from_imu,
-            });
-            imu.push(ImuSample {
-                t_ns,
-                gyro_rad_per_s: Vector3::new(v[17], v[18], v[19]),
-                accel_m_per_s2: Vector3::new(v[11], v[12], v[13]),
-            });
-        }
+        let (imu, ground_truth) = read_oxts(&dir.join("oxts"))?;
         let velo_dir = dir.join("velodyne_points").join("data");
         let velodyne_paths = velo_dir.is_dir().then(|| {
             (0..frame_times_ns.len())
@@ -163,6 +127,48 @@ impl KittiRawSequence {
             velodyne_paths,
         })
     }
+}
+
+/// The OXTS packets of a drive as IMU samples and ground-truth poses (Mercator projection of
+/// the GPS fixes, the first pose at the origin), as the KITTI raw devkit converts them.
+fn read_oxts(oxts_dir: &Path) -> Result<(Vec<ImuSample>, Vec<PoseStamped>)> {
+    let oxts_times = read_timestamps(&oxts_dir.join("timestamps.txt"))?;
+    let mut imu = Vec::with_capacity(oxts_times.len());
+    let mut ground_truth = Vec::with_capacity(oxts_times.len());
+    let mut world_from_first: Option<Pose> = None;
+    let mut mercator_scale = 1.0;
+    for (i, &t_ns) in oxts_times.iter().enumerate() {
+        let path = oxts_dir.join("data").join(format!("{i:010}.txt"));
+        let text = read_text(&path)?;
+        let row = rows(&text)
+            .next()
+            .ok_or_else(|| DataError::parse(&path, 1, "empty OXTS file"))?;
+        row.expect_fields(&path, 23)?;
+        let v: [f64; 23] = row.f64s(&path, 0)?;
+        let (lat, lon, alt, roll, pitch, yaw) = (v[0], v[1], v[2], v[3], v[4], v[5]);
+        if i == 0 {
+            mercator_scale = (lat.to_radians()).cos();
+        }
+        let tx = mercator_scale * lon.to_radians() * EARTH_RADIUS_M;
+        let ty = mercator_scale
+            * EARTH_RADIUS_M
+            * ((90.0 + lat) * std::f64::consts::PI / 360.0).tan().ln();
+        let world_from_imu = Pose::from_parts(
+            Translation3::new(tx, ty, alt),
+            rotation_from_euler_zyx([roll, pitch, yaw]),
+        );
+        let first = *world_from_first.get_or_insert(world_from_imu);
+        ground_truth.push(PoseStamped {
+            t_ns,
+            world_from_body: first.inverse() * world_from_imu,
+        });
+        imu.push(ImuSample {
+            t_ns,
+            gyro_rad_per_s: Vector3::new(v[17], v[18], v[19]),
+            accel_m_per_s2: Vector3::new(v[11], v[12], v[13]),
+        });
+    }
+    Ok((imu, ground_truth))
 }
 
 /// Camera intrinsics, `imu_from_cam2` and `imu_from_velo` from the date folder's files.
