@@ -252,6 +252,17 @@ impl PanelApp {
 
     fn controls(&mut self, ui: &mut egui::Ui) {
         ui.heading("selectfusion");
+        self.chooser_ui(ui);
+        ui.separator();
+        self.playback_ui(ui);
+        ui.separator();
+        self.degradations_ui(ui);
+        ui.separator();
+        self.outputs_ui(ui);
+    }
+
+    /// The sequence and model chooser (collapsed), applied with a restart.
+    fn chooser_ui(&mut self, ui: &mut egui::Ui) {
         egui::CollapsingHeader::new("Sequence and models")
             .default_open(false)
             .show(ui, |ui| {
@@ -278,7 +289,10 @@ impl PanelApp {
                     self.restart(&ctx);
                 }
             });
-        ui.separator();
+    }
+
+    /// Play / pause, step, the rate, the frame counter.
+    fn playback_ui(&mut self, ui: &mut egui::Ui) {
         ui.horizontal(|ui| {
             let label = if self.playing { PAUSE } else { PLAY };
             if ui.button(label).clicked() {
@@ -303,7 +317,10 @@ impl PanelApp {
             self.frames.last().map(|f| f.frame).unwrap_or(0),
             self.total_frames
         ));
-        ui.separator();
+    }
+
+    /// Every degradation with its toggle, probability and severity.
+    fn degradations_ui(&mut self, ui: &mut egui::Ui) {
         ui.label("Degradations (take effect on the next pair)");
         let mut changed = false;
         egui::ScrollArea::vertical()
@@ -328,7 +345,10 @@ impl PanelApp {
         if changed {
             self.degradations_changed();
         }
-        ui.separator();
+    }
+
+    /// The clean comparison, saving a recording and streaming to a viewer.
+    fn outputs_ui(&mut self, ui: &mut egui::Ui) {
         if ui
             .button(COMPARE)
             .on_hover_text(
@@ -402,104 +422,12 @@ impl PanelApp {
         let time = Id::unique("time-axis");
         let h = ((ui.available_height() - 40.0) / 3.0).max(80.0);
         ui.columns(2, |cols| {
-            // Top-down trajectories.
-            Plot::new("trajectories")
-                .height(h)
-                .data_aspect(1.0)
-                .x_axis_label("x (m), top-down")
-                .y_axis_label("y (m)")
-                .legend(Legend::default())
-                .show(&mut cols[0], |p| {
-                    let gt: Vec<[f64; 2]> = self
-                        .frames
-                        .iter()
-                        .filter_map(|f| f.ground_truth.map(|g| [g[0], g[1]]))
-                        .collect();
-                    p.line(
-                        Line::new("ground truth", PlotPoints::from(gt)).color(Color32::LIGHT_GRAY),
-                    );
-                    for (i, m) in self.models.iter().enumerate() {
-                        let c = strategy_colour(i);
-                        let pts: Vec<[f64; 2]> = self
-                            .frames
-                            .iter()
-                            .filter_map(|f| f.models.get(i).map(|v| [v.position[0], v.position[1]]))
-                            .collect();
-                        p.line(Line::new(m.name.clone(), PlotPoints::from(pts)).color(c));
-                        let clean: Vec<[f64; 2]> = self
-                            .clean
-                            .iter()
-                            .filter_map(|f| f.models.get(i).map(|v| [v.position[0], v.position[1]]))
-                            .collect();
-                        if !clean.is_empty() {
-                            p.line(
-                                Line::new(format!("{} (clean)", m.name), PlotPoints::from(clean))
-                                    .color(c)
-                                    .style(LineStyle::dashed_loose()),
-                            );
-                        }
-                    }
-                });
+            self.trajectories_ui(&mut cols[0], h);
             self.image_and_masks(&mut cols[1], h);
         });
         ui.columns(2, |cols| {
-            Plot::new("selection rates")
-                .height(h)
-                .x_axis_label("frame (degraded pairs shaded)")
-                .y_axis_label("selection rate")
-                .include_y(0.0)
-                .include_y(1.0)
-                .legend(Legend::default())
-                .link_axis(time, [true, false])
-                .link_cursor(time, [true, false])
-                .show(&mut cols[0], |p| {
-                    self.shade(p);
-                    for i in self.masked() {
-                        let m = &self.models[i];
-                        for (k, md) in m.modalities.iter().enumerate() {
-                            let pts = self.rate_points(i, k, |f| f.frame as f64);
-                            let style = if k == 0 {
-                                LineStyle::Solid
-                            } else {
-                                LineStyle::dotted_dense()
-                            };
-                            p.line(
-                                Line::new(format!("{} {md}", m.name), PlotPoints::from(pts))
-                                    .color(strategy_colour(i))
-                                    .style(style),
-                            );
-                        }
-                    }
-                });
-            Plot::new("errors")
-                .height(h)
-                .x_axis_label("frame (clean comparison dashed)")
-                .y_axis_label("position error (m)")
-                .legend(Legend::default())
-                .link_axis(time, [true, false])
-                .link_cursor(time, [true, false])
-                .show(&mut cols[1], |p| {
-                    self.shade(p);
-                    for (i, m) in self.models.iter().enumerate() {
-                        let c = strategy_colour(i);
-                        let pts = error_points(&self.frames, i);
-                        p.line(
-                            Line::new(
-                                format!("{} position error m", m.name),
-                                PlotPoints::from(pts),
-                            )
-                            .color(c),
-                        );
-                        let clean = error_points(&self.clean, i);
-                        if !clean.is_empty() {
-                            p.line(
-                                Line::new(format!("{} (clean)", m.name), PlotPoints::from(clean))
-                                    .color(c)
-                                    .style(LineStyle::dashed_loose()),
-                            );
-                        }
-                    }
-                });
+            self.rates_ui(&mut cols[0], h, time);
+            self.errors_ui(&mut cols[1], h, time);
         });
         ui.columns(2, |cols| {
             for (col, (name, motion)) in [
@@ -509,37 +437,146 @@ impl PanelApp {
             .into_iter()
             .enumerate()
             {
-                Plot::new(name)
-                    .height(h)
-                    .x_axis_label(name)
-                    .y_axis_label("selection rate")
-                    .include_y(0.0)
-                    .include_y(1.0)
-                    .legend(Legend::default())
-                    .show(&mut cols[col], |p| {
-                        for i in self.masked() {
-                            let m = &self.models[i];
-                            for (k, md) in m.modalities.iter().enumerate() {
-                                let pts = self.rate_points(i, k, |f| {
-                                    if motion {
-                                        f.rotation_deg
-                                    } else {
-                                        f.translation_m
-                                    }
-                                });
-                                // Model colour; the shape tells the modality.
-                                let shape = [MarkerShape::Circle, MarkerShape::Cross][k % 2];
-                                p.points(
-                                    Points::new(format!("{} {md}", m.name), PlotPoints::from(pts))
-                                        .color(strategy_colour(i))
-                                        .shape(shape)
-                                        .radius(2.0),
-                                );
-                            }
-                        }
-                    });
+                self.rate_vs_motion_ui(&mut cols[col], h, name, motion);
             }
         });
+    }
+
+    /// Top-down trajectories: ground truth, each strategy, and its clean run dashed.
+    fn trajectories_ui(&self, ui: &mut egui::Ui, h: f32) {
+        Plot::new("trajectories")
+            .height(h)
+            .data_aspect(1.0)
+            .x_axis_label("x (m), top-down")
+            .y_axis_label("y (m)")
+            .legend(Legend::default())
+            .show(ui, |p| {
+                let gt: Vec<[f64; 2]> = self
+                    .frames
+                    .iter()
+                    .filter_map(|f| f.ground_truth.map(|g| [g[0], g[1]]))
+                    .collect();
+                p.line(Line::new("ground truth", PlotPoints::from(gt)).color(Color32::LIGHT_GRAY));
+                for (i, m) in self.models.iter().enumerate() {
+                    let c = strategy_colour(i);
+                    let pts: Vec<[f64; 2]> = self
+                        .frames
+                        .iter()
+                        .filter_map(|f| f.models.get(i).map(|v| [v.position[0], v.position[1]]))
+                        .collect();
+                    p.line(Line::new(m.name.clone(), PlotPoints::from(pts)).color(c));
+                    let clean: Vec<[f64; 2]> = self
+                        .clean
+                        .iter()
+                        .filter_map(|f| f.models.get(i).map(|v| [v.position[0], v.position[1]]))
+                        .collect();
+                    if !clean.is_empty() {
+                        p.line(
+                            Line::new(format!("{} (clean)", m.name), PlotPoints::from(clean))
+                                .color(c)
+                                .style(LineStyle::dashed_loose()),
+                        );
+                    }
+                }
+            });
+    }
+
+    /// Selection rates per modality and strategy over the frames, degraded pairs shaded.
+    fn rates_ui(&self, ui: &mut egui::Ui, h: f32, time: Id) {
+        Plot::new("selection rates")
+            .height(h)
+            .x_axis_label("frame (degraded pairs shaded)")
+            .y_axis_label("selection rate")
+            .include_y(0.0)
+            .include_y(1.0)
+            .legend(Legend::default())
+            .link_axis(time, [true, false])
+            .link_cursor(time, [true, false])
+            .show(ui, |p| {
+                self.shade(p);
+                for i in self.masked() {
+                    let m = &self.models[i];
+                    for (k, md) in m.modalities.iter().enumerate() {
+                        let pts = self.rate_points(i, k, |f| f.frame as f64);
+                        let style = if k == 0 {
+                            LineStyle::Solid
+                        } else {
+                            LineStyle::dotted_dense()
+                        };
+                        p.line(
+                            Line::new(format!("{} {md}", m.name), PlotPoints::from(pts))
+                                .color(strategy_colour(i))
+                                .style(style),
+                        );
+                    }
+                }
+            });
+    }
+
+    /// Position errors over the frames, the clean comparison dashed.
+    fn errors_ui(&self, ui: &mut egui::Ui, h: f32, time: Id) {
+        Plot::new("errors")
+            .height(h)
+            .x_axis_label("frame (clean comparison dashed)")
+            .y_axis_label("position error (m)")
+            .legend(Legend::default())
+            .link_axis(time, [true, false])
+            .link_cursor(time, [true, false])
+            .show(ui, |p| {
+                self.shade(p);
+                for (i, m) in self.models.iter().enumerate() {
+                    let c = strategy_colour(i);
+                    let pts = error_points(&self.frames, i);
+                    p.line(
+                        Line::new(
+                            format!("{} position error m", m.name),
+                            PlotPoints::from(pts),
+                        )
+                        .color(c),
+                    );
+                    let clean = error_points(&self.clean, i);
+                    if !clean.is_empty() {
+                        p.line(
+                            Line::new(format!("{} (clean)", m.name), PlotPoints::from(clean))
+                                .color(c)
+                                .style(LineStyle::dashed_loose()),
+                        );
+                    }
+                }
+            });
+    }
+
+    /// Selection rates against the rotation (`motion`) or translation per frame.
+    fn rate_vs_motion_ui(&self, ui: &mut egui::Ui, h: f32, name: &str, motion: bool) {
+        Plot::new(name)
+            .height(h)
+            .x_axis_label(name)
+            .y_axis_label("selection rate")
+            .include_y(0.0)
+            .include_y(1.0)
+            .legend(Legend::default())
+            .show(ui, |p| {
+                for i in self.masked() {
+                    let m = &self.models[i];
+                    for (k, md) in m.modalities.iter().enumerate() {
+                        let pts = self.rate_points(i, k, |f| {
+                            if motion {
+                                f.rotation_deg
+                            } else {
+                                f.translation_m
+                            }
+                        });
+                        // Model colour; the shape tells the modality.
+                        let shape = [MarkerShape::Circle, MarkerShape::Cross][k % 2];
+                        p.points(
+                            Points::new(format!("{} {md}", m.name), PlotPoints::from(pts))
+                                .color(strategy_colour(i))
+                                .shape(shape)
+                                .radius(2.0),
+                        );
+                    }
+                }
+            });
     }
 
     fn image_and_masks(&mut self, ui: &mut egui::Ui, height: f32) {
