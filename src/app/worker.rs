@@ -223,30 +223,37 @@ fn work(
                 source,
             }
         })?;
-    let mut runners = load(model_paths, seed)?;
-    let infos = runners.iter().map(ModelRunner::descriptor).collect();
+    let runners = load(model_paths, seed)?;
     let send = |u: Update| -> bool {
         let ok = updates.send(u).is_ok();
         repaint();
         ok
     };
     if !send(Update::Loaded {
-        models: infos,
+        models: runners.iter().map(ModelRunner::descriptor).collect(),
         frames: seq.frame_count(),
     }) {
         return Ok(());
     }
-    let t0_ns = seq.frame_times_ns().first().copied().unwrap_or(0);
-    let mut current = degrade.clone();
-    let mut stepper = Stepper::new(seq.as_ref(), &runners, degrade)?;
-    let mut results: Vec<FrameResult> = Vec::new();
-    let mut clean: Option<CleanBranch> = None;
-    let (mut playing, mut pending_steps, mut speed) = (false, 0usize, 10.0f32);
-    let mut ended = false;
-    let mut last_step = Instant::now();
+    let mut session = Session {
+        t0_ns: seq.frame_times_ns().first().copied().unwrap_or(0),
+        stepper: Stepper::new(seq.as_ref(), &runners, degrade.clone())?,
+        seq: seq.as_ref(),
+        model_paths,
+        seed,
+        runners,
+        current: degrade,
+        results: Vec::new(),
+        clean: None,
+        playing: false,
+        pending_steps: 0,
+        speed: 10.0,
+        ended: false,
+        last_step: Instant::now(),
+    };
     loop {
         // Block for a command when there is nothing to do; otherwise take what has arrived.
-        let idle = ended || (!playing && pending_steps == 0);
+        let idle = session.ended || (!session.playing && session.pending_steps == 0);
         let cmd = if idle {
             match commands.recv() {
                 Ok(c) => Some(c),
@@ -260,86 +267,122 @@ fn work(
             }
         };
         if let Some(cmd) = cmd {
-            match cmd {
-                Command::Play => playing = true,
-                Command::Pause => playing = false,
-                Command::Step => pending_steps += 1,
-                Command::SetSpeed(s) => speed = s.max(0.0),
-                Command::SetDegradation(cfg) => {
-                    stepper.set_degradation(cfg.clone());
-                    current = cfg;
-                }
-                Command::CompareCleanFromHere => {
-                    let mut branch = load(model_paths, seed)?;
-                    for (b, live) in branch.iter_mut().zip(&runners) {
-                        b.restore(&live.snapshot());
-                    }
-                    let next_frame = results.last().map(|r| r.pair.curr.index).unwrap_or(0);
-                    clean = Some(CleanBranch {
-                        stepper: Stepper::starting_at(
-                            seq.as_ref(),
-                            &branch,
-                            DegradeConfig::clean(seed),
-                            next_frame,
-                        )?,
-                        runners: branch,
-                    });
-                }
-                Command::Save(_) | Command::Stream(_) => {
-                    let sink = match cmd {
-                        Command::Save(path) => RecordSink::File(path),
-                        Command::Stream(url) => RecordSink::Connect(url),
-                        _ => unreachable!("matched above"),
-                    };
-                    send(record(
-                        seq.as_ref(),
-                        &results,
-                        &runners,
-                        &current,
-                        seed,
-                        sink,
-                    ));
-                }
-            }
+            session.apply(cmd, &send)?;
             continue;
         }
-        if playing && pending_steps == 0 && speed > 0.0 {
-            let wait = Duration::from_secs_f32(1.0 / speed).saturating_sub(last_step.elapsed());
+        if session.playing && session.pending_steps == 0 && session.speed > 0.0 {
+            let wait = Duration::from_secs_f32(1.0 / session.speed)
+                .saturating_sub(session.last_step.elapsed());
             if !wait.is_zero() {
                 // Sleep in short slices so commands stay responsive.
                 std::thread::sleep(wait.min(Duration::from_millis(20)));
                 continue;
             }
         }
-        last_step = Instant::now();
-        pending_steps = pending_steps.saturating_sub(1);
-        match stepper.step(&mut runners) {
-            None => {
-                ended = true;
-                playing = false;
-                if !send(Update::Ended) {
-                    return Ok(());
-                }
+        if !session.advance(&send)? {
+            return Ok(());
+        }
+    }
+}
+
+/// The worker's state between commands: the live run, its clean comparison, playback.
+struct Session<'a> {
+    seq: &'a dyn Sequence,
+    model_paths: &'a [PathBuf],
+    seed: u64,
+    t0_ns: i64,
+    runners: Vec<ModelRunner>,
+    stepper: Stepper<'a>,
+    /// The degradation config in force (recorded with a saved run).
+    current: DegradeConfig,
+    results: Vec<FrameResult>,
+    clean: Option<CleanBranch<'a>>,
+    playing: bool,
+    pending_steps: usize,
+    speed: f32,
+    ended: bool,
+    last_step: Instant,
+}
+
+impl<'a> Session<'a> {
+    /// Carries out one command from the UI.
+    fn apply(&mut self, cmd: Command, send: &dyn Fn(Update) -> bool) -> Result<(), AppError> {
+        match cmd {
+            Command::Play => self.playing = true,
+            Command::Pause => self.playing = false,
+            Command::Step => self.pending_steps += 1,
+            Command::SetSpeed(s) => self.speed = s.max(0.0),
+            Command::SetDegradation(cfg) => {
+                self.stepper.set_degradation(cfg.clone());
+                self.current = cfg;
             }
-            Some(r) => {
-                let r = r?;
-                if !send(Update::Frame(Box::new(view(&r, t0_ns)))) {
-                    return Ok(());
-                }
-                results.push(r);
-                if let Some(b) = clean.as_mut() {
-                    match b.stepper.step(&mut b.runners) {
-                        Some(c) => {
-                            let c = c?;
-                            if !send(Update::Clean(Box::new(view(&c, t0_ns)))) {
-                                return Ok(());
-                            }
-                        }
-                        None => clean = None,
-                    }
-                }
+            Command::CompareCleanFromHere => self.start_clean_branch()?,
+            Command::Save(path) => {
+                send(self.record(RecordSink::File(path)));
+            }
+            Command::Stream(url) => {
+                send(self.record(RecordSink::Connect(url)));
             }
         }
+        Ok(())
+    }
+
+    /// A clean run from the live models' current state, from the next pair on.
+    fn start_clean_branch(&mut self) -> Result<(), AppError> {
+        let mut branch = load(self.model_paths, self.seed)?;
+        for (b, live) in branch.iter_mut().zip(&self.runners) {
+            b.restore(&live.snapshot());
+        }
+        let next_frame = self.results.last().map(|r| r.pair.curr.index).unwrap_or(0);
+        self.clean = Some(CleanBranch {
+            stepper: Stepper::starting_at(
+                self.seq,
+                &branch,
+                DegradeConfig::clean(self.seed),
+                next_frame,
+            )?,
+            runners: branch,
+        });
+        Ok(())
+    }
+
+    fn record(&self, sink: RecordSink) -> Update {
+        record(
+            self.seq,
+            &self.results,
+            &self.runners,
+            &self.current,
+            self.seed,
+            sink,
+        )
+    }
+
+    /// One pair through the live models (and the clean branch); `false` once the UI is gone.
+    fn advance(&mut self, send: &dyn Fn(Update) -> bool) -> Result<bool, AppError> {
+        self.last_step = Instant::now();
+        self.pending_steps = self.pending_steps.saturating_sub(1);
+        let Some(r) = self.stepper.step(&mut self.runners) else {
+            self.ended = true;
+            self.playing = false;
+            return Ok(send(Update::Ended));
+        };
+        let r = r?;
+        if !send(Update::Frame(Box::new(view(&r, self.t0_ns)))) {
+            return Ok(false);
+        }
+        self.results.push(r);
+        if let Some(b) = self.clean.as_mut() {
+            match b.stepper.step(&mut b.runners) {
+                Some(c) => {
+                    let c = c?;
+                    if !send(Update::Clean(Box::new(view(&c, self.t0_ns)))) {
+                        return Ok(false);
+                    }
+                }
+                None => self.clean = None,
+            }
+        }
+        Ok(true)
     }
 }
 
