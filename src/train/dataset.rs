@@ -102,9 +102,12 @@ pub fn reversed_input(m: Modality, x: &Tensor) -> Result<Tensor> {
             x.broadcast_mul(&sign)?
         }
         Modality::Rgb | Modality::Depth => {
-            return Err(TrainError::File {
-                path: m.name().into(),
-                message: "sequences played backwards are for odometry (image pairs, IMU), not single frames".into(),
+            return Err(TrainError::RecipeOption {
+                option: "reverse_sequences".into(),
+                message: format!(
+                    "sequences played backwards are for odometry (image pairs, IMU), not single frames ({})",
+                    m.name()
+                ),
             });
         }
     })
@@ -200,8 +203,8 @@ pub fn build_dataset(
         }
     }
     if n == 0 {
-        return Err(TrainError::File {
-            path: sequences.join(",").into(),
+        return Err(TrainError::NoData {
+            sequences: sequences.join(","),
             message: "no frame pairs with ground truth".into(),
         });
     }

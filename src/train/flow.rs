@@ -264,13 +264,15 @@ pub(super) fn pretrain(
     let device = candle_core::Device::Cpu;
     let cfg = model.config();
     use crate::model::Modality;
-    let enc = model.flownet(fp.encoder).ok_or_else(|| TrainError::File {
-        path: recipe.name.clone().into(),
-        message: format!(
-            "flow_pretrain needs a model with a {} (image-pair) encoder",
-            fp.encoder.name()
-        ),
-    })?;
+    let enc = model
+        .flownet(fp.encoder)
+        .ok_or_else(|| TrainError::Recipe {
+            name: recipe.name.clone(),
+            message: format!(
+                "flow_pretrain needs a model with a {} (image-pair) encoder",
+                fp.encoder.name()
+            ),
+        })?;
     let fcfg = match fp.encoder {
         Modality::Lidar => &cfg.lidar_flownet,
         _ => &cfg.flownet,

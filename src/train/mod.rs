@@ -50,6 +50,22 @@ pub enum TrainError {
         /// What is wrong.
         message: String,
     },
+    /// A recipe option has a value the model or the code does not have.
+    #[error("recipe option {option}: {message}")]
+    RecipeOption {
+        /// The option (`flow_pretrain.layers`, `reverse_sequences`).
+        option: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The data yields nothing to train on.
+    #[error("{sequences}: {message}")]
+    NoData {
+        /// The sequences, comma-separated.
+        sequences: String,
+        /// What was needed.
+        message: String,
+    },
     /// The model's variables are unusable: a thread panicked while holding their lock.
     #[error("the model's variables lock is poisoned (a thread panicked while training)")]
     VariablesLocked,

@@ -15,8 +15,8 @@ pub(super) fn tap_indices(names: &[String], all: &[&str], field: &str) -> Result
         .map(|l| {
             all.iter()
                 .position(|n| n == l)
-                .ok_or_else(|| TrainError::File {
-                    path: field.into(),
+                .ok_or_else(|| TrainError::RecipeOption {
+                    option: field.into(),
                     message: format!("unknown layer {l:?}; layers: {}", all.join(", ")),
                 })
         })
@@ -24,8 +24,8 @@ pub(super) fn tap_indices(names: &[String], all: &[&str], field: &str) -> Result
     taps.sort_unstable();
     taps.dedup();
     if taps.is_empty() {
-        return Err(TrainError::File {
-            path: field.into(),
+        return Err(TrainError::RecipeOption {
+            option: field.into(),
             message: "no layers".into(),
         });
     }
@@ -90,8 +90,8 @@ impl DenseSet {
         needs: &str,
     ) -> Result<Self> {
         if inputs.is_empty() {
-            return Err(TrainError::File {
-                path: sequences.join(",").into(),
+            return Err(TrainError::NoData {
+                sequences: sequences.join(","),
                 message: needs.into(),
             });
         }

@@ -164,8 +164,8 @@ pub(super) fn pretrain(
     let (m, enc) = [Modality::Rgb, Modality::Depth]
         .into_iter()
         .find_map(|m| model.resnet(m).map(|e| (m, e)))
-        .ok_or_else(|| TrainError::File {
-            path: recipe.name.clone().into(),
+        .ok_or_else(|| TrainError::Recipe {
+            name: recipe.name.clone(),
             message: "scene_coord_pretrain needs a model with an RGB or depth (ResNet) encoder"
                 .into(),
         })?;
