@@ -4,6 +4,7 @@ use super::messages::*;
 use super::{McapTopics, frame_ids};
 use crate::data::{DataError, Result, Sequence};
 use crate::geometry::{Pose, quaternion_xyzw};
+use crate::sensors::Calibration;
 use crate::sensors::{
     CameraIntrinsics, DepthImage, Image, ImuSample, LidarScan, PixelFormat, PoseStamped,
 };
@@ -144,30 +145,11 @@ fn write_to(
         path,
     };
     let info = seq.info();
-    let mut imu_meta = BTreeMap::new();
-    if let Some(n) = info.calibration.imu_noise {
-        imu_meta.insert(
-            "gyroscope_noise_density".into(),
-            n.gyro_noise_density.to_string(),
-        );
-        imu_meta.insert(
-            "gyroscope_random_walk".into(),
-            n.gyro_random_walk.to_string(),
-        );
-        imu_meta.insert(
-            "accelerometer_noise_density".into(),
-            n.accel_noise_density.to_string(),
-        );
-        imu_meta.insert(
-            "accelerometer_random_walk".into(),
-            n.accel_random_walk.to_string(),
-        );
-    }
     let ch = Channels {
         image: out.channel(&topics.image, RosType::Image, BTreeMap::new())?,
         depth: out.channel(&topics.depth, RosType::Image, BTreeMap::new())?,
         lidar: out.channel(&topics.lidar, RosType::PointCloud2, BTreeMap::new())?,
-        imu: out.channel(&topics.imu, RosType::Imu, imu_meta)?,
+        imu: out.channel(&topics.imu, RosType::Imu, imu_metadata(&info.calibration))?,
         pose: out.channel(&topics.pose, RosType::PoseStamped, BTreeMap::new())?,
         camera_info: out.channel(&topics.camera_info, RosType::CameraInfo, BTreeMap::new())?,
         tf_static: out.channel(&topics.tf_static, RosType::TfMessage, BTreeMap::new())?,
@@ -175,22 +157,7 @@ fn write_to(
 
     // Static calibration first.
     let t0 = seq.frame_times_ns().first().copied().unwrap_or(0);
-    if let Some(cam) = &info.calibration.camera {
-        out.put(ch.camera_info, t0, &camera_info(t0, cam))?;
-    }
-    let mut transforms = vec![RosTransformStamped {
-        header: header(t0, frame_ids::BODY),
-        child_frame_id: frame_ids::CAMERA.into(),
-        transform: ros_transform(&info.calibration.body_from_camera),
-    }];
-    if let Some(l) = &info.calibration.body_from_lidar {
-        transforms.push(RosTransformStamped {
-            header: header(t0, frame_ids::BODY),
-            child_frame_id: frame_ids::LIDAR.into(),
-            transform: ros_transform(l),
-        });
-    }
-    out.put(ch.tf_static, t0, &RosTfMessage { transforms })?;
+    put_calibration(&mut out, &ch, t0, &info.calibration)?;
 
     // Frames interleaved in time order with the IMU and ground-truth streams.
     let (imu, gt) = (seq.imu(), seq.ground_truth());
@@ -227,6 +194,51 @@ fn write_to(
     flush_until(&mut out, i64::MAX, &mut stats)?;
     out.w.finish().map_err(|e| mcap_err(path, e))?;
     Ok(stats)
+}
+
+/// The IMU noise densities and random walks as channel metadata (the names Kalibr uses).
+fn imu_metadata(calibration: &Calibration) -> BTreeMap<String, String> {
+    let mut imu_meta = BTreeMap::new();
+    if let Some(n) = calibration.imu_noise {
+        imu_meta.insert(
+            "gyroscope_noise_density".into(),
+            n.gyro_noise_density.to_string(),
+        );
+        imu_meta.insert(
+            "gyroscope_random_walk".into(),
+            n.gyro_random_walk.to_string(),
+        );
+        imu_meta.insert(
+            "accelerometer_noise_density".into(),
+            n.accel_noise_density.to_string(),
+        );
+        imu_meta.insert(
+            "accelerometer_random_walk".into(),
+            n.accel_random_walk.to_string(),
+        );
+    }
+    imu_meta
+}
+
+/// The camera info and the static `body -> camera`, `body -> lidar` transforms, at `t0`.
+fn put_calibration(out: &mut Out, ch: &Channels, t0: i64, calibration: &Calibration) -> Result<()> {
+    if let Some(cam) = &calibration.camera {
+        out.put(ch.camera_info, t0, &camera_info(t0, cam))?;
+    }
+    let mut transforms = vec![RosTransformStamped {
+        header: header(t0, frame_ids::BODY),
+        child_frame_id: frame_ids::CAMERA.into(),
+        transform: ros_transform(&calibration.body_from_camera),
+    }];
+    if let Some(l) = &calibration.body_from_lidar {
+        transforms.push(RosTransformStamped {
+            header: header(t0, frame_ids::BODY),
+            child_frame_id: frame_ids::LIDAR.into(),
+            transform: ros_transform(l),
+        });
+    }
+    out.put(ch.tf_static, t0, &RosTfMessage { transforms })?;
+    Ok(())
 }
 
 fn camera_info(t_ns: i64, cam: &CameraIntrinsics) -> RosCameraInfo {
