@@ -73,21 +73,56 @@ const ROUTE_DT_SECS: f64 = 0.05;
 /// A KITTI-like drive: straights at varying speeds, 90-degree turns at junctions, stops.
 /// Kinematic car model with bounded acceleration and smoothly ramped curvature.
 pub fn generate_route(rng: &mut impl Rng, duration_secs: f64) -> SplineTrajectory {
-    #[derive(Clone, Copy)]
-    enum Segment {
-        Straight {
-            length_m: f64,
-            speed: f64,
-        },
-        Turn {
-            angle_rad: f64,
-            radius_m: f64,
-            speed: f64,
-        },
-        Stop {
-            wait_secs: f64,
-        },
+    let plan = plan_route(rng, duration_secs);
+    let (mut x, mut y, mut yaw, mut v) = (0.0f64, 0.0f64, 0.0f64, rng.random_range(4.0..8.0));
+    let mut accel = 0.0f64;
+    let mut curvature = 0.0f64;
+    let mut positions = Vec::new();
+    let mut eulers = Vec::new();
+    let steps = (duration_secs / ROUTE_DT_SECS).ceil() as usize + 4;
+    let mut seg = 0usize;
+    let mut progress = 0.0f64; // metres, radians or seconds into the segment
+    for _ in 0..steps {
+        positions.push([x, y, DRIVING_BODY_HEIGHT_M]);
+        eulers.push([0.0, 0.0, yaw]);
+        let (target_speed, target_curvature) = route_targets(&plan, seg, progress);
+        // Bounded, smoothed acceleration (about 0.3 g at most) and curvature ramps.
+        let want_accel = ((target_speed - v) * 0.8).clamp(-2.5, 1.8);
+        accel += (want_accel - accel) * (ROUTE_DT_SECS / 0.6).min(1.0);
+        curvature += (target_curvature - curvature) * (ROUTE_DT_SECS / 0.5).min(1.0);
+        v = (v + accel * ROUTE_DT_SECS).max(0.0);
+        if v == 0.0 && accel < 0.0 {
+            accel = 0.0;
+        }
+        let ds = v * ROUTE_DT_SECS;
+        yaw += curvature * ds;
+        x += ds * yaw.cos();
+        y += ds * yaw.sin();
+        (seg, progress) = route_progress(&plan, seg, progress, ds, v, curvature);
     }
+    SplineTrajectory::new(0.0, ROUTE_DT_SECS, &positions, &eulers)
+}
+
+/// One piece of a planned drive.
+#[derive(Clone, Copy)]
+enum Segment {
+    Straight {
+        length_m: f64,
+        speed: f64,
+    },
+    Turn {
+        angle_rad: f64,
+        radius_m: f64,
+        speed: f64,
+    },
+    Stop {
+        wait_secs: f64,
+    },
+}
+
+/// Straights (sometimes followed by a stop) and turns, enough for `duration_secs` at a low
+/// average speed.
+fn plan_route(rng: &mut impl Rng, duration_secs: f64) -> Vec<Segment> {
     let mut plan = Vec::new();
     let mut planned = 0.0;
     // Enough plan for the duration at a low average speed.
@@ -112,77 +147,70 @@ pub fn generate_route(rng: &mut impl Rng, duration_secs: f64) -> SplineTrajector
         });
         planned += radius_m * angle_rad.abs();
     }
-    let (mut x, mut y, mut yaw, mut v) = (0.0f64, 0.0f64, 0.0f64, rng.random_range(4.0..8.0));
-    let mut accel = 0.0f64;
-    let mut curvature = 0.0f64;
-    let mut positions = Vec::new();
-    let mut eulers = Vec::new();
-    let steps = (duration_secs / ROUTE_DT_SECS).ceil() as usize + 4;
-    let mut seg = 0usize;
-    let mut progress = 0.0f64; // metres, radians or seconds into the segment
-    for _ in 0..steps {
-        positions.push([x, y, DRIVING_BODY_HEIGHT_M]);
-        eulers.push([0.0, 0.0, yaw]);
-        let (target_speed, target_curvature) = match plan.get(seg).copied() {
-            Some(Segment::Straight { length_m, speed }) => {
-                // Slow down ahead of the next turn or stop.
-                let remaining = length_m - progress;
-                let next_speed = match plan.get(seg + 1) {
-                    Some(Segment::Turn { speed, .. }) => *speed,
-                    Some(Segment::Stop { .. }) => 0.0,
-                    _ => speed,
-                };
-                let braking = (next_speed * next_speed + 2.0 * 1.5 * remaining.max(0.0)).sqrt();
-                (speed.min(braking), 0.0)
-            }
-            Some(Segment::Turn {
-                angle_rad,
-                radius_m,
-                speed,
-            }) => (speed, angle_rad.signum() / radius_m),
-            Some(Segment::Stop { .. }) => (0.0, 0.0),
-            None => (8.0, 0.0),
-        };
-        // Bounded, smoothed acceleration (about 0.3 g at most) and curvature ramps.
-        let want_accel = ((target_speed - v) * 0.8).clamp(-2.5, 1.8);
-        accel += (want_accel - accel) * (ROUTE_DT_SECS / 0.6).min(1.0);
-        curvature += (target_curvature - curvature) * (ROUTE_DT_SECS / 0.5).min(1.0);
-        v = (v + accel * ROUTE_DT_SECS).max(0.0);
-        if v == 0.0 && accel < 0.0 {
-            accel = 0.0;
+    plan
+}
+
+/// The speed and curvature the car aims for in segment `seg`, `progress` into it.
+fn route_targets(plan: &[Segment], seg: usize, progress: f64) -> (f64, f64) {
+    match plan.get(seg).copied() {
+        Some(Segment::Straight { length_m, speed }) => {
+            // Slow down ahead of the next turn or stop.
+            let remaining = length_m - progress;
+            let next_speed = match plan.get(seg + 1) {
+                Some(Segment::Turn { speed, .. }) => *speed,
+                Some(Segment::Stop { .. }) => 0.0,
+                _ => speed,
+            };
+            let braking = (next_speed * next_speed + 2.0 * 1.5 * remaining.max(0.0)).sqrt();
+            (speed.min(braking), 0.0)
         }
-        let ds = v * ROUTE_DT_SECS;
-        yaw += curvature * ds;
-        x += ds * yaw.cos();
-        y += ds * yaw.sin();
-        match plan.get(seg).copied() {
-            Some(Segment::Straight { length_m, .. }) => {
-                progress += ds;
-                if progress >= length_m {
-                    seg += 1;
-                    progress = 0.0;
-                }
-            }
-            Some(Segment::Turn { angle_rad, .. }) => {
-                progress += (curvature * ds).abs();
-                if progress >= angle_rad.abs() {
-                    seg += 1;
-                    progress = 0.0;
-                }
-            }
-            Some(Segment::Stop { wait_secs }) => {
-                if v < 0.05 {
-                    progress += ROUTE_DT_SECS;
-                }
-                if progress >= wait_secs {
-                    seg += 1;
-                    progress = 0.0;
-                }
-            }
-            None => {}
-        }
+        Some(Segment::Turn {
+            angle_rad,
+            radius_m,
+            speed,
+        }) => (speed, angle_rad.signum() / radius_m),
+        Some(Segment::Stop { .. }) => (0.0, 0.0),
+        None => (8.0, 0.0),
     }
-    SplineTrajectory::new(0.0, ROUTE_DT_SECS, &positions, &eulers)
+}
+
+/// Advances through segment `seg` after moving `ds` metres at speed `v` along `curvature`;
+/// returns the segment and the progress into it.
+fn route_progress(
+    plan: &[Segment],
+    mut seg: usize,
+    mut progress: f64,
+    ds: f64,
+    v: f64,
+    curvature: f64,
+) -> (usize, f64) {
+    match plan.get(seg).copied() {
+        Some(Segment::Straight { length_m, .. }) => {
+            progress += ds;
+            if progress >= length_m {
+                seg += 1;
+                progress = 0.0;
+            }
+        }
+        Some(Segment::Turn { angle_rad, .. }) => {
+            progress += (curvature * ds).abs();
+            if progress >= angle_rad.abs() {
+                seg += 1;
+                progress = 0.0;
+            }
+        }
+        Some(Segment::Stop { wait_secs }) => {
+            if v < 0.05 {
+                progress += ROUTE_DT_SECS;
+            }
+            if progress >= wait_secs {
+                seg += 1;
+                progress = 0.0;
+            }
+        }
+        None => {}
+    }
+    (seg, progress)
 }
 
 /// Follows a KITTI pose file (`world_from_camera` of cam0 at 10 Hz) as a planar drive: the
