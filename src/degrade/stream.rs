@@ -504,6 +504,32 @@ impl<'a> Degrader<'a> {
         })
     }
 
+    /// IMU bias drift: a bias growing from the onset of the type's frame window (or the first
+    /// frame) along fixed directions; returns the magnitude applied.
+    fn bias_drift(&self, window: &mut [ImuSample], s: u8) -> f64 {
+        use Degradation::ImuBiasDrift;
+        let onset_frame = self
+            .cfg
+            .spec(ImuBiasDrift)
+            .and_then(|sp| sp.frames)
+            .map(|[a, _]| a)
+            .unwrap_or(0);
+        let onset_ns = self
+            .seq
+            .frame_times_ns()
+            .get(onset_frame)
+            .copied()
+            .unwrap_or(0);
+        sx::imu_bias_drift(
+            window,
+            ImuBiasDrift.magnitude(s),
+            onset_ns,
+            self.gyro_drift_dir,
+            self.accel_drift_dir,
+        );
+        ImuBiasDrift.magnitude(s)
+    }
+
     /// The degradations that act on the resampled window, in order: a missing window ends
     /// there; then noise, spatial misalignment, per-sample zeroing, scale, bias drift,
     /// saturation.
@@ -559,32 +585,8 @@ impl<'a> Degrader<'a> {
             );
         }
         if let Some(s) = self.active(ImuBiasDrift, k) {
-            let onset_frame = self
-                .cfg
-                .spec(ImuBiasDrift)
-                .and_then(|sp| sp.frames)
-                .map(|[a, _]| a)
-                .unwrap_or(0);
-            let onset_ns = self
-                .seq
-                .frame_times_ns()
-                .get(onset_frame)
-                .copied()
-                .unwrap_or(0);
-            sx::imu_bias_drift(
-                window,
-                ImuBiasDrift.magnitude(s),
-                onset_ns,
-                self.gyro_drift_dir,
-                self.accel_drift_dir,
-            );
-            note(
-                ImuBiasDrift,
-                s,
-                Detail::Value {
-                    value: ImuBiasDrift.magnitude(s),
-                },
-            );
+            let value = self.bias_drift(window, s);
+            note(ImuBiasDrift, s, Detail::Value { value });
         }
         if let Some(s) = self.active(ImuSaturation, k) {
             let g = ImuSaturation.magnitude(s);

@@ -531,6 +531,27 @@ fn step_loss(
     Ok((pose_loss, mask_mean, loss))
 }
 
+/// With `learning_rate_end`, the learning rate at step `step` of `steps`: a cosine from the
+/// recipe's rate down to the end rate over the whole run.
+fn cosine_learning_rate(recipe: &Recipe, step: usize, steps: usize) -> Option<f64> {
+    let end = recipe.learning_rate_end?;
+    let progress = step as f64 / steps.saturating_sub(1).max(1) as f64;
+    Some(end + 0.5 * (recipe.learning_rate - end) * (1.0 + (std::f64::consts::PI * progress).cos()))
+}
+
+impl EpochSums {
+    fn new(temperature: f64, learning_rate: f64) -> Self {
+        Self {
+            loss: 0.0,
+            mask: 0.0,
+            steps: 0,
+            pairs: 0,
+            temperature,
+            learning_rate,
+        }
+    }
+}
+
 /// The training steps of one epoch (until `stop` is set).
 #[allow(clippy::too_many_arguments)]
 fn train_epoch(
@@ -561,27 +582,15 @@ fn train_epoch(
         format!("{} epoch {}/{}", recipe.name, epoch + 1, recipe.epochs),
         iters as u64,
     );
-    let mut sums = EpochSums {
-        loss: 0.0,
-        mask: 0.0,
-        steps: 0,
-        pairs: 0,
-        temperature: cfg.temperature,
-        learning_rate: recipe.learning_rate,
-    };
+    let mut sums = EpochSums::new(cfg.temperature, recipe.learning_rate);
     let mut state: Option<TemporalState> = None;
     for (i, step) in plan.iter().enumerate() {
         let ids = &step.ids[..];
         let temperature = recipe.temperature.at(epoch, recipe.epochs, i, iters);
         sums.temperature = temperature;
-        if let Some(end) = recipe.learning_rate_end {
-            let progress = (epoch * iters + i) as f64
-                / (recipe.epochs * iters).saturating_sub(1).max(1) as f64;
-            sums.learning_rate = end
-                + 0.5
-                    * (recipe.learning_rate - end)
-                    * (1.0 + (std::f64::consts::PI * progress).cos());
-            opt.set_learning_rate(sums.learning_rate);
+        if let Some(lr) = cosine_learning_rate(recipe, epoch * iters + i, recipe.epochs * iters) {
+            sums.learning_rate = lr;
+            opt.set_learning_rate(lr);
         }
         let (inputs, target) = train_set.batch(ids, t)?;
         let mut ctx = ForwardContext {
@@ -618,6 +627,23 @@ fn train_epoch(
     }
     report.end();
     Ok(sums)
+}
+
+/// The line a finished epoch reports.
+fn epoch_line(name: &str, e: &EpochLog) -> String {
+    format!(
+        "{} epoch {}: train {:.5} val {:.5} tau {:.3}{} ({:.0} s, {:.0} pairs/s)",
+        name,
+        e.epoch + 1,
+        e.train_loss,
+        e.val_loss,
+        e.temperature,
+        e.mask_mean
+            .map(|m| format!(" kept {:.0}%", 100.0 * m))
+            .unwrap_or_default(),
+        e.seconds,
+        e.pairs_per_s
+    )
 }
 
 /// The recipe's pre-training stages (optical flow, scene coordinates), logged in `log`.
@@ -693,19 +719,7 @@ pub fn train_reporting(
                 .has_mask()
                 .then(|| sums.mask / sums.steps.max(1) as f64),
         };
-        report.note(format!(
-            "{} epoch {}: train {:.5} val {:.5} tau {:.3}{} ({:.0} s, {:.0} pairs/s)",
-            recipe.name,
-            epoch + 1,
-            e.train_loss,
-            e.val_loss,
-            e.temperature,
-            e.mask_mean
-                .map(|m| format!(" kept {:.0}%", 100.0 * m))
-                .unwrap_or_default(),
-            e.seconds,
-            e.pairs_per_s
-        ));
+        report.note(epoch_line(&recipe.name, &e));
         log.epochs.push(e);
         save_model(&varmap, &cfg, &files.last)?;
         if best.is_none_or(|(_, b)| val_loss < b) {

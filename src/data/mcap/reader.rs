@@ -717,64 +717,78 @@ impl Iterator for FrameStream<'_> {
                 self.peeked = Some(msg);
                 continue;
             }
-            let topic = msg.channel.topic.as_str();
-            let t = &self.seq.topics;
-            let role = if Some(topic) == t.image.as_deref() {
-                0
-            } else if Some(topic) == t.depth.as_deref() {
-                1
-            } else if Some(topic) == t.lidar.as_deref() {
-                2
-            } else {
-                3
-            };
-            if role < 3 {
-                let index = {
-                    let c = self.counts.entry(topic.to_string()).or_default();
-                    *c += 1;
-                    *c - 1
-                };
-                let path = &self.seq.path;
-                let h: HeaderOnly = match from_cdr(&msg.data) {
-                    Ok(h) => h,
-                    Err(e) => {
-                        return Some(Err(msg_err(
-                            path,
-                            topic,
-                            index,
-                            format!("bad CDR header: {e}"),
-                        )));
-                    }
-                };
-                if let Some(fi) = self
-                    .frame_of(h.header.stamp.nanos())
-                    .filter(|&fi| fi >= self.start.max(self.next_emit))
-                {
-                    let schema = msg
-                        .channel
-                        .schema
-                        .as_ref()
-                        .map(|s| s.name.as_str())
-                        .unwrap_or("");
-                    let decoded: std::result::Result<(), String> = (|| {
-                        let entry = self.pending.entry(fi).or_default();
-                        match (role, RosType::from_schema_name(schema)) {
-                            (0, Some(RosType::CompressedImage)) => {
-                                entry.image = Some(decode_compressed(&from_cdr(&msg.data)?)?)
-                            }
-                            (0, _) => entry.image = Some(decode_image(&from_cdr(&msg.data)?)?),
-                            (1, _) => entry.depth = Some(decode_depth(&from_cdr(&msg.data)?)?),
-                            _ => entry.lidar = Some(decode_cloud(&from_cdr(&msg.data)?)?),
-                        }
-                        Ok(())
-                    })();
-                    if let Err(e) = decoded {
-                        self.next_emit = n;
-                        return Some(Err(msg_err(path, topic, index, e)));
-                    }
-                }
+            if let Some(role) = self.role_of(&msg.channel.topic)
+                && let Err(e) = self.attach(role, &msg)
+            {
+                return Some(Err(e));
             }
         }
+    }
+}
+
+/// Which frame stream a message feeds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FrameRole {
+    Image,
+    Depth,
+    Lidar,
+}
+
+impl FrameStream<'_> {
+    fn role_of(&self, topic: &str) -> Option<FrameRole> {
+        let t = &self.seq.topics;
+        if Some(topic) == t.image.as_deref() {
+            Some(FrameRole::Image)
+        } else if Some(topic) == t.depth.as_deref() {
+            Some(FrameRole::Depth)
+        } else if Some(topic) == t.lidar.as_deref() {
+            Some(FrameRole::Lidar)
+        } else {
+            None
+        }
+    }
+
+    /// Decodes a camera, depth or LIDAR message into the pending frame its stamp belongs to
+    /// (nothing for frames already emitted or before the start). A message that does not
+    /// decode ends the stream.
+    fn attach(&mut self, role: FrameRole, msg: &mcap::Message) -> Result<()> {
+        let topic = msg.channel.topic.as_str();
+        let index = {
+            let c = self.counts.entry(topic.to_string()).or_default();
+            *c += 1;
+            *c - 1
+        };
+        let path = &self.seq.path;
+        let h: HeaderOnly = from_cdr(&msg.data)
+            .map_err(|e| msg_err(path, topic, index, format!("bad CDR header: {e}")))?;
+        let Some(fi) = self
+            .frame_of(h.header.stamp.nanos())
+            .filter(|&fi| fi >= self.start.max(self.next_emit))
+        else {
+            return Ok(());
+        };
+        let schema = msg
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.as_str())
+            .unwrap_or("");
+        let decoded: std::result::Result<(), String> = (|| {
+            let entry = self.pending.entry(fi).or_default();
+            match (role, RosType::from_schema_name(schema)) {
+                (FrameRole::Image, Some(RosType::CompressedImage)) => {
+                    entry.image = Some(decode_compressed(&from_cdr(&msg.data)?)?)
+                }
+                (FrameRole::Image, _) => entry.image = Some(decode_image(&from_cdr(&msg.data)?)?),
+                (FrameRole::Depth, _) => entry.depth = Some(decode_depth(&from_cdr(&msg.data)?)?),
+                (FrameRole::Lidar, _) => entry.lidar = Some(decode_cloud(&from_cdr(&msg.data)?)?),
+            }
+            Ok(())
+        })();
+        decoded.map_err(|e| {
+            self.next_emit = self.seq.streams.frame_times_ns.len();
+            msg_err(&self.seq.path, topic, index, e)
+        })
     }
 }
 
