@@ -8,7 +8,7 @@
 //! pair follows from geometry; the encoder learns it (a 3x3 convolution per tapped layer
 //! regresses the flow averaged over that layer's cells) before it learns poses.
 
-use super::pretext::{DenseTarget, FitConfig, TapHeads, dense_set};
+use super::pretext::{DenseSet, DenseTarget, FitConfig, TapHeads, dense_set};
 use super::{Result, TrainError};
 use crate::data::FramePair;
 use crate::geometry::Pose;
@@ -278,36 +278,7 @@ pub(super) fn pretrain(
         _ => &cfg.flownet,
     };
     let taps = fp.taps()?;
-    report.begin(format!("{} flow data", recipe.name), 0);
-    // The encoder's inputs and flow targets per tap (scaled) of every clean pair with depth
-    // (or LIDAR scans) and ground truth.
-    let (h, w) = (fcfg.height, fcfg.width);
-    let strides: Vec<usize> = taps.iter().map(|&t| FlowNetEncoder::stride_at(t)).collect();
-    let lidar = fp.encoder == Modality::Lidar;
-    let proj = crate::sensors::RangeProjection::HDL32;
-    let spec = DenseTarget {
-        m: fp.encoder,
-        channels: 2,
-        h,
-        w,
-        strides: &strides,
-        divisor: FLOW_SCALE_PX,
-        target: |pair: &FramePair, calib: &Calibration| {
-            if lidar {
-                lidar_pair_flow(pair, calib, &proj, h, w)
-            } else {
-                pair_flow(pair, calib, h, w)
-            }
-        },
-        needs: "flow pre-training needs pairs with a depth image (a LIDAR scan for the lidar encoder), camera intrinsics and ground-truth poses (the synthetic worlds have them)",
-    };
-    let train = dense_set(&recipe.data.train, cfg, &spec, &device, |n| {
-        report.step(n as u64, String::new())
-    })?;
-    let val = dense_set(&recipe.data.validation, cfg, &spec, &device, |n| {
-        report.step(n as u64, String::new())
-    })?;
-    report.end();
+    let (train, val) = flow_sets(recipe, cfg, fp, fcfg, &taps, &device, report)?;
     let head_map = candle_nn::VarMap::new();
     let heads = FlowHeads::new(
         &taps,
@@ -318,12 +289,7 @@ pub(super) fn pretrain(
     let conv_prefix = fp.encoder.encoder_prefixes()[0];
     let mut vars = super::trainer::vars_where(varmap, |k| k.starts_with(conv_prefix))?;
     vars.extend(super::trainer::vars_where(&head_map, |_| true)?);
-    let zero_flow_epe_px = {
-        let t = &val.targets[0];
-        (t.sqr()?.sum_keepdim(1)?.sqrt()? * FLOW_SCALE_PX as f64)?
-            .mean_all()?
-            .to_scalar::<f32>()? as f64
-    };
+    let zero_flow_epe_px = zero_flow_epe_px(&val)?;
     let mut logs = Vec::new();
     super::pretext::fit(
         &FitConfig {
@@ -367,6 +333,60 @@ pub(super) fn pretrain(
         report,
     )?;
     Ok(logs)
+}
+
+/// The flow pre-training sets: the encoder's inputs and flow targets per tap (scaled) of every
+/// clean pair with depth (or LIDAR scans) and ground truth, training and validation.
+fn flow_sets(
+    recipe: &super::Recipe,
+    cfg: &crate::model::ModelConfig,
+    fp: &FlowPretrain,
+    fcfg: &crate::model::flownet::FlowNetConfig,
+    taps: &[usize],
+    device: &candle_core::Device,
+    report: super::Reporter<'_>,
+) -> Result<(DenseSet, DenseSet)> {
+    use crate::model::Modality;
+    report.begin(format!("{} flow data", recipe.name), 0);
+    // The encoder's inputs and flow targets per tap (scaled) of every clean pair with depth
+    // (or LIDAR scans) and ground truth.
+    let (h, w) = (fcfg.height, fcfg.width);
+    let strides: Vec<usize> = taps.iter().map(|&t| FlowNetEncoder::stride_at(t)).collect();
+    let lidar = fp.encoder == Modality::Lidar;
+    let proj = crate::sensors::RangeProjection::HDL32;
+    let spec = DenseTarget {
+        m: fp.encoder,
+        channels: 2,
+        h,
+        w,
+        strides: &strides,
+        divisor: FLOW_SCALE_PX,
+        target: |pair: &FramePair, calib: &Calibration| {
+            if lidar {
+                lidar_pair_flow(pair, calib, &proj, h, w)
+            } else {
+                pair_flow(pair, calib, h, w)
+            }
+        },
+        needs: "flow pre-training needs pairs with a depth image (a LIDAR scan for the lidar encoder), camera intrinsics and ground-truth poses (the synthetic worlds have them)",
+    };
+    let train = dense_set(&recipe.data.train, cfg, &spec, device, |n| {
+        report.step(n as u64, String::new())
+    })?;
+    let val = dense_set(&recipe.data.validation, cfg, &spec, device, |n| {
+        report.step(n as u64, String::new())
+    })?;
+    report.end();
+    Ok((train, val))
+}
+
+/// The validation end-point error of predicting no flow at all, pixels (the baseline a
+/// learnt flow must beat).
+fn zero_flow_epe_px(val: &DenseSet) -> Result<f64> {
+    let t = &val.targets[0];
+    Ok((t.sqr()?.sum_keepdim(1)?.sqrt()? * FLOW_SCALE_PX as f64)?
+        .mean_all()?
+        .to_scalar::<f32>()? as f64)
 }
 
 #[cfg(test)]
