@@ -9,7 +9,7 @@
 //! per stage), before it learns poses. This is the dense target of scene-coordinate regression
 //! relocalizers, used here only as a pretext for the paper's pose regression.
 
-use super::pretext::{DenseTarget, FitConfig, TapHeads, dense_set};
+use super::pretext::{DenseSet, DenseTarget, FitConfig, TapHeads, dense_set};
 use super::{Result, TrainError};
 use crate::data::FramePair;
 use crate::geometry::Pose;
@@ -174,31 +174,7 @@ pub(super) fn pretrain(
         _ => cfg.depth_resnet.stage_widths,
     };
     let taps = sp.taps()?;
-    report.begin(format!("{} scene-coordinate data", recipe.name), 0);
-    // The modality's inputs and scene-coordinate targets per tap of every clean frame pair
-    // with a complete depth image and ground truth.
-    let (h, w) = match m {
-        Modality::Rgb => (cfg.rgb_resnet.height, cfg.rgb_resnet.width),
-        _ => (cfg.depth_resnet.height, cfg.depth_resnet.width),
-    };
-    let strides: Vec<usize> = taps.iter().map(|&t| ResNetEncoder::stride_at(t)).collect();
-    let spec = DenseTarget {
-        m,
-        channels: 3,
-        h,
-        w,
-        strides: &strides,
-        divisor: 1.0,
-        target: |pair: &FramePair, calib: &Calibration| frame_scene_coordinates(pair, calib, h, w),
-        needs: "scene-coordinate pre-training needs frames with a complete depth image, camera intrinsics and ground-truth poses (the synthetic room has them)",
-    };
-    let train = dense_set(&recipe.data.train, cfg, &spec, &device, |n| {
-        report.step(n as u64, String::new())
-    })?;
-    let val = dense_set(&recipe.data.validation, cfg, &spec, &device, |n| {
-        report.step(n as u64, String::new())
-    })?;
-    report.end();
+    let (train, val) = scene_sets(recipe, cfg, m, &taps, &device, report)?;
     let head_map = candle_nn::VarMap::new();
     let heads = TapHeads::new(
         &taps,
@@ -215,14 +191,7 @@ pub(super) fn pretrain(
     let mut vars =
         super::trainer::vars_where(varmap, |k| k.starts_with(prefix) && !k.starts_with(&fc))?;
     vars.extend(super::trainer::vars_where(&head_map, |_| true)?);
-    // The baseline: every cell at the training frames' mean coordinate.
-    let mean_error_m = {
-        let mean = train.targets[0]
-            .mean_keepdim(0)?
-            .mean_keepdim(2)?
-            .mean_keepdim(3)?;
-        median(&mut cell_distances(&mean, &val.targets[0])?)
-    };
+    let mean_error_m = mean_coordinate_error_m(&train, &val)?;
     let mut logs = Vec::new();
     super::pretext::fit(
         &FitConfig {
@@ -266,6 +235,55 @@ pub(super) fn pretrain(
         report,
     )?;
     Ok(logs)
+}
+
+/// The scene-coordinate sets: modality `m`'s inputs and scene-coordinate targets per tap of
+/// every clean frame pair with a complete depth image and ground truth, training and
+/// validation.
+fn scene_sets(
+    recipe: &super::Recipe,
+    cfg: &crate::model::ModelConfig,
+    m: Modality,
+    taps: &[usize],
+    device: &candle_core::Device,
+    report: super::Reporter<'_>,
+) -> Result<(DenseSet, DenseSet)> {
+    report.begin(format!("{} scene-coordinate data", recipe.name), 0);
+    // The modality's inputs and scene-coordinate targets per tap of every clean frame pair
+    // with a complete depth image and ground truth.
+    let (h, w) = match m {
+        Modality::Rgb => (cfg.rgb_resnet.height, cfg.rgb_resnet.width),
+        _ => (cfg.depth_resnet.height, cfg.depth_resnet.width),
+    };
+    let strides: Vec<usize> = taps.iter().map(|&t| ResNetEncoder::stride_at(t)).collect();
+    let spec = DenseTarget {
+        m,
+        channels: 3,
+        h,
+        w,
+        strides: &strides,
+        divisor: 1.0,
+        target: |pair: &FramePair, calib: &Calibration| frame_scene_coordinates(pair, calib, h, w),
+        needs: "scene-coordinate pre-training needs frames with a complete depth image, camera intrinsics and ground-truth poses (the synthetic room has them)",
+    };
+    let train = dense_set(&recipe.data.train, cfg, &spec, device, |n| {
+        report.step(n as u64, String::new())
+    })?;
+    let val = dense_set(&recipe.data.validation, cfg, &spec, device, |n| {
+        report.step(n as u64, String::new())
+    })?;
+    report.end();
+    Ok((train, val))
+}
+
+/// The baseline: the median validation error of putting every cell at the training frames'
+/// mean coordinate, metres.
+fn mean_coordinate_error_m(train: &DenseSet, val: &DenseSet) -> Result<f64> {
+    let mean = train.targets[0]
+        .mean_keepdim(0)?
+        .mean_keepdim(2)?
+        .mean_keepdim(3)?;
+    Ok(median(&mut cell_distances(&mean, &val.targets[0])?))
 }
 
 #[cfg(test)]
