@@ -162,14 +162,7 @@ pub fn build_dataset(
                 per[k].push(modality_input(&p, cfg, m, &proj, device)?);
             }
             if reverse {
-                let back = crate::data::FramePair {
-                    index: p.index,
-                    prev: p.curr.clone(),
-                    curr: p.prev.clone(),
-                    imu_window: Vec::new(),
-                    world_from_prev: p.world_from_curr,
-                    world_from_curr: p.world_from_prev,
-                };
+                let back = played_backwards(&p);
                 reversed_targets.push(task_target(&back, cfg).unwrap_or_else(|| target.clone()));
             }
             targets.extend(target);
@@ -178,26 +171,13 @@ pub fn build_dataset(
         }
         let mut blocks = vec![(start, n)];
         if reverse {
-            let forward = start..n;
-            for (k, m) in cfg.modalities().into_iter().enumerate() {
-                for i in forward.clone().rev() {
-                    let x = reversed_input(m, &per[k][i])?;
-                    per[k].push(x);
-                }
-            }
-            for target in reversed_targets.into_iter().rev() {
-                targets.extend(target);
-            }
+            append_reversed(cfg, &mut per, &mut targets, reversed_targets, start, n)?;
             blocks.push((n, n + (n - start)));
             n += n - start;
         }
         // Windows never cross from a sequence into its backward copy (or the next sequence).
         for (a, b) in blocks {
-            windows.extend(
-                (a..(b + 1).saturating_sub(t))
-                    .step_by(stride.max(1))
-                    .filter(|w| w + t <= b),
-            );
+            windows.extend(window_starts(a, b, t, stride));
             window_sequences.resize(windows.len(), stream);
             stream += 1;
         }
@@ -227,6 +207,48 @@ pub fn build_dataset(
         len: n,
         cached: Vec::new(),
     })
+}
+
+/// The pair played backwards: frames and poses swapped (its IMU window is reversed with the
+/// inputs, see [`reversed_input`]).
+fn played_backwards(p: &crate::data::FramePair) -> crate::data::FramePair {
+    crate::data::FramePair {
+        index: p.index,
+        prev: p.curr.clone(),
+        curr: p.prev.clone(),
+        imu_window: Vec::new(),
+        world_from_prev: p.world_from_curr,
+        world_from_curr: p.world_from_prev,
+    }
+}
+
+/// Appends the backward copy of the pairs `start..n` of one sequence: each modality's inputs
+/// reversed in time (last pair first) and the targets of the reversed pairs.
+fn append_reversed(
+    cfg: &ModelConfig,
+    per: &mut [Vec<Tensor>],
+    targets: &mut Vec<f32>,
+    reversed_targets: Vec<Vec<f32>>,
+    start: usize,
+    n: usize,
+) -> Result<()> {
+    for (k, m) in cfg.modalities().into_iter().enumerate() {
+        for i in (start..n).rev() {
+            let x = reversed_input(m, &per[k][i])?;
+            per[k].push(x);
+        }
+    }
+    for target in reversed_targets.into_iter().rev() {
+        targets.extend(target);
+    }
+    Ok(())
+}
+
+/// The first pair of every window of `t` pairs, one every `stride`, inside the block `a..b`.
+fn window_starts(a: usize, b: usize, t: usize, stride: usize) -> impl Iterator<Item = usize> {
+    (a..(b + 1).saturating_sub(t))
+        .step_by(stride.max(1))
+        .filter(move |w| w + t <= b)
 }
 
 #[cfg(test)]

@@ -316,23 +316,26 @@ pub(super) fn pretrain(
                 zero_flow_epe_px,
                 seconds: d.seconds,
             };
-            report.note(format!(
-                "{} flow epoch {}: train {:.5} val {:.5} (end-point error {:.2} px at {}, zero flow {:.2}) ({:.0} s)",
-                recipe.name,
-                epoch + 1,
-                e.train_loss,
-                e.val_loss,
-                e.val_epe_px,
-                LAYER_NAMES[taps[0]],
-                e.zero_flow_epe_px,
-                e.seconds
-            ));
+            report.note(flow_epoch_line(&recipe.name, &e, LAYER_NAMES[taps[0]]));
             logs.push(e);
         },
         stop,
         report,
     )?;
     Ok(logs)
+}
+
+/// The line a finished flow epoch reports.
+fn flow_epoch_line(name: &str, e: &FlowEpochLog, layer: &str) -> String {
+    format!(
+        "{name} flow epoch {}: train {:.5} val {:.5} (end-point error {:.2} px at {layer}, zero flow {:.2}) ({:.0} s)",
+        e.epoch + 1,
+        e.train_loss,
+        e.val_loss,
+        e.val_epe_px,
+        e.zero_flow_epe_px,
+        e.seconds
+    )
 }
 
 /// The flow pre-training sets: the encoder's inputs and flow targets per tap (scaled) of every

@@ -224,7 +224,6 @@ pub(super) fn fit(
     report: super::Reporter<'_>,
 ) -> Result<()> {
     use candle_nn::Optimizer;
-    use rand::seq::SliceRandom;
     let device = train.inputs.device().clone();
     let mut opt = candle_nn::AdamW::new(
         vars,
@@ -246,12 +245,7 @@ pub(super) fn fit(
     };
     for epoch in 0..cfg.epochs {
         let start = std::time::Instant::now();
-        let mut order: Vec<u32> = (0..n as u32).collect();
-        order.shuffle(&mut crate::rng::rng_for(
-            cfg.seed,
-            &format!("{}-order", cfg.what),
-            epoch as u64,
-        ));
+        let order = epoch_order(cfg, n, epoch);
         report.begin(
             format!(
                 "{} {} epoch {}/{}",
@@ -278,26 +272,12 @@ pub(super) fn fit(
             }
         }
         report.end();
-        let (mut vl, mut vn, mut values) = (0.0, 0usize, Vec::new());
-        let nv = val.inputs.dim(0)?;
-        for s in (0..nv).step_by(batch) {
-            let len = batch.min(nv - s);
-            let x = val.inputs.narrow(0, s, len)?;
-            let t: Vec<Tensor> = val
-                .targets
-                .iter()
-                .map(|t| t.narrow(0, s, len))
-                .collect::<candle_core::Result<_>>()?;
-            let pred = forward(&x, false)?;
-            vl += loss(&pred, &t)?.to_scalar::<f32>()? as f64 * len as f64;
-            values.extend(metric(&pred[0], &t[0])?);
-            vn += len;
-        }
+        let (val_loss, values) = validate_dense(val, batch, &forward, &loss, &metric)?;
         on_epoch(
             epoch,
             &DenseEpoch {
                 train_loss: sum / count.max(1) as f64,
-                val_loss: vl / vn.max(1) as f64,
+                val_loss,
                 val_values: values,
                 seconds: start.elapsed().as_secs_f64(),
             },
@@ -307,4 +287,42 @@ pub(super) fn fit(
         }
     }
     Ok(())
+}
+
+/// The training rows of an epoch in the order seeded by `(seed, what, epoch)`.
+fn epoch_order(cfg: &FitConfig, n: usize, epoch: usize) -> Vec<u32> {
+    use rand::seq::SliceRandom;
+    let mut order: Vec<u32> = (0..n as u32).collect();
+    order.shuffle(&mut crate::rng::rng_for(
+        cfg.seed,
+        &format!("{}-order", cfg.what),
+        epoch as u64,
+    ));
+    order
+}
+
+/// The mean loss over `val` in batches, and `metric`'s values at the first tap.
+fn validate_dense(
+    val: &DenseSet,
+    batch: usize,
+    forward: &impl Fn(&Tensor, bool) -> candle_core::Result<Vec<Tensor>>,
+    loss: &impl Fn(&[Tensor], &[Tensor]) -> candle_core::Result<Tensor>,
+    metric: &impl Fn(&Tensor, &Tensor) -> candle_core::Result<Vec<f32>>,
+) -> Result<(f64, Vec<f32>)> {
+    let (mut vl, mut vn, mut values) = (0.0, 0usize, Vec::new());
+    let nv = val.inputs.dim(0)?;
+    for s in (0..nv).step_by(batch) {
+        let len = batch.min(nv - s);
+        let x = val.inputs.narrow(0, s, len)?;
+        let t: Vec<Tensor> = val
+            .targets
+            .iter()
+            .map(|t| t.narrow(0, s, len))
+            .collect::<candle_core::Result<_>>()?;
+        let pred = forward(&x, false)?;
+        vl += loss(&pred, &t)?.to_scalar::<f32>()? as f64 * len as f64;
+        values.extend(metric(&pred[0], &t[0])?);
+        vn += len;
+    }
+    Ok((vl / vn.max(1) as f64, values))
 }

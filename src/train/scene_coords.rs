@@ -161,14 +161,7 @@ pub(super) fn pretrain(
 ) -> Result<Vec<SceneCoordEpochLog>> {
     let device = candle_core::Device::Cpu;
     let cfg = model.config();
-    let (m, enc) = [Modality::Rgb, Modality::Depth]
-        .into_iter()
-        .find_map(|m| model.resnet(m).map(|e| (m, e)))
-        .ok_or_else(|| TrainError::Recipe {
-            name: recipe.name.clone(),
-            message: "scene_coord_pretrain needs a model with an RGB or depth (ResNet) encoder"
-                .into(),
-        })?;
+    let (m, enc) = resnet_encoder(model, recipe)?;
     let widths = match m {
         Modality::Rgb => cfg.rgb_resnet.stage_widths,
         _ => cfg.depth_resnet.stage_widths,
@@ -218,23 +211,41 @@ pub(super) fn pretrain(
                 mean_error_m,
                 seconds: d.seconds,
             };
-            report.note(format!(
-                "{} scene epoch {}: train {:.4} val {:.4} (median cell error {:.3} m at {}, mean coordinate {:.3} m) ({:.0} s)",
-                recipe.name,
-                epoch + 1,
-                e.train_loss,
-                e.val_loss,
-                e.val_error_m,
-                STAGE_NAMES[taps[0]],
-                e.mean_error_m,
-                e.seconds
-            ));
+            report.note(scene_epoch_line(&recipe.name, &e, STAGE_NAMES[taps[0]]));
             logs.push(e);
         },
         stop,
         report,
     )?;
     Ok(logs)
+}
+
+/// The line a finished scene-coordinate epoch reports.
+fn scene_epoch_line(name: &str, e: &SceneCoordEpochLog, stage: &str) -> String {
+    format!(
+        "{name} scene epoch {}: train {:.4} val {:.4} (median cell error {:.3} m at {stage}, mean coordinate {:.3} m) ({:.0} s)",
+        e.epoch + 1,
+        e.train_loss,
+        e.val_loss,
+        e.val_error_m,
+        e.mean_error_m,
+        e.seconds
+    )
+}
+
+/// The model's ResNet encoder (RGB first, else depth) that the pre-training teaches.
+fn resnet_encoder<'m>(
+    model: &'m SelectFusion,
+    recipe: &super::Recipe,
+) -> Result<(Modality, &'m ResNetEncoder)> {
+    [Modality::Rgb, Modality::Depth]
+        .into_iter()
+        .find_map(|m| model.resnet(m).map(|e| (m, e)))
+        .ok_or_else(|| TrainError::Recipe {
+            name: recipe.name.clone(),
+            message: "scene_coord_pretrain needs a model with an RGB or depth (ResNet) encoder"
+                .into(),
+        })
 }
 
 /// The scene-coordinate sets: modality `m`'s inputs and scene-coordinate targets per tap of
