@@ -103,109 +103,133 @@ impl Shape {
     /// Nearest hit with `t_min < t < t_max`.
     #[inline]
     pub fn intersect(&self, o: V3, d: V3, t_max: f32) -> Option<(f32, V3, [f32; 2])> {
-        const T_MIN: f32 = 1e-3;
         match *self {
             Shape::Box {
                 c,
                 h,
                 cos_yaw,
                 sin_yaw,
-            } => {
-                // Into the box frame: rotate by -yaw about z.
-                let rel = sub(o, c);
-                let lo = [
-                    cos_yaw * rel[0] + sin_yaw * rel[1],
-                    -sin_yaw * rel[0] + cos_yaw * rel[1],
-                    rel[2],
-                ];
-                let ld = [
-                    cos_yaw * d[0] + sin_yaw * d[1],
-                    -sin_yaw * d[0] + cos_yaw * d[1],
-                    d[2],
-                ];
-                let mut t0 = T_MIN;
-                let mut t1 = t_max;
-                let mut axis = 0usize;
-                let mut sign = 1.0f32;
-                for k in 0..3 {
-                    let inv = 1.0 / ld[k];
-                    let mut ta = (-h[k] - lo[k]) * inv;
-                    let mut tb = (h[k] - lo[k]) * inv;
-                    let mut s = -1.0;
-                    if ta > tb {
-                        std::mem::swap(&mut ta, &mut tb);
-                        s = 1.0;
-                    }
-                    if ta > t0 {
-                        t0 = ta;
-                        axis = k;
-                        sign = s;
-                    }
-                    t1 = t1.min(tb);
-                    if t0 > t1 {
-                        return None;
-                    }
-                }
-                if t0 <= T_MIN {
-                    return None; // origin inside the box
-                }
-                let mut ln = [0.0f32; 3];
-                ln[axis] = sign;
-                let normal = [
-                    cos_yaw * ln[0] - sin_yaw * ln[1],
-                    sin_yaw * ln[0] + cos_yaw * ln[1],
-                    ln[2],
-                ];
-                let p = [lo[0] + t0 * ld[0], lo[1] + t0 * ld[1], lo[2] + t0 * ld[2]];
-                let uv = match axis {
-                    0 => [p[1] + h[1], p[2] + h[2]],
-                    1 => [p[0] + h[0], p[2] + h[2]],
-                    _ => [p[0] + h[0], p[1] + h[1]],
-                };
-                Some((t0, normal, uv))
-            }
-            Shape::Cylinder { x, y, r, z0, z1 } => {
-                let (ox, oy) = (o[0] - x, o[1] - y);
-                let a = d[0] * d[0] + d[1] * d[1];
-                if a < 1e-12 {
-                    return None;
-                }
-                let b = ox * d[0] + oy * d[1];
-                let cc = ox * ox + oy * oy - r * r;
-                let disc = b * b - a * cc;
-                if disc < 0.0 {
-                    return None;
-                }
-                let t = (-b - disc.sqrt()) / a;
-                if t <= T_MIN || t >= t_max {
-                    return None;
-                }
-                let z = o[2] + t * d[2];
-                if z < z0 || z > z1 {
-                    return None;
-                }
-                let (px, py) = (ox + t * d[0], oy + t * d[1]);
-                let normal = [px / r, py / r, 0.0];
-                Some((t, normal, [py.atan2(px) * r, z - z0]))
-            }
-            Shape::Sphere { c, r } => {
-                let oc = sub(o, c);
-                let b = dot(oc, d);
-                let cc = dot(oc, oc) - r * r;
-                let disc = b * b - cc;
-                if disc < 0.0 {
-                    return None;
-                }
-                let t = -b - disc.sqrt();
-                if t <= T_MIN || t >= t_max {
-                    return None;
-                }
-                let p = [oc[0] + t * d[0], oc[1] + t * d[1], oc[2] + t * d[2]];
-                let normal = [p[0] / r, p[1] / r, p[2] / r];
-                Some((t, normal, [p[1].atan2(p[0]) * r, p[2] + r]))
-            }
+            } => hit_box(o, d, t_max, c, h, [cos_yaw, sin_yaw]),
+            Shape::Cylinder { x, y, r, z0, z1 } => hit_cylinder(o, d, t_max, [x, y], r, [z0, z1]),
+            Shape::Sphere { c, r } => hit_sphere(o, d, t_max, c, r),
         }
     }
+}
+
+/// Hits closer than this are the surface the ray starts on.
+const T_MIN: f32 = 1e-3;
+
+/// A ray against a box centred at `c` with half-extents `h`, turned by the yaw whose cosine and
+/// sine are `yaw`: distance, world normal and face coordinates.
+#[inline]
+fn hit_box(o: V3, d: V3, t_max: f32, c: V3, h: V3, yaw: [f32; 2]) -> Option<(f32, V3, [f32; 2])> {
+    let [cos_yaw, sin_yaw] = yaw;
+    // Into the box frame: rotate by -yaw about z.
+    let rel = sub(o, c);
+    let lo = [
+        cos_yaw * rel[0] + sin_yaw * rel[1],
+        -sin_yaw * rel[0] + cos_yaw * rel[1],
+        rel[2],
+    ];
+    let ld = [
+        cos_yaw * d[0] + sin_yaw * d[1],
+        -sin_yaw * d[0] + cos_yaw * d[1],
+        d[2],
+    ];
+    let mut t0 = T_MIN;
+    let mut t1 = t_max;
+    let mut axis = 0usize;
+    let mut sign = 1.0f32;
+    for k in 0..3 {
+        let inv = 1.0 / ld[k];
+        let mut ta = (-h[k] - lo[k]) * inv;
+        let mut tb = (h[k] - lo[k]) * inv;
+        let mut s = -1.0;
+        if ta > tb {
+            std::mem::swap(&mut ta, &mut tb);
+            s = 1.0;
+        }
+        if ta > t0 {
+            t0 = ta;
+            axis = k;
+            sign = s;
+        }
+        t1 = t1.min(tb);
+        if t0 > t1 {
+            return None;
+        }
+    }
+    if t0 <= T_MIN {
+        return None; // origin inside the box
+    }
+    let mut ln = [0.0f32; 3];
+    ln[axis] = sign;
+    let normal = [
+        cos_yaw * ln[0] - sin_yaw * ln[1],
+        sin_yaw * ln[0] + cos_yaw * ln[1],
+        ln[2],
+    ];
+    let p = [lo[0] + t0 * ld[0], lo[1] + t0 * ld[1], lo[2] + t0 * ld[2]];
+    let uv = match axis {
+        0 => [p[1] + h[1], p[2] + h[2]],
+        1 => [p[0] + h[0], p[2] + h[2]],
+        _ => [p[0] + h[0], p[1] + h[1]],
+    };
+    Some((t0, normal, uv))
+}
+
+/// A ray against a vertical cylinder at `xy` of radius `r` from `z[0]` to `z[1]`.
+#[inline]
+fn hit_cylinder(
+    o: V3,
+    d: V3,
+    t_max: f32,
+    xy: [f32; 2],
+    r: f32,
+    z: [f32; 2],
+) -> Option<(f32, V3, [f32; 2])> {
+    let ([x, y], [z0, z1]) = (xy, z);
+    let (ox, oy) = (o[0] - x, o[1] - y);
+    let a = d[0] * d[0] + d[1] * d[1];
+    if a < 1e-12 {
+        return None;
+    }
+    let b = ox * d[0] + oy * d[1];
+    let cc = ox * ox + oy * oy - r * r;
+    let disc = b * b - a * cc;
+    if disc < 0.0 {
+        return None;
+    }
+    let t = (-b - disc.sqrt()) / a;
+    if t <= T_MIN || t >= t_max {
+        return None;
+    }
+    let hz = o[2] + t * d[2];
+    if hz < z0 || hz > z1 {
+        return None;
+    }
+    let (px, py) = (ox + t * d[0], oy + t * d[1]);
+    let normal = [px / r, py / r, 0.0];
+    Some((t, normal, [py.atan2(px) * r, hz - z0]))
+}
+
+/// A ray against a sphere at `c` of radius `r`.
+#[inline]
+fn hit_sphere(o: V3, d: V3, t_max: f32, c: V3, r: f32) -> Option<(f32, V3, [f32; 2])> {
+    let oc = sub(o, c);
+    let b = dot(oc, d);
+    let cc = dot(oc, oc) - r * r;
+    let disc = b * b - cc;
+    if disc < 0.0 {
+        return None;
+    }
+    let t = -b - disc.sqrt();
+    if t <= T_MIN || t >= t_max {
+        return None;
+    }
+    let p = [oc[0] + t * d[0], oc[1] + t * d[1], oc[2] + t * d[2]];
+    let normal = [p[0] / r, p[1] / r, p[2] / r];
+    Some((t, normal, [p[1].atan2(p[0]) * r, p[2] + r]))
 }
 
 /// Uniform grid over the ground plane holding primitive indices per cell.
@@ -216,6 +240,35 @@ struct Grid {
     nx: usize,
     ny: usize,
     cells: Vec<Vec<u32>>,
+}
+
+impl Grid {
+    /// Where a ray from `o` along `d` enters the grid rectangle (in x and y), if it does
+    /// before `t_max`.
+    fn entry(&self, o: V3, d: V3, t_max: f32) -> Option<f32> {
+        let (gx0, gy0) = (self.origin[0], self.origin[1]);
+        let (gx1, gy1) = (
+            gx0 + self.nx as f32 * self.cell_m,
+            gy0 + self.ny as f32 * self.cell_m,
+        );
+        let mut t_enter = 0.0f32;
+        let mut t_leave = t_max;
+        for (o_k, d_k, lo, hi) in [(o[0], d[0], gx0, gx1), (o[1], d[1], gy0, gy1)] {
+            if d_k.abs() < 1e-12 {
+                if o_k < lo || o_k > hi {
+                    return None;
+                }
+            } else {
+                let (mut a, mut b) = ((lo - o_k) / d_k, (hi - o_k) / d_k);
+                if a > b {
+                    std::mem::swap(&mut a, &mut b);
+                }
+                t_enter = t_enter.max(a);
+                t_leave = t_leave.min(b);
+            }
+        }
+        (t_enter <= t_leave).then_some(t_enter)
+    }
 }
 
 /// A renderable world: a textured ground plane (`z = 0`, optional), primitives, a sky.
@@ -279,20 +332,8 @@ impl Scene {
 
     /// Nearest hit along the unit direction `d` from `o`, up to `t_max` metres.
     pub fn cast(&self, o: V3, d: V3, t_max: f32) -> Option<Hit> {
-        let mut best: Option<Hit> = None;
-        let mut t_best = t_max;
-        if self.ground.is_some() && d[2] < -1e-6 && o[2] > 0.0 {
-            let t = -o[2] / d[2];
-            if t < t_best {
-                t_best = t;
-                best = Some(Hit {
-                    t,
-                    normal: [0.0, 0.0, 1.0],
-                    uv: [o[0] + t * d[0], o[1] + t * d[1]],
-                    primitive: GROUND,
-                });
-            }
-        }
+        let mut best = self.ground_hit(o, d, t_max);
+        let mut t_best = best.as_ref().map_or(t_max, |h| h.t);
         // Rays that climb above every primitive can stop there.
         if d[2] > 1e-6 {
             let t_top = (self.max_height_m - o[2]) / d[2];
@@ -317,26 +358,9 @@ impl Scene {
         };
         // 2D DDA over the grid (Amanatides & Woo), clipped to the grid rectangle.
         let (gx0, gy0) = (g.origin[0], g.origin[1]);
-        let (gx1, gy1) = (gx0 + g.nx as f32 * g.cell_m, gy0 + g.ny as f32 * g.cell_m);
-        let mut t_enter = 0.0f32;
-        let mut t_leave = t_best;
-        for (o_k, d_k, lo, hi) in [(o[0], d[0], gx0, gx1), (o[1], d[1], gy0, gy1)] {
-            if d_k.abs() < 1e-12 {
-                if o_k < lo || o_k > hi {
-                    return best;
-                }
-            } else {
-                let (mut a, mut b) = ((lo - o_k) / d_k, (hi - o_k) / d_k);
-                if a > b {
-                    std::mem::swap(&mut a, &mut b);
-                }
-                t_enter = t_enter.max(a);
-                t_leave = t_leave.min(b);
-            }
-        }
-        if t_enter > t_leave {
+        let Some(t_enter) = g.entry(o, d, t_best) else {
             return best;
-        }
+        };
         let start = [
             o[0] + d[0] * (t_enter + 1e-4),
             o[1] + d[1] * (t_enter + 1e-4),
@@ -386,6 +410,20 @@ impl Scene {
             }
         }
         best
+    }
+
+    /// The ground plane's hit, if the ray goes down onto it before `t_max`.
+    fn ground_hit(&self, o: V3, d: V3, t_max: f32) -> Option<Hit> {
+        if self.ground.is_none() || d[2] >= -1e-6 || o[2] <= 0.0 {
+            return None;
+        }
+        let t = -o[2] / d[2];
+        (t < t_max).then(|| Hit {
+            t,
+            normal: [0.0, 0.0, 1.0],
+            uv: [o[0] + t * d[0], o[1] + t * d[1]],
+            primitive: GROUND,
+        })
     }
 
     /// Material of a hit.

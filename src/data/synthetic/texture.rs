@@ -224,68 +224,27 @@ impl Material {
                 cell_w_m,
                 cell_h_m,
                 seed,
-            } => {
-                let n = fbm(p, 3.0, footprint_m, 5, *seed);
-                let wall_c = scale(*wall, 0.75 + 0.5 * n);
-                let (fu, fv) = ((uv[0] / cell_w_m).fract(), (uv[1] / cell_h_m).fract());
-                let ground_floor = uv[1] < *cell_h_m * 0.9;
-                let in_window =
-                    !ground_floor && (0.2..0.8).contains(&fu) && (0.25..0.8).contains(&fv);
-                let cell_id = hash3(
-                    (uv[0] / cell_w_m) as i32,
-                    (uv[1] / cell_h_m) as i32,
-                    0,
-                    *seed,
-                );
-                let glass_c = scale(*glass, 0.6 + 0.6 * cell_id + 0.2 * n);
-                let sharp = if in_window { glass_c } else { wall_c };
-                let mean = mix(wall_c, glass_c, 0.33);
-                mix(
-                    mean,
-                    sharp,
-                    resolve(cell_w_m.min(*cell_h_m) * 0.6, footprint_m),
-                )
-            }
+            } => facade(
+                p,
+                uv,
+                footprint_m,
+                *wall,
+                *glass,
+                [*cell_w_m, *cell_h_m],
+                *seed,
+            ),
             Material::Planks {
                 wood,
                 width_m,
                 seed,
-            } => {
-                let row = (uv[1] / width_m).floor() as i32;
-                let shade = 0.7 + 0.5 * hash3(row, 0, 0, *seed);
-                let grain = fbm(
-                    [uv[0] * 0.3, uv[1] * 8.0, row as f32],
-                    2.0,
-                    footprint_m,
-                    4,
-                    *seed,
-                );
-                let seam = (uv[1] / width_m).fract() < 0.06;
-                let sharp = if seam {
-                    scale(*wood, 0.35)
-                } else {
-                    scale(*wood, shade * (0.7 + 0.5 * grain))
-                };
-                mix(scale(*wood, 0.75), sharp, resolve(*width_m, footprint_m))
-            }
+            } => planks(uv, footprint_m, *wood, *width_m, *seed),
             Material::Pattern {
                 a,
                 b,
                 period_m,
                 tiles,
                 seed,
-            } => {
-                let su = ((uv[0] / period_m).floor() as i32) & 1;
-                let sv = if *tiles {
-                    ((uv[1] / period_m).floor() as i32) & 1
-                } else {
-                    0
-                };
-                let n = fbm(p, 4.0, footprint_m, 4, *seed);
-                let sharp = if su ^ sv == 0 { *a } else { *b };
-                let c = mix(mix(*a, *b, 0.5), sharp, resolve(*period_m, footprint_m));
-                scale(c, 0.8 + 0.4 * n)
-            }
+            } => pattern(p, uv, footprint_m, [*a, *b], *period_m, *tiles, *seed),
             Material::Poster { seed } => {
                 let cell = 0.12;
                 let (i, j) = ((uv[0] / cell).floor() as i32, (uv[1] / cell).floor() as i32);
@@ -305,31 +264,111 @@ impl Material {
                     scale(*paint, 0.8 + 0.3 * n)
                 }
             }
-            Material::TownGround { field, seed } => {
-                let (d, along) = field.sample(p[0], p[1]);
-                let n = fbm(p, 2.5, footprint_m, 6, *seed);
-                if d < ROAD_HALF_WIDTH_M {
-                    let asphalt = scale([0.24, 0.24, 0.25], 0.45 + 1.1 * n);
-                    // Dashed centre line (3 m dash, 3 m gap) and solid edge lines.
-                    let centre = d < 0.08 && (along / 6.0).fract() < 0.5;
-                    let edge = (d - (ROAD_HALF_WIDTH_M - 0.35)).abs() < 0.08;
-                    let marking_w = resolve(0.3, footprint_m);
-                    if centre || edge {
-                        mix(asphalt, [0.85, 0.85, 0.8], marking_w)
-                    } else {
-                        asphalt
-                    }
-                } else if d < SIDEWALK_OUTER_M {
-                    let tile =
-                        (((p[0] / 0.6).floor() as i32 + (p[1] / 0.6).floor() as i32) & 1) as f32;
-                    let c = scale([0.55, 0.53, 0.5], 0.8 + 0.2 * n);
-                    scale(c, 1.0 - 0.12 * tile * resolve(0.6, footprint_m))
-                } else {
-                    let g = fbm(p, 1.5, footprint_m, 6, seed.wrapping_add(17));
-                    mix([0.18, 0.28, 0.1], [0.42, 0.45, 0.2], g)
-                }
-            }
+            Material::TownGround { field, seed } => town_ground(field, p, footprint_m, *seed),
         }
+    }
+}
+
+/// A facade: a noisy wall with a grid of windows above the ground floor.
+#[inline]
+fn facade(
+    p: [f32; 3],
+    uv: [f32; 2],
+    footprint_m: f32,
+    wall: Rgb,
+    glass: Rgb,
+    [cell_w_m, cell_h_m]: [f32; 2],
+    seed: u32,
+) -> Rgb {
+    let n = fbm(p, 3.0, footprint_m, 5, seed);
+    let wall_c = scale(wall, 0.75 + 0.5 * n);
+    let (fu, fv) = ((uv[0] / cell_w_m).fract(), (uv[1] / cell_h_m).fract());
+    let ground_floor = uv[1] < cell_h_m * 0.9;
+    let in_window = !ground_floor && (0.2..0.8).contains(&fu) && (0.25..0.8).contains(&fv);
+    let cell_id = hash3(
+        (uv[0] / cell_w_m) as i32,
+        (uv[1] / cell_h_m) as i32,
+        0,
+        seed,
+    );
+    let glass_c = scale(glass, 0.6 + 0.6 * cell_id + 0.2 * n);
+    let sharp = if in_window { glass_c } else { wall_c };
+    let mean = mix(wall_c, glass_c, 0.33);
+    mix(
+        mean,
+        sharp,
+        resolve(cell_w_m.min(cell_h_m) * 0.6, footprint_m),
+    )
+}
+
+/// Planks of width `width_m` with seams and grain.
+#[inline]
+fn planks(uv: [f32; 2], footprint_m: f32, wood: Rgb, width_m: f32, seed: u32) -> Rgb {
+    let row = (uv[1] / width_m).floor() as i32;
+    let shade = 0.7 + 0.5 * hash3(row, 0, 0, seed);
+    let grain = fbm(
+        [uv[0] * 0.3, uv[1] * 8.0, row as f32],
+        2.0,
+        footprint_m,
+        4,
+        seed,
+    );
+    let seam = (uv[1] / width_m).fract() < 0.06;
+    let sharp = if seam {
+        scale(wood, 0.35)
+    } else {
+        scale(wood, shade * (0.7 + 0.5 * grain))
+    };
+    mix(scale(wood, 0.75), sharp, resolve(width_m, footprint_m))
+}
+
+/// Stripes (or tiles) of the two colours `ab` with period `period_m`.
+#[inline]
+fn pattern(
+    p: [f32; 3],
+    uv: [f32; 2],
+    footprint_m: f32,
+    [a, b]: [Rgb; 2],
+    period_m: f32,
+    tiles: bool,
+    seed: u32,
+) -> Rgb {
+    let su = ((uv[0] / period_m).floor() as i32) & 1;
+    let sv = if tiles {
+        ((uv[1] / period_m).floor() as i32) & 1
+    } else {
+        0
+    };
+    let n = fbm(p, 4.0, footprint_m, 4, seed);
+    let sharp = if su ^ sv == 0 { a } else { b };
+    let c = mix(mix(a, b, 0.5), sharp, resolve(period_m, footprint_m));
+    scale(c, 0.8 + 0.4 * n)
+}
+
+/// The town's ground: asphalt with lane markings, sidewalk tiles, grass, by the distance to
+/// the road.
+#[inline]
+fn town_ground(field: &RoadField, p: [f32; 3], footprint_m: f32, seed: u32) -> Rgb {
+    let (d, along) = field.sample(p[0], p[1]);
+    let n = fbm(p, 2.5, footprint_m, 6, seed);
+    if d < ROAD_HALF_WIDTH_M {
+        let asphalt = scale([0.24, 0.24, 0.25], 0.45 + 1.1 * n);
+        // Dashed centre line (3 m dash, 3 m gap) and solid edge lines.
+        let centre = d < 0.08 && (along / 6.0).fract() < 0.5;
+        let edge = (d - (ROAD_HALF_WIDTH_M - 0.35)).abs() < 0.08;
+        let marking_w = resolve(0.3, footprint_m);
+        if centre || edge {
+            mix(asphalt, [0.85, 0.85, 0.8], marking_w)
+        } else {
+            asphalt
+        }
+    } else if d < SIDEWALK_OUTER_M {
+        let tile = (((p[0] / 0.6).floor() as i32 + (p[1] / 0.6).floor() as i32) & 1) as f32;
+        let c = scale([0.55, 0.53, 0.5], 0.8 + 0.2 * n);
+        scale(c, 1.0 - 0.12 * tile * resolve(0.6, footprint_m))
+    } else {
+        let g = fbm(p, 1.5, footprint_m, 6, seed.wrapping_add(17));
+        mix([0.18, 0.28, 0.1], [0.42, 0.45, 0.2], g)
     }
 }
 
