@@ -227,14 +227,7 @@ impl<'a> Degrader<'a> {
         applied: &mut Vec<Applied>,
     ) {
         let k = frame.index;
-        let mut note = |kind, severity, detail| {
-            applied.push(Applied {
-                kind,
-                severity,
-                frame: k,
-                detail,
-            })
-        };
+        let mut note = noter(applied, k);
         use Degradation::*;
         if let (Some(s), Some(prev)) = (self.active(FrozenFrame, k), prev_image) {
             *image = prev.clone();
@@ -287,14 +280,7 @@ impl<'a> Degrader<'a> {
         k: usize,
         applied: &mut Vec<Applied>,
     ) {
-        let mut note = |kind, severity, detail| {
-            applied.push(Applied {
-                kind,
-                severity,
-                frame: k,
-                detail,
-            })
-        };
+        let mut note = noter(applied, k);
         use Degradation::*;
         if let Some(s) = self.active(DepthHoles, k) {
             let f = sx::depth_holes(depth, DepthHoles.magnitude(s), &mut self.rng(DepthHoles, k));
@@ -319,14 +305,7 @@ impl<'a> Degrader<'a> {
         k: usize,
         applied: &mut Vec<Applied>,
     ) {
-        let mut note = |kind, severity, detail| {
-            applied.push(Applied {
-                kind,
-                severity,
-                frame: k,
-                detail,
-            })
-        };
+        let mut note = noter(applied, k);
         use Degradation::*;
         if let Some(s) = self.active(LidarPointDropout, k) {
             let before = scan.points_in_lidar.len();
@@ -535,14 +514,7 @@ impl<'a> Degrader<'a> {
     /// saturation.
     fn degrade_window(&self, window: &mut [ImuSample], k: usize, applied: &mut Vec<Applied>) {
         use Degradation::*;
-        let mut note = |kind, severity, detail| {
-            applied.push(Applied {
-                kind,
-                severity,
-                frame: k,
-                detail,
-            })
-        };
+        let mut note = noter(applied, k);
         if let Some(s) = self.active(ImuMissing, k) {
             sx::imu_zero(window);
             note(ImuMissing, s, Detail::None);
@@ -593,6 +565,18 @@ impl<'a> Degrader<'a> {
             sx::imu_saturate(window, g, (8.0 * g).max(4.0));
             note(ImuSaturation, s, Detail::Value { value: g });
         }
+    }
+}
+
+/// Records what was applied on frame `frame`: `note(kind, severity, detail)`.
+fn noter(applied: &mut Vec<Applied>, frame: usize) -> impl FnMut(Degradation, u8, Detail) + '_ {
+    move |kind, severity, detail| {
+        applied.push(Applied {
+            kind,
+            severity,
+            frame,
+            detail,
+        })
     }
 }
 

@@ -277,6 +277,14 @@ fn log_run(
     Ok(())
 }
 
+/// A model as the `run` property records it: its descriptor and its whole config.
+#[derive(serde::Serialize)]
+struct RecordedModel<'a> {
+    #[serde(flatten)]
+    model: crate::pipeline::ModelDescriptor,
+    config: &'a crate::model::ModelConfig,
+}
+
 /// The recording's name and its `run` property: versions, sequence, degradation, seeds, models.
 fn log_properties(
     rec: &rerun::RecordingStream,
@@ -291,7 +299,7 @@ fn log_properties(
         "sequence": sequence_name,
         "degradation": degrade,
         "seeds": {"degradation": degrade.seed, "inference": ctx.inference_seed},
-        "models": models.iter().map(|m| serde_json::json!({"name": m.name, "hash": m.hash, "config": m.config()})).collect::<Vec<_>>(),
+        "models": models.iter().map(|m| RecordedModel { model: m.descriptor(), config: m.config() }).collect::<Vec<_>>(),
     });
     rec.send_property(
         "run",
