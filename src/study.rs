@@ -149,7 +149,7 @@ pub struct ModelRun {
     /// Metrics (errors and mean selection rates).
     pub metrics: ModelMetrics,
     /// Mean selection rates on pairs where each type was active, and on clean pairs.
-    pub rates_by_degradation: BTreeMap<String, (Vec<f64>, usize)>,
+    pub rates_by_degradation: BTreeMap<String, crate::analysis::masks::PairRates>,
     /// Rates against motion (masked models, clean set only).
     pub motion: Option<MotionCorrelation>,
     /// Mask response per window (window sets only).
@@ -169,7 +169,7 @@ pub struct BaselineRun {
     /// ATE RMSE, metres (odometry).
     pub ate_m: Option<f64>,
     /// Median position and orientation errors (relocalization).
-    pub reloc_medians: Option<(f64, f64)>,
+    pub reloc_medians: Option<crate::analysis::RelocMedians>,
 }
 
 /// One (seed, sequence, test set) run.
@@ -369,7 +369,10 @@ fn baseline_runs(
                 t_rel_percent: None,
                 r_rel_deg_per_100m: None,
                 ate_m: None,
-                reloc_medians: Some((b.median_position_m, b.median_orientation_deg)),
+                reloc_medians: Some(crate::analysis::RelocMedians {
+                    position_m: b.median_position_m,
+                    orientation_deg: b.median_orientation_deg,
+                }),
             })
             .collect()
     } else {
@@ -490,8 +493,12 @@ impl StudyResult {
             |set, i| {
                 let (a, b) = if reloc {
                     (
-                        self.aggregate(set, i, |_, m| m.metrics.reloc_medians().map(|r| r.0)),
-                        self.aggregate(set, i, |_, m| m.metrics.reloc_medians().map(|r| r.1)),
+                        self.aggregate(set, i, |_, m| {
+                            m.metrics.reloc_medians().map(|r| r.position_m)
+                        }),
+                        self.aggregate(set, i, |_, m| {
+                            m.metrics.reloc_medians().map(|r| r.orientation_deg)
+                        }),
                     )
                 } else {
                     (
@@ -504,8 +511,12 @@ impl StudyResult {
             |set, name| {
                 let (a, b) = if reloc {
                     (
-                        self.aggregate_baseline(set, name, |b| b.reloc_medians.map(|r| r.0)),
-                        self.aggregate_baseline(set, name, |b| b.reloc_medians.map(|r| r.1)),
+                        self.aggregate_baseline(set, name, |b| {
+                            b.reloc_medians.map(|r| r.position_m)
+                        }),
+                        self.aggregate_baseline(set, name, |b| {
+                            b.reloc_medians.map(|r| r.orientation_deg)
+                        }),
                     )
                 } else {
                     (
@@ -547,7 +558,7 @@ impl StudyResult {
             let clean: Vec<String> = (0..mods.len())
                 .map(|k| {
                     let v = self.aggregate("clean", i, |_, m| {
-                        m.rates_by_degradation.get("clean").map(|r| r.0[k])
+                        m.rates_by_degradation.get("clean").map(|r| r.rates[k])
                     });
                     format!("{} {}", mods[k], fmt(v, 2))
                 })
@@ -562,7 +573,7 @@ impl StudyResult {
                 let rates: Vec<String> = (0..mods.len())
                     .map(|k| {
                         let v = self.aggregate(&set, i, |_, m| {
-                            m.rates_by_degradation.get(&set).map(|r| r.0[k])
+                            m.rates_by_degradation.get(&set).map(|r| r.rates[k])
                         });
                         format!("{} {}", mods[k], fmt(v, 2))
                     })
@@ -682,9 +693,9 @@ impl StudyResult {
                 push("t_rel_percent".into(), m.metrics.t_rel_percent());
                 push("r_rel_deg_per_100m".into(), m.metrics.r_rel_deg_per_100m());
                 push("ate_m".into(), m.metrics.ate_m());
-                if let Some((p, o)) = m.metrics.reloc_medians() {
-                    push("median_position_m".into(), Some(p));
-                    push("median_orientation_deg".into(), Some(o));
+                if let Some(r) = m.metrics.reloc_medians() {
+                    push("median_position_m".into(), Some(r.position_m));
+                    push("median_orientation_deg".into(), Some(r.orientation_deg));
                 }
                 for (k, v) in &m.metrics.selection_rate {
                     push(format!("selection_rate.{k}"), Some(*v));

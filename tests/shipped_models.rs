@@ -104,9 +104,9 @@ fn mask_analysis_on_a_degraded_run() {
     assert_eq!(split.degraded_pairs, 20);
     assert_eq!(split.clean_pairs, 60);
     let by = rates_by_degradation(&results, 0);
-    assert_eq!(by["missing-image"].1, 20);
-    assert_eq!(by["clean"].1, 60);
-    assert!(by["clean"].0.iter().all(|r| (0.0..=1.0).contains(r)));
+    assert_eq!(by["missing-image"].pairs, 20);
+    assert_eq!(by["clean"].pairs, 60);
+    assert!(by["clean"].rates.iter().all(|r| (0.0..=1.0).contains(r)));
     let corr = motion_correlation(&results, 0, &["visual", "inertial"]).unwrap();
     assert_eq!(corr.rotation.len(), 2);
     assert_eq!(corr.by_rotation.counts.iter().sum::<usize>(), 80);
@@ -200,7 +200,8 @@ fn shipped_reloc_models_run_and_beat_trivial_baselines() {
     let (mean_p, mean_o) = baseline("mean-pose");
     for (i, m) in metrics.iter().enumerate() {
         assert_eq!(m.task, Task::Reloc);
-        let (p, o) = m.reloc_medians().expect("relocalization errors");
+        let r = m.reloc_medians().expect("relocalization errors");
+        let (p, o) = (r.position_m, r.orientation_deg);
         assert!(
             p < first_p && o < first_o,
             "{}: {p:.2} m / {o:.1} deg vs first pose {first_p:.2} / {first_o:.1}",

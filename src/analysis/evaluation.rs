@@ -34,7 +34,7 @@ pub struct MaskReport {
     /// Rates against rotation and translation per frame.
     pub motion: MotionCorrelation,
     /// Mean rates on pairs where each type was active (and `clean`), with pair counts.
-    pub by_degradation: BTreeMap<String, (Vec<f64>, usize)>,
+    pub by_degradation: BTreeMap<String, super::masks::PairRates>,
 }
 
 /// Everything `evaluate` reports on one sequence.
@@ -139,9 +139,9 @@ impl SequenceReport {
             let by_type: Vec<String> = m
                 .by_degradation
                 .iter()
-                .map(|(k, (rates, n))| {
-                    let rates: Vec<String> = rates.iter().map(|x| format!("{x:.2}")).collect();
-                    format!("{k} [{}] ({n})", rates.join(" "))
+                .map(|(k, r)| {
+                    let rates: Vec<String> = r.rates.iter().map(|x| format!("{x:.2}")).collect();
+                    format!("{k} [{}] ({})", rates.join(" "), r.pairs)
                 })
                 .collect();
             let _ = writeln!(

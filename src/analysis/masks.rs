@@ -140,13 +140,26 @@ pub fn motion_correlation(
     })
 }
 
+/// Mean selection rates over a set of pairs (JSON: `[rates, pairs]`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(into = "(Vec<f64>, usize)")]
+pub struct PairRates {
+    /// Mean rate per modality, in rate order.
+    pub rates: Vec<f64>,
+    /// Pairs averaged.
+    pub pairs: usize,
+}
+
+impl From<PairRates> for (Vec<f64>, usize) {
+    fn from(r: PairRates) -> Self {
+        (r.rates, r.pairs)
+    }
+}
+
 /// Mean selection rates of model `i` on pairs where each degradation type was active, and on
-/// pairs with no degradation at all: `type -> (rates per modality, pairs)`, `"clean"` included.
-pub fn rates_by_degradation(
-    results: &[FrameResult],
-    i: usize,
-) -> BTreeMap<String, (Vec<f64>, usize)> {
-    let mut acc: BTreeMap<String, (Vec<f64>, usize)> = BTreeMap::new();
+/// pairs with no degradation at all (`"clean"`), by type name.
+pub fn rates_by_degradation(results: &[FrameResult], i: usize) -> BTreeMap<String, PairRates> {
+    let mut acc: BTreeMap<String, PairRates> = BTreeMap::new();
     for r in results {
         let Some(rate) = r.models.get(i).and_then(|m| m.selection_rates.as_ref()) else {
             continue;
@@ -161,16 +174,19 @@ pub fn rates_by_degradation(
             keys.push("clean".into());
         }
         for k in keys {
-            let e = acc.entry(k).or_insert_with(|| (vec![0.0; rate.len()], 0));
-            for (s, x) in e.0.iter_mut().zip(rate) {
+            let e = acc.entry(k).or_insert_with(|| PairRates {
+                rates: vec![0.0; rate.len()],
+                pairs: 0,
+            });
+            for (s, x) in e.rates.iter_mut().zip(rate) {
                 *s += *x as f64;
             }
-            e.1 += 1;
+            e.pairs += 1;
         }
     }
-    for (sums, n) in acc.values_mut() {
-        for s in sums.iter_mut() {
-            *s /= (*n).max(1) as f64;
+    for r in acc.values_mut() {
+        for s in r.rates.iter_mut() {
+            *s /= r.pairs.max(1) as f64;
         }
     }
     acc

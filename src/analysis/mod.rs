@@ -35,6 +35,22 @@ pub enum TaskErrors {
     },
 }
 
+/// Median relocalization errors (JSON: `[position_m, orientation_deg]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(into = "(f64, f64)")]
+pub struct RelocMedians {
+    /// Median position error, metres.
+    pub position_m: f64,
+    /// Median orientation error, degrees.
+    pub orientation_deg: f64,
+}
+
+impl From<RelocMedians> for (f64, f64) {
+    fn from(r: RelocMedians) -> Self {
+        (r.position_m, r.orientation_deg)
+    }
+}
+
 /// Metrics of one model on one run (the shape of `run --metrics`).
 #[derive(Debug, Clone, Serialize)]
 pub struct ModelMetrics {
@@ -91,12 +107,15 @@ impl ModelMetrics {
     }
 
     /// Median position and orientation errors (relocalization).
-    pub fn reloc_medians(&self) -> Option<(f64, f64)> {
+    pub fn reloc_medians(&self) -> Option<RelocMedians> {
         match self.errors {
             TaskErrors::Reloc {
                 median_position_m,
                 median_orientation_deg,
-            } => Some((median_position_m, median_orientation_deg)),
+            } => Some(RelocMedians {
+                position_m: median_position_m,
+                orientation_deg: median_orientation_deg,
+            }),
             TaskErrors::Odometry { .. } => None,
         }
     }
@@ -128,8 +147,8 @@ pub fn metrics_table(metrics: &[ModelMetrics]) -> report::Table {
             f(m.t_rel_percent()),
             f(m.r_rel_deg_per_100m()),
             f(m.ate_m()),
-            f(reloc.map(|r| r.0)),
-            f(reloc.map(|r| r.1)),
+            f(reloc.map(|r| r.position_m)),
+            f(reloc.map(|r| r.orientation_deg)),
             rates.join(", "),
         ]);
     }
