@@ -71,13 +71,23 @@ pub fn degradation_lane(kind: &str) -> String {
 /// A recording error.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
-    /// The Rerun SDK failed.
-    #[error("{path}: {message}")]
+    /// Writing or streaming the recording through the Rerun SDK failed.
+    #[error("{path}: {source}", path = path.display())]
     Rerun {
-        /// The recording.
+        /// The recording (file, or the viewer's address).
         path: PathBuf,
-        /// What failed.
-        message: String,
+        /// Why.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// No viewer could be started or reached.
+    #[error("{path}: {source} (is a Rerun 0.36 viewer installed / running? `pip install rerun-sdk==0.36.3`)", path = path.display())]
+    Viewer {
+        /// The viewer's address.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: rerun::RecordingStreamError,
     },
 }
 
@@ -151,9 +161,9 @@ pub fn write_run(
     results: &[FrameResult],
     models: &[ModelRunner],
 ) -> Result<(), RecordError> {
-    let err = |e: &dyn std::fmt::Display| RecordError::Rerun {
+    let err = |e: Box<dyn std::error::Error + Send + Sync>| RecordError::Rerun {
         path: sink.describe(),
-        message: e.to_string(),
+        source: e,
     };
     let masked: Vec<String> = models
         .iter()
@@ -166,11 +176,11 @@ pub fn write_run(
         RecordSink::File(path) => crate::atomic_file::write_via_tmp(
             path,
             |tmp| {
-                let rec = builder.save(tmp).map_err(|e| err(&e))?;
-                log_run(&rec, ctx, results, models).map_err(|e| err(&e))?;
-                rec.flush_blocking().map_err(|e| err(&e))
+                let rec = builder.save(tmp).map_err(|e| err(e.into()))?;
+                log_run(&rec, ctx, results, models).map_err(err)?;
+                rec.flush_blocking().map_err(|e| err(e.into()))
             },
-            |e| err(&e),
+            |e| err(e.into()),
         ),
         RecordSink::Spawn | RecordSink::Connect(_) => {
             let rec = match sink {
@@ -178,9 +188,12 @@ pub fn write_run(
                 RecordSink::Connect(url) => builder.connect_grpc_opts(url.clone()),
                 RecordSink::File(_) => unreachable!("handled above"),
             }
-            .map_err(|e| err(&format!("{e} (is a Rerun 0.36 viewer installed / running? `pip install rerun-sdk==0.36.3`)")))?;
-            log_run(&rec, ctx, results, models).map_err(|e| err(&e))?;
-            rec.flush_blocking().map_err(|e| err(&e))
+            .map_err(|source| RecordError::Viewer {
+                path: sink.describe(),
+                source,
+            })?;
+            log_run(&rec, ctx, results, models).map_err(err)?;
+            rec.flush_blocking().map_err(|e| err(e.into()))
         }
     }
 }
@@ -249,7 +262,7 @@ pub fn default_blueprint(masked_models: &[String]) -> rerun::blueprint::Blueprin
     ]))
 }
 
-type LogResult<T = ()> = Result<T, Box<dyn std::error::Error>>;
+type LogResult<T = ()> = Result<T, Box<dyn std::error::Error + Send + Sync>>;
 
 fn log_run(
     rec: &rerun::RecordingStream,
@@ -542,7 +555,7 @@ fn log_masks(
     rec: &rerun::RecordingStream,
     results: &[FrameResult],
     models: &[ModelRunner],
-) -> Result<(), Box<dyn std::error::Error>> {
+) -> LogResult {
     for (i, m) in models.iter().enumerate() {
         let masks: Vec<&Vec<f32>> = results
             .iter()
