@@ -252,3 +252,47 @@ fn frame_without_imu_coverage_names_the_frame() {
         "{err}"
     );
 }
+
+/// A trajectory file read in the wrong format gets a message about the format, naming the
+/// line, not a symptom further on: a KITTI 3x4 file read as TUM, a TUM file read as KITTI, a
+/// EuRoC CSV read as TUM.
+#[test]
+fn trajectory_in_the_wrong_format_names_the_format() {
+    use selectfusion::eval::{TrajectoryFormat, read_trajectory};
+    let dir = tempfile::tempdir().unwrap();
+    let kitti = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/kitti_poses/07.txt");
+    let err = |path: &Path, format| read_trajectory(path, format, None).unwrap_err().to_string();
+    let e = err(&kitti, TrajectoryFormat::Tum);
+    assert!(
+        e.contains("07.txt:1:")
+            && e.contains("has 12 columns; a TUM line has 8")
+            && e.contains("try --format kitti"),
+        "{e}"
+    );
+    let tum = dir.path().join("est.tum");
+    std::fs::write(
+        &tum,
+        "# t x y z qx qy qz qw\n0.0 0 0 0 0 0 0 1\n0.1 1 0 0 0 0 0 1\n",
+    )
+    .unwrap();
+    let e = err(&tum, TrajectoryFormat::Kitti);
+    assert!(
+        e.contains("est.tum:2:") && e.contains("has 8 values") && e.contains("try --format tum"),
+        "{e}"
+    );
+    let csv = dir.path().join("est.csv");
+    std::fs::write(
+        &csv,
+        "1403636579758555392,4.688,-1.786,0.783,0.534,-0.153,-0.827,-0.082\n",
+    )
+    .unwrap();
+    let e = err(&csv, TrajectoryFormat::Tum);
+    assert!(
+        e.contains("est.csv:1:") && e.contains("try --format euroc"),
+        "{e}"
+    );
+    // Lines with extra columns are not TUM lines either (evo refuses them too).
+    std::fs::write(&tum, "0.0 0 0 0 0 0 0 1 7\n").unwrap();
+    let e = err(&tum, TrajectoryFormat::Tum);
+    assert!(e.contains("has 9 columns"), "{e}");
+}

@@ -22,8 +22,15 @@ pub fn read_kitti_poses(path: &Path) -> Result<Vec<Pose>> {
                 path,
                 row.line,
                 format!(
-                    "a KITTI pose line has 12 values, found {}",
-                    row.fields.len()
+                    "has {} values; a KITTI pose line has 12 values (a 3x4 matrix){}",
+                    row.fields.len(),
+                    if row.fields.len() == 8 && !row.commas {
+                        " (8 values are a TUM line: try --format tum)"
+                    } else if row.commas {
+                        " (comma-separated, as EuRoC CSV files are: try --format euroc)"
+                    } else {
+                        ""
+                    }
                 ),
             ));
         }

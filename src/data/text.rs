@@ -11,6 +11,8 @@ pub struct Row<'a> {
     pub line: usize,
     /// Fields split on commas and/or whitespace.
     pub fields: Vec<&'a str>,
+    /// Whether the line separates its fields with commas (a CSV line).
+    pub commas: bool,
 }
 
 /// Reads a whole text file, naming it in the error.
@@ -32,6 +34,7 @@ pub fn rows(text: &str) -> impl Iterator<Item = Row<'_>> {
         Some(Row {
             line: i + 1,
             fields,
+            commas: line.contains(','),
         })
     })
 }

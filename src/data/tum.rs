@@ -21,7 +21,7 @@ pub fn read_tum_trajectory(path: &Path) -> Result<Vec<PoseStamped>> {
     read_timed_rows(
         path,
         |row| {
-            row.expect_fields(path, 8)?;
+            check_tum_columns(path, row)?;
             let v: [f64; 7] = row.f64s(path, 1)?;
             let pose =
                 pose_from_translation_quaternion_xyzw([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])
@@ -33,6 +33,28 @@ pub fn read_tum_trajectory(path: &Path) -> Result<Vec<PoseStamped>> {
         },
         |s| s.t_ns,
     )
+}
+
+/// A TUM trajectory line has exactly the 8 columns `t tx ty tz qx qy qz qw` (as evo reads
+/// them); a line of another format gets a message naming the format it looks like.
+fn check_tum_columns(path: &Path, row: &crate::data::text::Row) -> Result<()> {
+    let n = row.fields.len();
+    if n == 8 && !row.commas {
+        return Ok(());
+    }
+    let hint = if row.commas {
+        " (comma-separated, as EuRoC CSV files are: try --format euroc)"
+    } else if n == 12 {
+        " (12 values are a KITTI 3x4 pose: try --format kitti)"
+    } else {
+        ""
+    };
+    let columns = if n == 1 { "column" } else { "columns" };
+    Err(DataError::parse(
+        path,
+        row.line,
+        format!("has {n} {columns}; a TUM line has 8 (t tx ty tz qx qy qz qw){hint}"),
+    ))
 }
 
 /// A TUM RGB-D sequence with RGB associated to the nearest depth image.
