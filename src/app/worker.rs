@@ -235,7 +235,7 @@ fn work(
     }) {
         return Ok(());
     }
-    let mut session = Session {
+    let mut state = WorkerState {
         t0_ns: seq.frame_times_ns().first().copied().unwrap_or(0),
         stepper: Stepper::new(seq.as_ref(), &runners, degrade.clone())?,
         seq: seq.as_ref(),
@@ -253,7 +253,7 @@ fn work(
     };
     loop {
         // Block for a command when there is nothing to do; otherwise take what has arrived.
-        let idle = session.ended || (!session.playing && session.pending_steps == 0);
+        let idle = state.ended || (!state.playing && state.pending_steps == 0);
         let cmd = if idle {
             match commands.recv() {
                 Ok(c) => Some(c),
@@ -267,26 +267,26 @@ fn work(
             }
         };
         if let Some(cmd) = cmd {
-            session.apply(cmd, &send)?;
+            state.apply(cmd, &send)?;
             continue;
         }
-        if session.playing && session.pending_steps == 0 && session.speed > 0.0 {
-            let wait = Duration::from_secs_f32(1.0 / session.speed)
-                .saturating_sub(session.last_step.elapsed());
+        if state.playing && state.pending_steps == 0 && state.speed > 0.0 {
+            let wait = Duration::from_secs_f32(1.0 / state.speed)
+                .saturating_sub(state.last_step.elapsed());
             if !wait.is_zero() {
                 // Sleep in short slices so commands stay responsive.
                 std::thread::sleep(wait.min(Duration::from_millis(20)));
                 continue;
             }
         }
-        if !session.advance(&send)? {
+        if !state.advance(&send)? {
             return Ok(());
         }
     }
 }
 
 /// The worker's state between commands: the live run, its clean comparison, playback.
-struct Session<'a> {
+struct WorkerState<'a> {
     seq: &'a dyn Sequence,
     model_paths: &'a [PathBuf],
     seed: u64,
@@ -304,7 +304,7 @@ struct Session<'a> {
     last_step: Instant,
 }
 
-impl<'a> Session<'a> {
+impl<'a> WorkerState<'a> {
     /// Carries out one command from the UI.
     fn apply(&mut self, cmd: Command, send: &dyn Fn(Update) -> bool) -> Result<(), AppError> {
         match cmd {

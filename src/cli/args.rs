@@ -2,8 +2,8 @@
 //! degradations (wherever a stream is degraded); output-folder creation.
 
 use anyhow::{Context, Result};
-use selectfusion::data::OpenOptions;
 use selectfusion::data::mcap::McapTopics;
+use selectfusion::data::{OpenOptions, Sequence, open_sequence};
 use selectfusion::degrade::{BlurModel, DegradeConfig, Preset, TemporalModel};
 use std::path::{Path, PathBuf};
 
@@ -115,6 +115,11 @@ impl DegradeArgs {
         }
         Ok(cfg)
     }
+}
+
+/// Opens a sequence (path or synthetic spec), naming it in the error.
+pub fn open(spec: &str, opts: &OpenOptions) -> Result<Box<dyn Sequence>> {
+    open_sequence(spec, opts).with_context(|| format!("opening {spec}"))
 }
 
 /// Creates the folder `path` will be written into, if it names one.

@@ -1,11 +1,11 @@
 //! `selectfusion degrade`: apply degradations to a sequence and report what was applied.
 
-use super::args::{DegradeArgs, TopicArgs, create_parent_dir};
+use super::args::{DegradeArgs, TopicArgs, create_parent_dir, open};
 use super::progress::frames_bar;
-use anyhow::{Context, Result};
+use anyhow::Result;
+use selectfusion::data::Sequence;
 use selectfusion::data::kitti::write_atomically;
 use selectfusion::data::preview::{frames_sheet, save_png};
-use selectfusion::data::{Sequence, open_sequence};
 use selectfusion::degrade::{Applied, DegradeConfig, DegradedPairs};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -43,8 +43,7 @@ impl DegradeCommandArgs {
             topics,
         } = self;
         let cfg = degrade.config_seeded(0)?;
-        let seq = open_sequence(&path, &topics.open_options(None))
-            .with_context(|| format!("opening {path}"))?;
+        let seq = open(&path, &topics.open_options(None))?;
         run_degrade(seq.as_ref(), cfg, &report, &preview_frames, &preview)
     }
 }

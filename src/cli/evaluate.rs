@@ -1,13 +1,13 @@
 //! `selectfusion evaluate`: trained models over held-out sequences, with baselines and the mask
 //! analysis ([`SequenceReport`]).
 
-use super::args::DegradeArgs;
+use super::args::{DegradeArgs, open};
 use super::progress::frames_bar;
 use anyhow::{Context, Result};
 use selectfusion::analysis::evaluation::SequenceReport;
 use selectfusion::analysis::run_trajectories;
+use selectfusion::data::OpenOptions;
 use selectfusion::data::kitti::write_atomically;
-use selectfusion::data::{OpenOptions, open_sequence};
 use selectfusion::eval::{KittiConfig, TrajectoryFormat, write_trajectory};
 use selectfusion::pipeline::{FrameResult, ModelRunner, run};
 use std::path::{Path, PathBuf};
@@ -64,8 +64,7 @@ impl EvaluateArgs {
         }
         let mut reports = Vec::new();
         for (seq_index, spec) in sequences.iter().enumerate() {
-            let seq = open_sequence(spec, &OpenOptions::default())
-                .with_context(|| format!("opening {spec}"))?;
+            let seq = open(spec, &OpenOptions::default())?;
             let mut runners = models
                 .iter()
                 .map(|p| {

@@ -1,9 +1,9 @@
 //! `selectfusion info`: summarise a sequence in any supported format.
 
-use super::args::TopicArgs;
+use super::args::{TopicArgs, open};
 use super::progress::frames_bar;
-use anyhow::{Context, Result};
-use selectfusion::data::{Sequence, SequenceSummary, open_sequence};
+use anyhow::Result;
+use selectfusion::data::{Sequence, SequenceSummary};
 use std::path::PathBuf;
 
 /// Summarise a sequence in any supported format by reading all of it: frames, rates,
@@ -32,8 +32,7 @@ impl InfoArgs {
             json,
             topics,
         } = self;
-        let seq = open_sequence(&path, &topics.open_options(kitti_poses))
-            .with_context(|| format!("opening {path}"))?;
+        let seq = open(&path, &topics.open_options(kitti_poses))?;
         let pb = frames_bar(seq.frame_count() as u64, "reading");
         let summary = SequenceSummary::compute(seq.as_ref(), |n| pb.set_position(n as u64))?;
         pb.finish_and_clear();

@@ -1,8 +1,7 @@
 //! `selectfusion preview`: a contact sheet of some frames of a sequence.
 
-use super::args::TopicArgs;
-use anyhow::{Context, Result};
-use selectfusion::data::open_sequence;
+use super::args::{TopicArgs, open};
+use anyhow::Result;
 use selectfusion::data::preview::{contact_sheet, save_png};
 use std::path::PathBuf;
 
@@ -31,8 +30,7 @@ impl PreviewArgs {
             out,
             topics,
         } = self;
-        let seq = open_sequence(&path, &topics.open_options(None))
-            .with_context(|| format!("opening {path}"))?;
+        let seq = open(&path, &topics.open_options(None))?;
         let sheet = contact_sheet(seq.as_ref(), &frames)?;
         save_png(&sheet, &out)?;
         println!(

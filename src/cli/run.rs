@@ -1,12 +1,12 @@
 //! `selectfusion run`: models in lock-step on one degraded stream, written to a Rerun recording
 //! or streamed to a viewer; [`run_and_record`] also serves `demo`.
 
-use super::args::{DegradeArgs, create_parent_dir};
+use super::args::{DegradeArgs, create_parent_dir, open};
 use super::progress::frames_bar;
 use anyhow::{Context, Result};
 use selectfusion::analysis::{ModelMetrics, metrics_table, model_metrics};
+use selectfusion::data::OpenOptions;
 use selectfusion::data::kitti::write_atomically;
-use selectfusion::data::{OpenOptions, open_sequence};
 use selectfusion::degrade::DegradeConfig;
 use selectfusion::eval::KittiConfig;
 use selectfusion::pipeline::{ModelRunner, run};
@@ -93,8 +93,7 @@ pub fn run_and_record(
     sink: &RecordSink,
     metrics_path: Option<&Path>,
 ) -> Result<()> {
-    let seq = open_sequence(sequence, &OpenOptions::default())
-        .with_context(|| format!("opening {sequence}"))?;
+    let seq = open(sequence, &OpenOptions::default())?;
     let mut runners = models
         .iter()
         .map(|p| {

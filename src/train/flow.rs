@@ -8,7 +8,7 @@
 //! pair follows from geometry; the encoder learns it (a 3x3 convolution per tapped layer
 //! regresses the flow averaged over that layer's cells) before it learns poses.
 
-use super::pretext::{DenseSet, DenseTarget, FitConfig, TapHeads, dense_set};
+use super::pretext::{DenseSet, DenseTarget, FitConfig, TapHeads, train_val_sets};
 use super::{Result, TrainError};
 use crate::data::FramePair;
 use crate::geometry::Pose;
@@ -263,19 +263,17 @@ pub(super) fn pretrain(
 ) -> Result<Vec<FlowEpochLog>> {
     let device = candle_core::Device::Cpu;
     let cfg = model.config();
-    use crate::model::Modality;
-    let enc = model
-        .flownet(fp.encoder)
-        .ok_or_else(|| TrainError::Recipe {
-            name: recipe.name.clone(),
-            message: format!(
-                "flow_pretrain needs a model with a {} (image-pair) encoder",
-                fp.encoder.name()
-            ),
-        })?;
-    let fcfg = match fp.encoder {
-        Modality::Lidar => &cfg.lidar_flownet,
-        _ => &cfg.flownet,
+    let (enc, fcfg) = match (model.flownet(fp.encoder), cfg.encoder(fp.encoder)) {
+        (Some(enc), crate::model::EncoderConfig::FlowNet(fcfg)) => (enc, fcfg),
+        _ => {
+            return Err(TrainError::Recipe {
+                name: recipe.name.clone(),
+                message: format!(
+                    "flow_pretrain needs a model with a {} (image-pair) encoder",
+                    fp.encoder.name()
+                ),
+            });
+        }
     };
     let taps = fp.taps()?;
     let (train, val) = flow_sets(recipe, cfg, fp, fcfg, &taps, &device, report)?;
@@ -350,7 +348,6 @@ fn flow_sets(
     report: super::Reporter<'_>,
 ) -> Result<(DenseSet, DenseSet)> {
     use crate::model::Modality;
-    report.begin(format!("{} flow data", recipe.name), 0);
     // The encoder's inputs and flow targets per tap (scaled) of every clean pair with depth
     // (or LIDAR scans) and ground truth.
     let (h, w) = (fcfg.height, fcfg.width);
@@ -373,14 +370,14 @@ fn flow_sets(
         },
         needs: "flow pre-training needs pairs with a depth image (a LIDAR scan for the lidar encoder), camera intrinsics and ground-truth poses (the synthetic worlds have them)",
     };
-    let train = dense_set(&recipe.data.train, cfg, &spec, device, |n| {
-        report.step(n as u64, String::new())
-    })?;
-    let val = dense_set(&recipe.data.validation, cfg, &spec, device, |n| {
-        report.step(n as u64, String::new())
-    })?;
-    report.end();
-    Ok((train, val))
+    train_val_sets(
+        recipe,
+        cfg,
+        &spec,
+        device,
+        report,
+        format!("{} flow data", recipe.name),
+    )
 }
 
 /// The validation end-point error of predicting no flow at all, pixels (the baseline a

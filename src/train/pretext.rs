@@ -122,7 +122,7 @@ pub(super) struct DenseTarget<'a, F> {
 
 /// Builds the [`DenseSet`] that `spec` describes from `sequences`, reporting the number of
 /// samples so far to `progress`.
-pub(super) fn dense_set<F>(
+fn dense_set<F>(
     sequences: &[String],
     cfg: &crate::model::ModelConfig,
     spec: &DenseTarget<F>,
@@ -164,6 +164,27 @@ where
         }
     }
     DenseSet::stack(inputs, targets, sequences, spec.needs)
+}
+
+/// The recipe's training and validation [`DenseSet`]s of `spec`, built as one reported stage
+/// named `label`.
+pub(super) fn train_val_sets<F>(
+    recipe: &super::Recipe,
+    cfg: &crate::model::ModelConfig,
+    spec: &DenseTarget<F>,
+    device: &candle_core::Device,
+    report: super::Reporter<'_>,
+    label: String,
+) -> Result<(DenseSet, DenseSet)>
+where
+    F: Fn(&crate::data::FramePair, &crate::sensors::Calibration) -> Option<Vec<f32>>,
+{
+    report.begin(label, 0);
+    let step = |n: usize| report.step(n as u64, String::new());
+    let train = dense_set(&recipe.data.train, cfg, spec, device, step)?;
+    let val = dense_set(&recipe.data.validation, cfg, spec, device, step)?;
+    report.end();
+    Ok((train, val))
 }
 
 /// `per_tap(pred_i - target_i)` summed over the taps, in tap order.

@@ -9,11 +9,11 @@
 //! per stage), before it learns poses. This is the dense target of scene-coordinate regression
 //! relocalizers, used here only as a pretext for the paper's pose regression.
 
-use super::pretext::{DenseSet, DenseTarget, FitConfig, TapHeads, dense_set};
+use super::pretext::{DenseSet, DenseTarget, FitConfig, TapHeads, train_val_sets};
 use super::{Result, TrainError};
 use crate::data::FramePair;
 use crate::geometry::Pose;
-use crate::model::resnet::ResNetEncoder;
+use crate::model::resnet::{ResNetConfig, ResNetEncoder};
 use crate::model::{Modality, SelectFusion};
 use crate::sensors::{Calibration, DepthImage};
 use candle_core::Tensor;
@@ -161,13 +161,10 @@ pub(super) fn pretrain(
 ) -> Result<Vec<SceneCoordEpochLog>> {
     let device = candle_core::Device::Cpu;
     let cfg = model.config();
-    let (m, enc) = resnet_encoder(model, recipe)?;
-    let widths = match m {
-        Modality::Rgb => cfg.rgb_resnet.stage_widths,
-        _ => cfg.depth_resnet.stage_widths,
-    };
+    let (m, enc, rcfg) = resnet_encoder(model, recipe)?;
+    let widths = rcfg.stage_widths;
     let taps = sp.taps()?;
-    let (train, val) = scene_sets(recipe, cfg, m, &taps, &device, report)?;
+    let (train, val) = scene_sets(recipe, cfg, m, rcfg, &taps, &device, report)?;
     let head_map = candle_nn::VarMap::new();
     let heads = TapHeads::new(
         &taps,
@@ -233,14 +230,18 @@ fn scene_epoch_line(name: &str, e: &SceneCoordEpochLog, stage: &str) -> String {
     )
 }
 
-/// The model's ResNet encoder (RGB first, else depth) that the pre-training teaches.
+/// The model's ResNet encoder (RGB first, else depth) that the pre-training teaches, with
+/// its modality and config.
 fn resnet_encoder<'m>(
     model: &'m SelectFusion,
     recipe: &super::Recipe,
-) -> Result<(Modality, &'m ResNetEncoder)> {
+) -> Result<(Modality, &'m ResNetEncoder, &'m ResNetConfig)> {
     [Modality::Rgb, Modality::Depth]
         .into_iter()
-        .find_map(|m| model.resnet(m).map(|e| (m, e)))
+        .find_map(|m| match (model.resnet(m), model.config().encoder(m)) {
+            (Some(e), crate::model::EncoderConfig::ResNet(c)) => Some((m, e, c)),
+            _ => None,
+        })
         .ok_or_else(|| TrainError::Recipe {
             name: recipe.name.clone(),
             message: "scene_coord_pretrain needs a model with an RGB or depth (ResNet) encoder"
@@ -255,17 +256,12 @@ fn scene_sets(
     recipe: &super::Recipe,
     cfg: &crate::model::ModelConfig,
     m: Modality,
+    rcfg: &ResNetConfig,
     taps: &[usize],
     device: &candle_core::Device,
     report: super::Reporter<'_>,
 ) -> Result<(DenseSet, DenseSet)> {
-    report.begin(format!("{} scene-coordinate data", recipe.name), 0);
-    // The modality's inputs and scene-coordinate targets per tap of every clean frame pair
-    // with a complete depth image and ground truth.
-    let (h, w) = match m {
-        Modality::Rgb => (cfg.rgb_resnet.height, cfg.rgb_resnet.width),
-        _ => (cfg.depth_resnet.height, cfg.depth_resnet.width),
-    };
+    let (h, w) = (rcfg.height, rcfg.width);
     let strides: Vec<usize> = taps.iter().map(|&t| ResNetEncoder::stride_at(t)).collect();
     let spec = DenseTarget {
         m,
@@ -277,14 +273,14 @@ fn scene_sets(
         target: |pair: &FramePair, calib: &Calibration| frame_scene_coordinates(pair, calib, h, w),
         needs: "scene-coordinate pre-training needs frames with a complete depth image, camera intrinsics and ground-truth poses (the synthetic room has them)",
     };
-    let train = dense_set(&recipe.data.train, cfg, &spec, device, |n| {
-        report.step(n as u64, String::new())
-    })?;
-    let val = dense_set(&recipe.data.validation, cfg, &spec, device, |n| {
-        report.step(n as u64, String::new())
-    })?;
-    report.end();
-    Ok((train, val))
+    train_val_sets(
+        recipe,
+        cfg,
+        &spec,
+        device,
+        report,
+        format!("{} scene-coordinate data", recipe.name),
+    )
 }
 
 /// The baseline: the median validation error of putting every cell at the training frames'
