@@ -276,3 +276,58 @@ fn seven_scenes_sequence() {
         585.0 * 64.0 / 640.0
     );
 }
+
+#[test]
+fn seven_scenes_real_excerpt_with_jpeg_colour_and_intrinsics_file() {
+    let dir = shared("7scenes_redkitchen_excerpt");
+    let seq = open_sequence(dir.to_str().unwrap(), &OpenOptions::default()).unwrap();
+    assert_eq!(seq.info().format, SourceFormat::SevenScenes);
+    assert_eq!(seq.frame_count(), 700);
+    assert_eq!(seq.ground_truth().len(), 700);
+    let cam = seq.info().calibration.camera.clone().unwrap();
+    assert_eq!((cam.width, cam.height), (640, 480));
+    assert_eq!(
+        (cam.fx, cam.fy, cam.cx, cam.cy),
+        (585.0, 585.0, 320.0, 240.0)
+    );
+    // Frame 0's pose as written in frame-000000.pose.txt (row-major 4x4).
+    let t = seq.ground_truth()[0].world_from_body.translation.vector;
+    assert!((t - nalgebra::Vector3::new(-0.34045634, 0.016469818, 0.29656917)).norm() < 1e-7);
+    let r = seq.ground_truth()[0]
+        .world_from_body
+        .rotation
+        .to_rotation_matrix();
+    assert!((r[(0, 1)] - 0.27262229).abs() < 1e-4 && (r[(2, 0)] - 0.31433925).abs() < 1e-4);
+    let f = seq.frames_from(650).next().unwrap().unwrap();
+    assert_eq!(f.index, 650);
+    let image = f.image.unwrap();
+    assert_eq!((image.width, image.height), (640, 480));
+    let depth = f.depth.unwrap();
+    let valid: Vec<f32> = depth.depth_m.iter().copied().filter(|&d| d > 0.0).collect();
+    assert!(
+        valid.len() > depth.depth_m.len() / 2,
+        "mostly valid readings"
+    );
+    assert!(valid.len() < depth.depth_m.len(), "0 = no reading");
+    let mean = valid.iter().sum::<f32>() / valid.len() as f32;
+    assert!(
+        (0.5..4.0).contains(&mean),
+        "millimetres to metres: mean {mean} m"
+    );
+}
+
+#[test]
+fn seven_scenes_intrinsics_file_that_is_not_a_camera_matrix_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    write_png_rgb(&d.join("frame-000000.color.jpg"), 64, 48, 1);
+    std::fs::write(d.join("camera-intrinsics.txt"), "585 0 320\n0 585 240\n").unwrap();
+    let err = open_sequence(d.to_str().unwrap(), &OpenOptions::default())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("camera-intrinsics.txt") && err.contains("9 values"),
+        "{err}"
+    );
+}

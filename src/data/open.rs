@@ -56,7 +56,7 @@ pub fn open_sequence(input: &str, opts: &OpenOptions) -> Result<Box<dyn Sequence
     if path.join("rgb.txt").is_file() {
         return Ok(Box::new(super::tum::TumSequence::open(path)?));
     }
-    if path.join("frame-000000.color.png").is_file() {
+    if super::seven_scenes::seven_scenes_color_suffix(path).is_some() {
         return Ok(Box::new(super::seven_scenes::SevenScenesSequence::open(
             path,
         )?));
@@ -65,7 +65,7 @@ pub fn open_sequence(input: &str, opts: &OpenOptions) -> Result<Box<dyn Sequence
         input: input.into(),
         message: "not a recognised sequence: expected an .mcap file, a synthetic:... spec, or a \
                   folder in EuRoC (mav0/), KITTI odometry (times.txt + calib.txt), KITTI raw \
-                  (oxts/ + image_02/), TUM RGB-D (rgb.txt) or 7-Scenes (frame-000000.color.png) layout"
+                  (oxts/ + image_02/), TUM RGB-D (rgb.txt) or 7-Scenes (frame-000000.color.png or .color.jpg) layout"
             .into(),
     })
 }
