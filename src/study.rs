@@ -141,6 +141,8 @@ pub struct StudyConfig {
     pub test_sets: Vec<TestSet>,
     /// KITTI segment lengths (m) for t_rel / r_rel; `None`: the devkit's 100..800 m.
     pub kitti_lengths_m: Option<Vec<f64>>,
+    /// How the sequences are opened (MCAP topics, KITTI poses file).
+    pub open: OpenOptions,
 }
 
 /// One model on one run.
@@ -313,7 +315,7 @@ fn open_sequences(cfg: &StudyConfig) -> Result<Vec<Box<dyn crate::data::Sequence
     cfg.sequences
         .iter()
         .map(|spec| {
-            open_sequence(spec, &OpenOptions::default()).map_err(|e| StudyError::Run {
+            open_sequence(spec, &cfg.open).map_err(|e| StudyError::Run {
                 context: format!("opening {spec}"),
                 source: e.into(),
             })

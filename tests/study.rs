@@ -20,6 +20,7 @@ fn config() -> StudyConfig {
             TestSet::Window(Degradation::MissingImage),
         ],
         kitti_lengths_m: Some(vec![10.0, 20.0, 40.0]),
+        open: Default::default(),
     }
 }
 

@@ -17,6 +17,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
                 "synthetic:driving?seed=32&frames=21&width=192&height=64&lidar=0".into(),
             ],
             augment: Augment::parse("missing-image=0.2").unwrap(),
+            open: Default::default(),
         },
         epochs,
         batch: 4,
@@ -140,6 +141,7 @@ fn interrupted_run_leaves_a_checkpoint_and_frozen_encoders_stay_put() {
     let cfg = model.config().clone();
     let val = selectfusion::train::build_dataset(
         &p.data.validation,
+        &p.data.open,
         &cfg,
         &selectfusion::degrade::DegradeConfig::clean(p.seed),
         5,
@@ -334,8 +336,18 @@ fn sequences_played_backwards_carry_the_inverse_motion() {
     let dev = candle_core::Device::Cpu;
     let build = |reverse| {
         let clean = DegradeConfig::clean(0);
-        selectfusion::train::build_dataset(&specs, &cfg, &clean, 5, 5, reverse, &dev, |_| {})
-            .unwrap()
+        selectfusion::train::build_dataset(
+            &specs,
+            &Default::default(),
+            &cfg,
+            &clean,
+            5,
+            5,
+            reverse,
+            &dev,
+            |_| {},
+        )
+        .unwrap()
     };
     let (fwd, both) = (build(false), build(true));
     assert_eq!(both.len, 2 * fwd.len);
@@ -567,4 +579,38 @@ fn training_reports_stages_steps_and_epoch_lines_as_events() {
         .collect();
     assert_eq!(notes.len(), out.log.epochs.len());
     assert!(notes[1].starts_with("t epoch 2: train "), "{}", notes[1]);
+}
+
+#[test]
+fn recipe_data_carries_the_sequence_options() {
+    let dir = tempfile::tempdir().unwrap();
+    let shipped = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/recipes/lvo-hard.toml"),
+    )
+    .unwrap();
+    let plain: Recipe = toml::from_str(&shipped).unwrap();
+    assert!(plain.data.open.is_default());
+    assert!(
+        !toml::to_string(&plain).unwrap().contains("open"),
+        "default options are not written back"
+    );
+    let with_options = shipped.replace(
+        "[data]",
+        "[data.open]\nkitti_poses = \"poses/07.txt\"\n[data.open.topics]\nimage = \"/cam0/image\"\n\n[data]",
+    );
+    let path = dir.path().join("r.toml");
+    std::fs::write(&path, &with_options).unwrap();
+    let r = Recipe::from_file(&path).unwrap();
+    assert_eq!(r.data.open.topics.image, "/cam0/image");
+    assert_eq!(
+        r.data.open.topics.imu, "/imu/data",
+        "unnamed topics keep defaults"
+    );
+    assert_eq!(
+        r.data.open.kitti_poses.as_deref(),
+        Some(std::path::Path::new("poses/07.txt"))
+    );
+    std::fs::write(&path, with_options.replace("image = ", "imagery = ")).unwrap();
+    let err = Recipe::from_file(&path).unwrap_err().to_string();
+    assert!(err.contains("imagery") && err.contains("r.toml"), "{err}");
 }

@@ -128,6 +128,7 @@ impl PanelApp {
         let ctx = ctx.clone();
         let w = worker::spawn(
             self.settings.sequence.clone(),
+            self.settings.open.clone(),
             self.settings.models.clone(),
             self.settings.degrade_config(),
             self.settings.seed,

@@ -2,6 +2,7 @@
 //! JSON between launches.
 
 use super::AppError;
+use crate::data::OpenOptions;
 use crate::degrade::{Degradation, DegradationSpec, DegradeConfig, PAPER_SEVERITY, SeverityMode};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -25,6 +26,9 @@ pub struct DegradationToggle {
 pub struct PanelSettings {
     /// Sequence (path or synthetic spec).
     pub sequence: String,
+    /// How the sequence is opened (MCAP topics, KITTI poses file).
+    #[serde(skip_serializing_if = "OpenOptions::is_default")]
+    pub open: OpenOptions,
     /// Models, run side by side.
     pub models: Vec<PathBuf>,
     /// Every degradation type with its controls.
@@ -40,6 +44,7 @@ impl Default for PanelSettings {
         Self {
             // The embedded default: the main job's held-out drive and models.
             sequence: crate::shipped::demo_sequence(crate::shipped::DEMO_FRAMES),
+            open: OpenOptions::default(),
             models: crate::shipped::demo_models(),
             degradations: Degradation::ALL
                 .iter()

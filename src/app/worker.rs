@@ -126,10 +126,11 @@ impl Drop for WorkerHandle {
     }
 }
 
-/// Starts a worker for `sequence` and `models` under `degrade`; `repaint` is called after
-/// every update (the UI's `request_repaint`).
+/// Starts a worker for `sequence` (opened with `open`) and `models` under `degrade`; `repaint`
+/// is called after every update (the UI's `request_repaint`).
 pub fn spawn(
     sequence: String,
+    open: OpenOptions,
     models: Vec<PathBuf>,
     degrade: DegradeConfig,
     seed: u64,
@@ -140,7 +141,9 @@ pub fn spawn(
     let thread = std::thread::Builder::new()
         .name("selectfusion-worker".into())
         .spawn(move || {
-            if let Err(e) = work(&sequence, &models, degrade, seed, crx, &utx, &repaint) {
+            if let Err(e) = work(
+                &sequence, &open, &models, degrade, seed, crx, &utx, &repaint,
+            ) {
                 let _ = utx.send(Update::Error(e.to_string()));
                 repaint();
             }
@@ -207,8 +210,10 @@ struct CleanBranch<'a> {
     runners: Vec<ModelRunner>,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn work(
     sequence: &str,
+    open: &OpenOptions,
     model_paths: &[PathBuf],
     degrade: DegradeConfig,
     seed: u64,
@@ -217,11 +222,9 @@ fn work(
     repaint: &dyn Fn(),
 ) -> Result<(), AppError> {
     let seq: Box<dyn Sequence> =
-        open_sequence(sequence, &OpenOptions::default()).map_err(|source| {
-            AppError::OpenSequence {
-                sequence: sequence.to_string(),
-                source,
-            }
+        open_sequence(sequence, open).map_err(|source| AppError::OpenSequence {
+            sequence: sequence.to_string(),
+            source,
         })?;
     let runners = load(model_paths, seed)?;
     let send = |u: Update| -> bool {

@@ -1,5 +1,6 @@
 //! `selectfusion app`: the live panel.
 
+use super::args::SequenceArgs;
 use anyhow::Result;
 use selectfusion::app::{PanelSettings, run_app};
 use std::path::PathBuf;
@@ -10,9 +11,12 @@ use std::path::PathBuf;
 /// the settings saved at the last launch.
 #[derive(clap::Args)]
 pub struct AppArgs {
-    /// Sequence (path or synthetic spec) instead of the saved one.
+    /// Sequence (path or synthetic spec) instead of the saved one; the sequence options below
+    /// go with it (without --sequence the saved sequence keeps its saved options).
     #[arg(long)]
     sequence: Option<String>,
+    #[command(flatten)]
+    open: SequenceArgs,
     /// Models instead of the saved ones, repeatable.
     #[arg(long = "model")]
     models: Vec<PathBuf>,
@@ -26,6 +30,7 @@ impl AppArgs {
     pub fn run(self) -> Result<()> {
         let Self {
             sequence,
+            open,
             models,
             settings,
         } = self;
@@ -33,6 +38,7 @@ impl AppArgs {
         let mut s = PanelSettings::load(&path)?;
         if let Some(seq) = sequence {
             s.sequence = seq;
+            s.open = open.options();
         }
         if !models.is_empty() {
             s.models = models;

@@ -1,5 +1,6 @@
-//! Argument groups shared by several subcommands: MCAP topics (reading sequences) and
-//! degradations (wherever a stream is degraded); output-folder creation.
+//! Argument groups shared by several subcommands: how sequences are opened (MCAP topics, the
+//! KITTI poses file; on every command that opens one), degradations (wherever a stream is
+//! degraded); output-folder creation.
 
 use anyhow::{Context, Result};
 use selectfusion::data::mcap::McapTopics;
@@ -46,12 +47,25 @@ impl TopicArgs {
             ..McapTopics::default()
         }
     }
+}
 
-    /// Options for opening a sequence with these topics.
-    pub fn open_options(&self, kitti_poses: Option<PathBuf>) -> OpenOptions {
+/// How sequences are opened: the same options on every command that opens one.
+#[derive(clap::Args, Clone)]
+pub struct SequenceArgs {
+    /// KITTI odometry: the ground-truth pose file (default ../../poses/XX.txt beside the
+    /// sequence folder).
+    #[arg(long)]
+    kitti_poses: Option<PathBuf>,
+    #[command(flatten)]
+    topics: TopicArgs,
+}
+
+impl SequenceArgs {
+    /// The options as [`open_sequence`] takes them.
+    pub fn options(&self) -> OpenOptions {
         OpenOptions {
-            topics: self.topics(),
-            kitti_poses,
+            topics: self.topics.topics(),
+            kitti_poses: self.kitti_poses.clone(),
         }
     }
 }

@@ -1,6 +1,6 @@
 //! `selectfusion degrade`: apply degradations to a sequence and report what was applied.
 
-use super::args::{DegradeArgs, TopicArgs, create_parent_dir, open};
+use super::args::{DegradeArgs, SequenceArgs, create_parent_dir, open};
 use super::progress::frames_bar;
 use anyhow::Result;
 use selectfusion::data::Sequence;
@@ -28,7 +28,7 @@ pub struct DegradeCommandArgs {
     #[arg(long, default_value = "recordings/degraded.png")]
     preview: PathBuf,
     #[command(flatten)]
-    topics: TopicArgs,
+    open: SequenceArgs,
 }
 
 impl DegradeCommandArgs {
@@ -40,10 +40,10 @@ impl DegradeCommandArgs {
             report,
             preview_frames,
             preview,
-            topics,
+            open: open_args,
         } = self;
         let cfg = degrade.config_seeded(0)?;
-        let seq = open(&path, &topics.open_options(None))?;
+        let seq = open(&path, &open_args.options())?;
         run_degrade(seq.as_ref(), cfg, &report, &preview_frames, &preview)
     }
 }

@@ -23,6 +23,7 @@ impl DemoArgs {
         let Self { frames } = self;
         run_and_record(
             &shipped::demo_sequence(frames),
+            &Default::default(),
             &shipped::demo_models(),
             DegradeConfig::from_preset(shipped::DEMO_PRESET, 0),
             0,

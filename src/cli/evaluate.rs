@@ -1,12 +1,11 @@
 //! `selectfusion evaluate`: trained models over held-out sequences, with baselines and the mask
 //! analysis ([`SequenceReport`]).
 
-use super::args::{DegradeArgs, open};
+use super::args::{DegradeArgs, SequenceArgs, open};
 use super::progress::frames_bar;
 use anyhow::{Context, Result};
 use selectfusion::analysis::evaluation::SequenceReport;
 use selectfusion::analysis::run_trajectories;
-use selectfusion::data::OpenOptions;
 use selectfusion::data::kitti::write_atomically;
 use selectfusion::eval::{KittiConfig, TrajectoryFormat, write_trajectory};
 use selectfusion::pipeline::{FrameResult, ModelRunner, run};
@@ -23,6 +22,8 @@ pub struct EvaluateArgs {
     /// Sequences (paths or synthetic specs), repeatable.
     #[arg(long = "sequence", required = true)]
     sequences: Vec<String>,
+    #[command(flatten)]
+    open: SequenceArgs,
     #[command(flatten)]
     degrade: DegradeArgs,
     /// Seed of inference-time Gumbel noise.
@@ -52,11 +53,13 @@ impl EvaluateArgs {
         let Self {
             models,
             sequences,
+            open: open_args,
             degrade,
             seed,
             json,
             trajectories,
         } = self;
+        let open_options = open_args.options();
         let cfg = degrade.config_seeded(0)?;
         let kitti = KittiConfig::default();
         if let Some(dir) = &trajectories {
@@ -64,7 +67,7 @@ impl EvaluateArgs {
         }
         let mut reports = Vec::new();
         for (seq_index, spec) in sequences.iter().enumerate() {
-            let seq = open(spec, &OpenOptions::default())?;
+            let seq = open(spec, &open_options)?;
             let mut runners = models
                 .iter()
                 .map(|p| {

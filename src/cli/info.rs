@@ -1,10 +1,9 @@
 //! `selectfusion info`: summarise a sequence in any supported format.
 
-use super::args::{TopicArgs, open};
+use super::args::{SequenceArgs, open};
 use super::progress::frames_bar;
 use anyhow::Result;
 use selectfusion::data::{Sequence, SequenceSummary};
-use std::path::PathBuf;
 
 /// Summarise a sequence in any supported format by reading all of it: frames, rates,
 /// duration, path length, sensors, calibration. PATH is an .mcap file, a folder (EuRoC,
@@ -13,14 +12,11 @@ use std::path::PathBuf;
 pub struct InfoArgs {
     /// The sequence.
     path: String,
-    /// KITTI odometry: the ground-truth pose file (default ../../poses/XX.txt).
-    #[arg(long)]
-    kitti_poses: Option<PathBuf>,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
     #[command(flatten)]
-    topics: TopicArgs,
+    open: SequenceArgs,
 }
 
 impl InfoArgs {
@@ -28,11 +24,10 @@ impl InfoArgs {
     pub fn run(self) -> Result<()> {
         let Self {
             path,
-            kitti_poses,
             json,
-            topics,
+            open: open_args,
         } = self;
-        let seq = open(&path, &topics.open_options(kitti_poses))?;
+        let seq = open(&path, &open_args.options())?;
         let pb = frames_bar(seq.frame_count() as u64, "reading");
         let summary = SequenceSummary::compute(seq.as_ref(), |n| pb.set_position(n as u64))?;
         pb.finish_and_clear();

@@ -1,6 +1,6 @@
 //! `selectfusion preview`: a contact sheet of some frames of a sequence.
 
-use super::args::{TopicArgs, open};
+use super::args::{SequenceArgs, open};
 use anyhow::Result;
 use selectfusion::data::preview::{contact_sheet, save_png};
 use std::path::PathBuf;
@@ -18,7 +18,7 @@ pub struct PreviewArgs {
     #[arg(long, default_value = "recordings/preview.png")]
     out: PathBuf,
     #[command(flatten)]
-    topics: TopicArgs,
+    open: SequenceArgs,
 }
 
 impl PreviewArgs {
@@ -28,9 +28,9 @@ impl PreviewArgs {
             path,
             frames,
             out,
-            topics,
+            open: open_args,
         } = self;
-        let seq = open(&path, &topics.open_options(None))?;
+        let seq = open(&path, &open_args.options())?;
         let sheet = contact_sheet(seq.as_ref(), &frames)?;
         save_png(&sheet, &out)?;
         println!(

@@ -1,7 +1,7 @@
 //! `selectfusion run`: models in lock-step on one degraded stream, written to a Rerun recording
 //! or streamed to a viewer; [`run_and_record`] also serves `demo`.
 
-use super::args::{DegradeArgs, create_parent_dir, open};
+use super::args::{DegradeArgs, SequenceArgs, create_parent_dir, open};
 use super::progress::frames_bar;
 use anyhow::{Context, Result};
 use selectfusion::analysis::{ModelMetrics, metrics_table, model_metrics};
@@ -26,6 +26,8 @@ pub struct RunArgs {
     /// Model weights (config JSON beside each), repeatable.
     #[arg(long = "model", required = true)]
     models: Vec<PathBuf>,
+    #[command(flatten)]
+    open: SequenceArgs,
     #[command(flatten)]
     degrade: DegradeArgs,
     /// Seed of hard-mask noise at inference and (unless --degrade-seed) of the
@@ -53,6 +55,7 @@ impl RunArgs {
         let Self {
             sequence,
             models,
+            open: open_args,
             degrade,
             seed,
             save,
@@ -68,6 +71,7 @@ impl RunArgs {
         };
         run_and_record(
             &sequence,
+            &open_args.options(),
             &models,
             degrade.config_seeded(seed)?,
             seed,
@@ -87,13 +91,14 @@ struct MetricsFile<'a> {
 /// and prints the side-by-side table.
 pub fn run_and_record(
     sequence: &str,
+    open_options: &OpenOptions,
     models: &[PathBuf],
     degrade: DegradeConfig,
     seed: u64,
     sink: &RecordSink,
     metrics_path: Option<&Path>,
 ) -> Result<()> {
-    let seq = open(sequence, &OpenOptions::default())?;
+    let seq = open(sequence, open_options)?;
     let mut runners = models
         .iter()
         .map(|p| {

@@ -1,5 +1,6 @@
 //! `selectfusion study`: the paper's study over held-out sequences and test sets.
 
+use super::args::SequenceArgs;
 use super::progress::styled;
 use anyhow::Result;
 use selectfusion::model::Task;
@@ -41,6 +42,8 @@ pub struct StudyArgs {
     /// Output folder for study.md, study.csv, study.json.
     #[arg(long, default_value = "recordings/study")]
     out_dir: PathBuf,
+    #[command(flatten)]
+    open: SequenceArgs,
 }
 
 impl StudyArgs {
@@ -55,6 +58,7 @@ impl StudyArgs {
             test_sets,
             kitti_lengths,
             out_dir,
+            open,
         } = self;
         let cfg = StudyConfig {
             models: if models.is_empty() {
@@ -74,6 +78,7 @@ impl StudyArgs {
                 test_sets
             },
             kitti_lengths_m: (!kitti_lengths.is_empty()).then_some(kitti_lengths),
+            open: open.options(),
         };
         let total = cfg.seeds.len() * cfg.sequences.len() * cfg.test_sets.len();
         let pb = styled(

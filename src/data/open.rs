@@ -3,15 +3,26 @@
 use super::mcap::{McapSequence, McapTopics};
 use super::synthetic::SyntheticSpec;
 use super::{DataError, Result, Sequence};
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// Options for [`open_sequence`].
-#[derive(Debug, Clone, Default)]
+/// Options for [`open_sequence`]: the same on every command that opens a sequence, in study
+/// configs and in training recipes (`[data.open]`, `[data.open.topics]`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct OpenOptions {
     /// MCAP topic names.
     pub topics: McapTopics,
     /// KITTI odometry ground-truth pose file (default `../../poses/XX.txt`).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub kitti_poses: Option<PathBuf>,
+}
+
+impl OpenOptions {
+    /// Whether these are the defaults (recipes leave them out when written back).
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
 }
 
 /// Opens `input`: a synthetic spec (`synthetic:driving?seed=3&frames=800`, see

@@ -130,6 +130,7 @@ pub(super) fn model_pairing(cfg: &ModelConfig) -> PairingConfig {
 #[allow(clippy::too_many_arguments)]
 pub fn build_dataset(
     sequences: &[String],
+    open: &OpenOptions,
     cfg: &ModelConfig,
     augment: &DegradeConfig,
     t: usize,
@@ -148,7 +149,7 @@ pub fn build_dataset(
     let proj = RangeProjection::HDL32;
     let mut n = 0usize;
     for (si, spec) in sequences.iter().enumerate() {
-        let seq = open_sequence(spec, &OpenOptions::default())?;
+        let seq = open_sequence(spec, open)?;
         let mut aug = augment.clone();
         aug.seed = crate::rng::derive_seed(augment.seed, "augment", si as u64);
         let start = n;

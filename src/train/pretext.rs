@@ -124,6 +124,7 @@ pub(super) struct DenseTarget<'a, F> {
 /// samples so far to `progress`.
 fn dense_set<F>(
     sequences: &[String],
+    open: &crate::data::OpenOptions,
     cfg: &crate::model::ModelConfig,
     spec: &DenseTarget<F>,
     device: &candle_core::Device,
@@ -132,14 +133,14 @@ fn dense_set<F>(
 where
     F: Fn(&crate::data::FramePair, &crate::sensors::Calibration) -> Option<Vec<f32>>,
 {
-    use crate::data::{OpenOptions, open_sequence};
+    use crate::data::open_sequence;
     let (h, w) = (spec.h, spec.w);
     let pairing = super::dataset::model_pairing(cfg);
     let proj = crate::sensors::RangeProjection::HDL32;
     let mut inputs = Vec::new();
     let mut targets: Vec<Vec<Tensor>> = vec![Vec::new(); spec.strides.len()];
     for name in sequences {
-        let seq = open_sequence(name, &OpenOptions::default())?;
+        let seq = open_sequence(name, open)?;
         let calib = seq.info().calibration.clone();
         for pair in crate::data::FramePairs::new(seq.as_ref(), pairing) {
             let pair = pair?;
@@ -181,8 +182,9 @@ where
 {
     report.begin(label, 0);
     let step = |n: usize| report.step(n as u64, String::new());
-    let train = dense_set(&recipe.data.train, cfg, spec, device, step)?;
-    let val = dense_set(&recipe.data.validation, cfg, spec, device, step)?;
+    let open = &recipe.data.open;
+    let train = dense_set(&recipe.data.train, open, cfg, spec, device, step)?;
+    let val = dense_set(&recipe.data.validation, open, cfg, spec, device, step)?;
     report.end();
     Ok((train, val))
 }

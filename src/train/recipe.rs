@@ -1,6 +1,7 @@
 //! Training recipes (TOML).
 
 use super::{Result, TrainError};
+use crate::data::OpenOptions;
 use crate::degrade::DegradeConfig;
 use crate::model::{ModelKind, Preset, Task};
 use serde::{Deserialize, Serialize};
@@ -18,6 +19,9 @@ pub struct DataSpec {
     /// (empty: clean). Validation stays clean.
     #[serde(default)]
     pub augment: Augment,
+    /// How the sequences are opened (MCAP topics, KITTI poses file); defaults when absent.
+    #[serde(default, skip_serializing_if = "OpenOptions::is_default")]
+    pub open: OpenOptions,
 }
 
 /// A recipe's degradation augmentation, parsed when the recipe is read (written back as the

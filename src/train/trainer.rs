@@ -438,6 +438,7 @@ fn training_data(
     report.begin(format!("{} data", recipe.name), 0);
     let mut train_set = build_dataset(
         &recipe.data.train,
+        &recipe.data.open,
         cfg,
         &augment,
         t,
@@ -448,6 +449,7 @@ fn training_data(
     )?;
     let mut val_set = build_dataset(
         &recipe.data.validation,
+        &recipe.data.open,
         cfg,
         &DegradeConfig::clean(recipe.seed),
         t,

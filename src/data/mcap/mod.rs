@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 /// Topic names of the sensor streams. Defaults are what `selectfusion generate` writes; when a
 /// configured topic is absent, the reader falls back to the only topic of the right type.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct McapTopics {
     /// sensor_msgs/Image or CompressedImage: the camera.
     pub image: String,

@@ -1,0 +1,117 @@
+//! The command line: the same sequence options on every command that opens a sequence.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn selectfusion(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_selectfusion"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap()
+}
+
+fn shared(p: &str) -> PathBuf {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data")
+        .join(p);
+    assert!(path.exists(), "expected {}", path.display());
+    path
+}
+
+/// A KITTI odometry folder (`times.txt`, `calib.txt`, `image_2/`, `velodyne/`) of `frames`
+/// frames whose ground truth (the first real poses of KITTI 07) lies in `gt/drive.txt`, not
+/// where the devkit layout puts it.
+fn kitti_folder_with_poses_elsewhere(root: &Path, frames: usize) -> (PathBuf, PathBuf) {
+    let seq = root.join("seq");
+    std::fs::create_dir_all(seq.join("image_2")).unwrap();
+    std::fs::create_dir_all(seq.join("velodyne")).unwrap();
+    std::fs::create_dir_all(root.join("gt")).unwrap();
+    let all = std::fs::read_to_string(shared("kitti_poses/07.txt")).unwrap();
+    let poses: String = all.lines().take(frames).map(|l| format!("{l}\n")).collect();
+    let gt = root.join("gt/drive.txt");
+    std::fs::write(&gt, poses).unwrap();
+    let times: String = (0..frames)
+        .map(|i| format!("{:.6e}\n", i as f64 * 0.103672))
+        .collect();
+    std::fs::write(seq.join("times.txt"), times).unwrap();
+    std::fs::write(
+        seq.join("calib.txt"),
+        "P0: 7.070912e+02 0.000000e+00 6.018873e+02 0.000000e+00 0.000000e+00 7.070912e+02 1.831104e+02 0.000000e+00 0.000000e+00 0.000000e+00 1.000000e+00 0.000000e+00\n\
+         P2: 7.070912e+02 0.000000e+00 6.018873e+02 4.688783e+01 0.000000e+00 7.070912e+02 1.831104e+02 1.178601e-01 0.000000e+00 0.000000e+00 1.000000e+00 6.203223e-03\n\
+         Tr: -1.857739e-03 -9.999659e-01 -8.039975e-03 -4.784029e-03 -6.481465e-03 8.051860e-03 -9.999466e-01 -7.337429e-02 9.999773e-01 -1.805528e-03 -6.496203e-03 -3.339968e-01\n",
+    )
+    .unwrap();
+    for i in 0..frames {
+        let img = image::RgbImage::from_fn(124, 38, |x, y| {
+            image::Rgb([
+                (x as u8).wrapping_mul(7).wrapping_add(i as u8),
+                y as u8 * 5,
+                90,
+            ])
+        });
+        img.save(seq.join(format!("image_2/{i:06}.png"))).unwrap();
+        let pts: Vec<u8> = (0..200)
+            .flat_map(|k| {
+                let a = k as f32 * 0.0314;
+                [10.0 * a.cos(), 10.0 * a.sin(), -1.0 + 0.01 * k as f32, 0.5]
+            })
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        std::fs::write(seq.join(format!("velodyne/{i:06}.bin")), pts).unwrap();
+    }
+    (seq, gt)
+}
+
+#[test]
+fn kitti_poses_option_reaches_evaluate_and_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (seq, gt) = kitti_folder_with_poses_elsewhere(dir.path(), 12);
+    let (seq, gt) = (seq.to_str().unwrap(), gt.to_str().unwrap());
+    let model = "assets/models/lvo-vision.safetensors";
+    let without = selectfusion(&["evaluate", "--model", model, "--sequence", seq]);
+    let with = selectfusion(&[
+        "evaluate",
+        "--model",
+        model,
+        "--sequence",
+        seq,
+        "--kitti-poses",
+        gt,
+    ]);
+    let text = |o: &std::process::Output| {
+        format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        )
+    };
+    assert!(with.status.success(), "{}", text(&with));
+    assert!(text(&with).contains("ATE"), "{}", text(&with));
+    // Without the poses file the folder has no ground truth: no model rows, no baselines.
+    assert!(
+        text(&with).contains("lvo-vision  vision"),
+        "{}",
+        text(&with)
+    );
+    assert!(text(&with).contains("constant-velocity"), "{}", text(&with));
+    assert!(
+        !text(&without).contains("lvo-vision  vision"),
+        "{}",
+        text(&without)
+    );
+    let rrd = dir.path().join("run.rrd");
+    let run = selectfusion(&[
+        "run",
+        "--model",
+        model,
+        "--sequence",
+        seq,
+        "--kitti-poses",
+        gt,
+        "--save",
+        rrd.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", text(&run));
+    assert!(rrd.is_file());
+}
