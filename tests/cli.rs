@@ -115,3 +115,34 @@ fn kitti_poses_option_reaches_evaluate_and_run() {
     assert!(run.status.success(), "{}", text(&run));
     assert!(rrd.is_file());
 }
+
+#[test]
+fn eval_warns_once_per_file_with_repeated_timestamps() {
+    let out = selectfusion(&[
+        "eval",
+        "tests/evo/gt_repeats.tum",
+        "tests/evo/est_repeats.tum",
+        "--format",
+        "tum",
+        "--align",
+        "se3",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let warnings: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("warning:"))
+        .collect();
+    assert_eq!(warnings.len(), 2, "{stderr}");
+    assert!(
+        warnings[0].contains("gt_repeats.tum: 8 rows repeat") && warnings[0].contains("line 22"),
+        "{stderr}"
+    );
+    assert!(
+        warnings[1].contains("est_repeats.tum: 5 rows repeat"),
+        "{stderr}"
+    );
+    // evo 1.38.1 on the same files (tests/evo/golden.json, case repeated_both): 0.018857 m.
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("0.018857"), "{stdout}");
+}

@@ -4,7 +4,8 @@
 use anyhow::Result;
 use selectfusion::data::kitti::write_atomically;
 use selectfusion::eval::{
-    Alignment, EvalConfig, KittiConfig, RpeDelta, TrajectoryFormat, evaluate, read_trajectory,
+    Alignment, EvalConfig, KittiConfig, RpeDelta, Trajectory, TrajectoryFormat, evaluate,
+    read_trajectory_file,
 };
 use std::path::{Path, PathBuf};
 
@@ -85,8 +86,8 @@ impl EvalArgs {
             json,
             csv,
         } = self;
-        let reference = read_trajectory(&gt, gt_format.unwrap_or(format), gt_times.as_deref())?;
-        let mut estimate = read_trajectory(&est, est_format.unwrap_or(format), None)?;
+        let reference = read_noting_repeats(&gt, gt_format.unwrap_or(format), gt_times.as_deref())?;
+        let mut estimate = read_noting_repeats(&est, est_format.unwrap_or(format), None)?;
         if estimate.times_ns.is_none()
             && reference.times_ns.is_some()
             && estimate.len() == reference.len()
@@ -131,4 +132,29 @@ impl EvalArgs {
         }
         Ok(())
     }
+}
+
+/// Reads a trajectory file and warns (on stderr) where rows repeat a timestamp: they are kept
+/// and associated as evo does.
+fn read_noting_repeats(
+    path: &Path,
+    format: TrajectoryFormat,
+    times: Option<&Path>,
+) -> Result<Trajectory> {
+    let file = read_trajectory_file(path, format, times)?;
+    if let Some(r) = file.repeated_stamps {
+        let rows = if r.count == 1 {
+            "row repeats"
+        } else {
+            "rows repeat"
+        };
+        eprintln!(
+            "warning: {}: {} {rows} the timestamp of the row before (first at line {}); kept and \
+             associated as evo does",
+            path.display(),
+            r.count,
+            r.first_line
+        );
+    }
+    Ok(file.trajectory)
 }

@@ -2,7 +2,9 @@
 //! `mav0/state_groundtruth_estimate0`. The body frame is the IMU frame (`T_BS` of imu0 is the
 //! identity in EuRoC); camera `T_BS` is `body_from_camera`.
 
-use super::text::{read_text, read_timed_rows};
+use super::text::{
+    RepeatedStamps, Row, read_text, read_timed_rows, read_timed_rows_keeping_repeats,
+};
 use super::{
     DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SequenceStreams,
     SourceFormat, load_image,
@@ -172,23 +174,29 @@ fn read_ground_truth(dir: &Path) -> Result<Vec<PoseStamped>> {
     Ok(Vec::new())
 }
 
-/// Reads EuRoC-style pose rows `t_ns, px, py, pz, qw, qx, qy, qz, ...`.
+/// Reads EuRoC-style pose rows `t_ns, px, py, pz, qw, qx, qy, qz, ...`; timestamps must
+/// strictly increase.
 pub fn read_euroc_pose_csv(csv: &Path) -> Result<Vec<PoseStamped>> {
-    read_timed_rows(
-        csv,
-        |row| {
-            row.expect_fields(csv, 8)?;
-            let v: [f64; 7] = row.f64s(csv, 1)?;
-            let pose =
-                pose_from_translation_quaternion_xyzw([v[0], v[1], v[2]], [v[4], v[5], v[6], v[3]])
-                    .ok_or_else(|| DataError::parse(csv, row.line, "quaternion has zero norm"))?;
-            Ok(PoseStamped {
-                t_ns: row.nanos(csv, 0)?,
-                world_from_body: pose,
-            })
-        },
-        |s| s.t_ns,
-    )
+    read_timed_rows(csv, |row| euroc_pose(csv, row), |s| s.t_ns)
+}
+
+/// Reads EuRoC-style pose rows as evo does: rows may repeat the previous row's timestamp (they
+/// are kept, and counted).
+pub fn read_euroc_pose_csv_keeping_repeats(
+    csv: &Path,
+) -> Result<(Vec<PoseStamped>, Option<RepeatedStamps>)> {
+    read_timed_rows_keeping_repeats(csv, |row| euroc_pose(csv, row), |s| s.t_ns)
+}
+
+fn euroc_pose(csv: &Path, row: &Row) -> Result<PoseStamped> {
+    row.expect_fields(csv, 8)?;
+    let v: [f64; 7] = row.f64s(csv, 1)?;
+    let pose = pose_from_translation_quaternion_xyzw([v[0], v[1], v[2]], [v[4], v[5], v[6], v[3]])
+        .ok_or_else(|| DataError::parse(csv, row.line, "quaternion has zero norm"))?;
+    Ok(PoseStamped {
+        t_ns: row.nanos(csv, 0)?,
+        world_from_body: pose,
+    })
 }
 
 fn read_camera_yaml(yaml: &Path) -> Result<(CameraIntrinsics, Pose)> {

@@ -166,19 +166,68 @@ pub fn parse_seconds_to_nanos(s: &str) -> Option<i64> {
 /// strictly increase, naming the lines at fault.
 pub fn read_timed_rows<T>(
     path: &Path,
-    mut parse: impl FnMut(&Row) -> Result<T>,
+    parse: impl FnMut(&Row) -> Result<T>,
     time_of: impl Fn(&T) -> i64,
 ) -> Result<Vec<T>> {
+    let (out, times, lines) = parse_timed_rows(path, parse, time_of)?;
+    check_strictly_increasing(&path.display().to_string(), &times, &line_labels(&lines))?;
+    Ok(out)
+}
+
+/// Rows of a file whose timestamps repeat: how many rows carry the timestamp of the row before
+/// them, and the line of the first such row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct RepeatedStamps {
+    /// Rows whose timestamp equals the previous row's.
+    pub count: usize,
+    /// 1-based line of the first of them.
+    pub first_line: usize,
+}
+
+/// Like [`read_timed_rows`], but rows may repeat the previous row's timestamp (as public
+/// benchmark trajectories do and evo accepts); they are kept and counted. Timestamps that go
+/// back are still an error.
+pub fn read_timed_rows_keeping_repeats<T>(
+    path: &Path,
+    parse: impl FnMut(&Row) -> Result<T>,
+    time_of: impl Fn(&T) -> i64,
+) -> Result<(Vec<T>, Option<RepeatedStamps>)> {
+    let (out, times, lines) = parse_timed_rows(path, parse, time_of)?;
+    let mut repeated: Option<RepeatedStamps> = None;
+    for i in 1..times.len() {
+        if times[i] == times[i - 1] {
+            repeated
+                .get_or_insert(RepeatedStamps {
+                    count: 0,
+                    first_line: lines[i],
+                })
+                .count += 1;
+        } else if times[i] < times[i - 1] {
+            check_strictly_increasing(&path.display().to_string(), &times, &line_labels(&lines))?;
+        }
+    }
+    Ok((out, repeated))
+}
+
+/// Parsed rows, their timestamps, and their 1-based line numbers.
+fn parse_timed_rows<T>(
+    path: &Path,
+    mut parse: impl FnMut(&Row) -> Result<T>,
+    time_of: impl Fn(&T) -> i64,
+) -> Result<(Vec<T>, Vec<i64>, Vec<usize>)> {
     let text = read_text(path)?;
     let mut out = Vec::new();
-    let mut labels = Vec::new();
+    let mut lines = Vec::new();
     for row in rows(&text) {
         out.push(parse(&row)?);
-        labels.push(format!("line {}", row.line));
+        lines.push(row.line);
     }
     let times: Vec<i64> = out.iter().map(&time_of).collect();
-    check_strictly_increasing(&path.display().to_string(), &times, &labels)?;
-    Ok(out)
+    Ok((out, times, lines))
+}
+
+fn line_labels(lines: &[usize]) -> Vec<String> {
+    lines.iter().map(|l| format!("line {l}")).collect()
 }
 
 /// Checks that timestamps strictly increase; the error names the source and both entries.

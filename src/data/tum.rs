@@ -1,7 +1,7 @@
 //! TUM RGB-D folders (`rgb.txt`, `depth.txt`, `groundtruth.txt`, `accelerometer.txt`) and the
 //! TUM trajectory format `t tx ty tz qx qy qz qw` (seconds).
 
-use super::text::read_timed_rows;
+use super::text::{RepeatedStamps, Row, read_timed_rows, read_timed_rows_keeping_repeats};
 use super::{
     DataError, Frame, ImuKind, Result, SensorSet, Sequence, SequenceInfo, SequenceStreams,
     SourceFormat, load_depth_png, load_image,
@@ -16,28 +16,34 @@ pub const TUM_DEPTH_UNITS_PER_METRE: f32 = 5000.0;
 /// Largest rgb/depth timestamp difference for association (the TUM tools' default 0.02 s).
 pub const TUM_ASSOCIATION_MAX_DIFF_NS: i64 = 20_000_000;
 
-/// Reads a TUM trajectory file (`t tx ty tz qx qy qz qw`, seconds) as `world_from_body`.
+/// Reads a TUM trajectory file (`t tx ty tz qx qy qz qw`, seconds) as `world_from_body`;
+/// timestamps must strictly increase.
 pub fn read_tum_trajectory(path: &Path) -> Result<Vec<PoseStamped>> {
-    read_timed_rows(
-        path,
-        |row| {
-            check_tum_columns(path, row)?;
-            let v: [f64; 7] = row.f64s(path, 1)?;
-            let pose =
-                pose_from_translation_quaternion_xyzw([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])
-                    .ok_or_else(|| DataError::parse(path, row.line, "quaternion has zero norm"))?;
-            Ok(PoseStamped {
-                t_ns: row.seconds_as_nanos(path, 0)?,
-                world_from_body: pose,
-            })
-        },
-        |s| s.t_ns,
-    )
+    read_timed_rows(path, |row| tum_pose(path, row), |s| s.t_ns)
+}
+
+/// Reads a TUM trajectory file as evo does: rows may repeat the previous row's timestamp (they
+/// are kept, and counted).
+pub fn read_tum_trajectory_keeping_repeats(
+    path: &Path,
+) -> Result<(Vec<PoseStamped>, Option<RepeatedStamps>)> {
+    read_timed_rows_keeping_repeats(path, |row| tum_pose(path, row), |s| s.t_ns)
+}
+
+fn tum_pose(path: &Path, row: &Row) -> Result<PoseStamped> {
+    check_tum_columns(path, row)?;
+    let v: [f64; 7] = row.f64s(path, 1)?;
+    let pose = pose_from_translation_quaternion_xyzw([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]])
+        .ok_or_else(|| DataError::parse(path, row.line, "quaternion has zero norm"))?;
+    Ok(PoseStamped {
+        t_ns: row.seconds_as_nanos(path, 0)?,
+        world_from_body: pose,
+    })
 }
 
 /// A TUM trajectory line has exactly the 8 columns `t tx ty tz qx qy qz qw` (as evo reads
 /// them); a line of another format gets a message naming the format it looks like.
-fn check_tum_columns(path: &Path, row: &crate::data::text::Row) -> Result<()> {
+fn check_tum_columns(path: &Path, row: &Row) -> Result<()> {
     let n = row.fields.len();
     if n == 8 && !row.commas {
         return Ok(());

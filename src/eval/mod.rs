@@ -15,7 +15,10 @@ pub use metrics::{
     RelocErrors, RpeDelta, Stats, TrajectoryErrors, ate, relocalization_errors, rpe,
 };
 pub use report::{EvalConfig, EvalReport, evaluate};
-pub use trajectory::{Trajectory, TrajectoryFormat, read_trajectory, write_trajectory};
+pub use trajectory::{
+    Trajectory, TrajectoryFile, TrajectoryFormat, read_trajectory, read_trajectory_file,
+    write_trajectory,
+};
 
 use std::path::PathBuf;
 

@@ -1,6 +1,7 @@
 //! Trajectories in TUM, KITTI and EuRoC formats.
 
 use super::Result;
+use crate::data::text::RepeatedStamps;
 use crate::data::{euroc, kitti, tum};
 use crate::geometry::{Pose, quaternion_xyzw};
 use crate::sensors::PoseStamped;
@@ -57,43 +58,78 @@ impl Trajectory {
     }
 }
 
-/// Reads a trajectory. `times` (KITTI only) is a file of one timestamp in seconds per line.
+/// A trajectory as read from its file, with what the file repeats.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrajectoryFile {
+    /// The poses.
+    pub trajectory: Trajectory,
+    /// Rows that repeat the previous row's timestamp (TUM and EuRoC files), kept as evo keeps
+    /// them.
+    pub repeated_stamps: Option<RepeatedStamps>,
+}
+
+/// Reads a trajectory as evo 1.38 reads it. `times` (KITTI only) is a file of one timestamp in
+/// seconds per line. Rows may repeat the previous row's timestamp: they are kept (and counted
+/// in [`TrajectoryFile::repeated_stamps`]), and association treats them as evo does.
+pub fn read_trajectory_file(
+    path: &Path,
+    format: TrajectoryFormat,
+    times: Option<&Path>,
+) -> Result<TrajectoryFile> {
+    let (stamped, repeated_stamps) = match format {
+        TrajectoryFormat::Kitti => {
+            return Ok(TrajectoryFile {
+                trajectory: read_kitti_trajectory(path, times)?,
+                repeated_stamps: None,
+            });
+        }
+        TrajectoryFormat::Tum => tum::read_tum_trajectory_keeping_repeats(path)?,
+        TrajectoryFormat::Euroc => euroc::read_euroc_pose_csv_keeping_repeats(path)?,
+    };
+    Ok(TrajectoryFile {
+        trajectory: Trajectory::from_stamped(&stamped),
+        repeated_stamps,
+    })
+}
+
+/// Reads a trajectory ([`read_trajectory_file`] without the note on repeated timestamps).
 pub fn read_trajectory(
     path: &Path,
     format: TrajectoryFormat,
     times: Option<&Path>,
 ) -> Result<Trajectory> {
-    Ok(match format {
-        TrajectoryFormat::Kitti => {
-            let poses = kitti::read_kitti_poses(path)?;
-            let times_ns = match times {
-                Some(t) => {
-                    let text = crate::data::text::read_text(t)?;
-                    let mut v = Vec::new();
-                    for row in crate::data::text::rows(&text) {
-                        v.push(row.seconds_as_nanos(t, 0)?);
-                    }
-                    if v.len() != poses.len() {
-                        return Err(crate::data::DataError::Parse {
-                            path: t.to_path_buf(),
-                            line: v.len(),
-                            message: format!(
-                                "{} timestamps for {} poses in {}",
-                                v.len(),
-                                poses.len(),
-                                path.display()
-                            ),
-                        }
-                        .into());
-                    }
-                    Some(v)
-                }
-                None => None,
-            };
-            Trajectory { times_ns, poses }
+    Ok(read_trajectory_file(path, format, times)?.trajectory)
+}
+
+fn read_kitti_trajectory(path: &Path, times: Option<&Path>) -> Result<Trajectory> {
+    let poses = kitti::read_kitti_poses(path)?;
+    let Some(t) = times else {
+        return Ok(Trajectory {
+            times_ns: None,
+            poses,
+        });
+    };
+    let text = crate::data::text::read_text(t)?;
+    let mut v = Vec::new();
+    for row in crate::data::text::rows(&text) {
+        v.push(row.seconds_as_nanos(t, 0)?);
+    }
+    if v.len() != poses.len() {
+        return Err(crate::data::DataError::Parse {
+            path: t.to_path_buf(),
+            line: v.len(),
+            message: format!(
+                "{} timestamps for {} poses in {}",
+                v.len(),
+                poses.len(),
+                path.display()
+            ),
         }
-        TrajectoryFormat::Tum => Trajectory::from_stamped(&tum::read_tum_trajectory(path)?),
-        TrajectoryFormat::Euroc => Trajectory::from_stamped(&euroc::read_euroc_pose_csv(path)?),
+        .into());
+    }
+    Ok(Trajectory {
+        times_ns: Some(v),
+        poses,
     })
 }
 
