@@ -13,8 +13,10 @@ jobs:
       - uses: actions/setup-python@v5
         with:
           python-version: "3.11"
-      # The tests read real sample data from ../shared/data (see the README); check it out
-      # beside the repository before this step in your own setup.
+      # The tests read real sample data from ../shared/data: fetched from its public sources
+      # (evo, Kimera-VIO, OpenVINS, tsdf-fusion-python, KITTI) and checked file by file against
+      # tests/test-data.sha256.
+      - run: python3 scripts/fetch_test_data.py --dest ../shared/data
       - run: cargo fmt --check
       - run: cargo clippy --all-targets --release -- -D warnings
       # .ci/run calls .ci/test (installs the Vulkan driver and Python packages, runs every
