@@ -1,5 +1,10 @@
 //! The run loop: source -> degrade -> models (lock-step, same degraded input) -> per-frame
 //! results. Headless runs, the study, evaluation and the panel share it ([`Stepper`]).
+//!
+//! Memory stays flat over a run's length: sinks (a recording, the panel) see each whole
+//! [`FrameResult`] while the loop runs, and what the run keeps for the analysis is the same
+//! result without its sensor data ([`FrameResult::without_sensor_data`]: frame indices, times,
+//! ground truth, degradations and every model's output).
 
 use crate::data::{DataError, FramePair, ImuWindowConfig, PairingConfig, Sequence};
 use crate::degrade::{Applied, DegradeConfig, DegradedPairs};
@@ -28,6 +33,31 @@ pub enum PipelineError {
     /// Models that cannot share one stream.
     #[error("{0}")]
     Incompatible(String),
+    /// A sink (recording, viewer) failed to take a frame.
+    #[error("writing frame {frame}: {source}")]
+    Sink {
+        /// Index of the later frame of the pair.
+        frame: usize,
+        /// What the sink reported.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+}
+
+/// Takes each whole frame pair result while the run loop runs (images, depth, LIDAR included).
+pub trait FrameSink {
+    /// Called once per frame pair, in order.
+    fn frame(&mut self, r: &FrameResult) -> Result<(), Box<dyn std::error::Error + Send + Sync>>;
+}
+
+/// An infallible per-frame callback as a [`FrameSink`].
+struct Callback<F>(F);
+
+impl<F: FnMut(&FrameResult)> FrameSink for Callback<F> {
+    fn frame(&mut self, r: &FrameResult) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        (self.0)(r);
+        Ok(())
+    }
 }
 
 /// One loaded model with its streaming state and integrated trajectory.
@@ -202,6 +232,25 @@ pub struct FrameResult {
 }
 
 impl FrameResult {
+    /// The result without its sensor data: both frames keep their index and time but drop
+    /// image, depth and LIDAR, and the IMU window is emptied. Everything the analysis reads
+    /// (ground truth, degradations, model outputs) stays.
+    pub fn without_sensor_data(mut self) -> Self {
+        let light = |f: &crate::data::Frame| {
+            std::sync::Arc::new(crate::data::Frame {
+                index: f.index,
+                t_ns: f.t_ns,
+                image: None,
+                depth: None,
+                lidar: None,
+            })
+        };
+        self.pair.prev = light(&self.pair.prev);
+        self.pair.curr = light(&self.pair.curr);
+        self.pair.imu_window = Vec::new();
+        self
+    }
+
     /// Model `i`'s position (m) and orientation (deg) error at the later frame; zero without
     /// ground truth.
     pub fn pose_error(&self, i: usize) -> (f64, f64) {
@@ -281,19 +330,34 @@ impl<'a> Stepper<'a> {
     }
 }
 
-/// Runs `models` over `seq` degraded by `degrade`, calling `on_frame` for each pair.
+/// Runs `models` over `seq` degraded by `degrade`, calling `on_frame` with each whole pair
+/// result; returns the results without their sensor data
+/// ([`FrameResult::without_sensor_data`]), so memory does not grow with images.
 pub fn run(
     seq: &dyn Sequence,
     models: &mut [ModelRunner],
     degrade: DegradeConfig,
-    mut on_frame: impl FnMut(&FrameResult),
+    on_frame: impl FnMut(&FrameResult),
+) -> Result<Vec<FrameResult>, PipelineError> {
+    run_into(seq, models, degrade, &mut Callback(on_frame))
+}
+
+/// [`run`] with a fallible sink: the run stops at the first frame the sink fails to take.
+pub fn run_into(
+    seq: &dyn Sequence,
+    models: &mut [ModelRunner],
+    degrade: DegradeConfig,
+    sink: &mut dyn FrameSink,
 ) -> Result<Vec<FrameResult>, PipelineError> {
     let mut stepper = Stepper::new(seq, models, degrade)?;
     let mut out = Vec::new();
     while let Some(r) = stepper.step(models) {
         let r = r?;
-        on_frame(&r);
-        out.push(r);
+        sink.frame(&r).map_err(|source| PipelineError::Sink {
+            frame: r.pair.curr.index,
+            source,
+        })?;
+        out.push(r.without_sensor_data());
     }
     Ok(out)
 }

@@ -6,7 +6,7 @@ use selectfusion::analysis::{ModelMetrics, model_metrics};
 use selectfusion::data::{Sequence, open_sequence};
 use selectfusion::degrade::DegradeConfig;
 use selectfusion::eval::KittiConfig;
-use selectfusion::pipeline::{FrameResult, ModelRunner, run};
+use selectfusion::pipeline::{FrameResult, ModelRunner, run, run_into};
 use selectfusion::record;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -28,6 +28,7 @@ fn rerun_cli(args: &[&str]) -> String {
 /// A run of the shipped `models` over `spec` under `cfg`, ready to be recorded.
 struct Run {
     seq: Box<dyn Sequence>,
+    model_paths: Vec<PathBuf>,
     runners: Vec<ModelRunner>,
     results: Vec<FrameResult>,
     cfg: DegradeConfig,
@@ -36,39 +37,63 @@ struct Run {
 impl Run {
     fn new(models: &[&str], spec: &str, cfg: DegradeConfig) -> Self {
         let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
-        let mut runners: Vec<ModelRunner> = models
+        let model_paths: Vec<PathBuf> = models
             .iter()
-            .map(|m| ModelRunner::load(&dir.join(format!("{m}.safetensors")), 0).unwrap())
+            .map(|m| dir.join(format!("{m}.safetensors")))
             .collect();
+        let mut runners = load(&model_paths);
         let seq = open_sequence(spec, &Default::default()).unwrap();
         let results = run(seq.as_ref(), &mut runners, cfg.clone(), |_| {}).unwrap();
         Self {
             seq,
+            model_paths,
             runners,
             results,
             cfg,
         }
     }
 
-    /// Records the run to `sink`.
+    /// Runs again (fresh models, the same seeds), recording each frame to `sink` as it passes.
     fn write(
         &self,
         sink: record::RecordSink,
         metrics: &[ModelMetrics],
     ) -> Result<(), record::RecordError> {
-        record::write_run(
-            &sink,
-            &record::RunContext {
-                sequence_name: "test",
-                calibration: &self.seq.info().calibration,
-                degrade: &self.cfg,
-                metrics,
-                inference_seed: 0,
-            },
-            &self.results,
-            &self.runners,
-        )
+        self.write_with(sink, metrics, record::ImageOptions::default())
     }
+
+    fn write_with(
+        &self,
+        sink: record::RecordSink,
+        metrics: &[ModelMetrics],
+        images: record::ImageOptions,
+    ) -> Result<(), record::RecordError> {
+        let mut runners = load(&self.model_paths);
+        let ctx = record::RunContext {
+            sequence_name: "test",
+            calibration: &self.seq.info().calibration,
+            degrade: &self.cfg,
+            inference_seed: 0,
+            images,
+        };
+        let mut recorder = record::RunRecorder::start(&sink, &ctx, &runners)?;
+        let results = run_into(
+            self.seq.as_ref(),
+            &mut runners,
+            self.cfg.clone(),
+            &mut recorder,
+        )
+        .expect("the run itself");
+        assert_eq!(results.len(), self.results.len(), "a rerun is the same run");
+        recorder.finish(&results, &runners, metrics)
+    }
+}
+
+fn load(paths: &[PathBuf]) -> Vec<ModelRunner> {
+    paths
+        .iter()
+        .map(|p| ModelRunner::load(p, 0).unwrap())
+        .collect()
 }
 
 #[test]

@@ -53,6 +53,15 @@ pub enum AppError {
         #[source]
         source: crate::pipeline::PipelineError,
     },
+    /// A frame's camera image could not be encoded for a later recording.
+    #[error("encoding the camera image of frame {frame}: {source}")]
+    EncodeImage {
+        /// Index of the frame.
+        frame: usize,
+        /// Why.
+        #[source]
+        source: image::ImageError,
+    },
     /// The run loop failed.
     #[error(transparent)]
     Run(#[from] crate::pipeline::PipelineError),

@@ -154,9 +154,17 @@ impl PanelApp {
             }
             Update::Frame(f) => {
                 self.arrivals.push(Instant::now());
+                // Only the newest frame's image is shown: earlier ones are let go, so the
+                // panel's memory grows by per-frame numbers only.
+                if let Some(prev) = self.frames.last_mut() {
+                    prev.image = None;
+                }
                 self.frames.push(*f);
             }
-            Update::Clean(f) => self.clean.push(*f),
+            Update::Clean(mut f) => {
+                f.image = None;
+                self.clean.push(*f);
+            }
             Update::Ended => {
                 self.ended = true;
                 self.playing = false;

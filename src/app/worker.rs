@@ -9,7 +9,7 @@ use crate::degrade::DegradeConfig;
 use crate::eval::KittiConfig;
 use crate::geometry::Pose;
 use crate::pipeline::{FrameResult, ModelDescriptor, ModelRunner, Stepper};
-use crate::record::{RecordSink, RunContext, write_run};
+use crate::record::{ImageOptions, RecordSink, RecordedImage, RunContext, RunRecorder};
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, Sender, SyncSender, TryRecvError, channel, sync_channel};
 use std::thread::JoinHandle;
@@ -247,6 +247,7 @@ fn work(
         runners,
         current: degrade,
         results: Vec::new(),
+        images: Vec::new(),
         clean: None,
         playing: false,
         pending_steps: 0,
@@ -298,7 +299,10 @@ struct WorkerState<'a> {
     stepper: Stepper<'a>,
     /// The degradation config in force (recorded with a saved run).
     current: DegradeConfig,
+    /// Every pair so far without its sensor data, and its camera image as a saved recording
+    /// logs it (JPEG): what saving or streaming the run later needs, and no more.
     results: Vec<FrameResult>,
+    images: Vec<Option<RecordedImage>>,
     clean: Option<CleanBranch<'a>>,
     playing: bool,
     pending_steps: usize,
@@ -353,6 +357,7 @@ impl<'a> WorkerState<'a> {
         record(
             self.seq,
             &self.results,
+            &self.images,
             &self.runners,
             &self.current,
             self.seed,
@@ -373,7 +378,19 @@ impl<'a> WorkerState<'a> {
         if !send(Update::Frame(Box::new(view(&r, self.t0_ns)))) {
             return Ok(false);
         }
-        self.results.push(r);
+        let image = match &r.pair.curr.image {
+            Some(img) => Some(
+                RecordedImage::encode(img, &ImageOptions::default()).map_err(|source| {
+                    AppError::EncodeImage {
+                        frame: r.pair.curr.index,
+                        source,
+                    }
+                })?,
+            ),
+            None => None,
+        };
+        self.images.push(image);
+        self.results.push(r.without_sensor_data());
         if let Some(b) = self.clean.as_mut() {
             match b.stepper.step(&mut b.runners) {
                 Some(c) => {
@@ -392,6 +409,7 @@ impl<'a> WorkerState<'a> {
 fn record(
     seq: &dyn Sequence,
     results: &[FrameResult],
+    images: &[Option<RecordedImage>],
     runners: &[ModelRunner],
     degrade: &DegradeConfig,
     seed: u64,
@@ -412,18 +430,20 @@ fn record(
     {
         return Update::Error(format!("{}: {e}", dir.display()));
     }
-    match write_run(
-        &sink,
-        &RunContext {
-            sequence_name: &seq.info().name,
-            calibration: &seq.info().calibration,
-            degrade,
-            metrics: &metrics,
-            inference_seed: seed,
-        },
-        results,
-        runners,
-    ) {
+    let ctx = RunContext {
+        sequence_name: &seq.info().name,
+        calibration: &seq.info().calibration,
+        degrade,
+        inference_seed: seed,
+        images: ImageOptions::default(),
+    };
+    let written = RunRecorder::start(&sink, &ctx, runners).and_then(|mut recorder| {
+        for (r, image) in results.iter().zip(images) {
+            recorder.log_frame_with_image(r, image.as_ref())?;
+        }
+        recorder.finish(results, runners, &metrics)
+    });
+    match written {
         Ok(()) => Update::Info(format!("{} frame pairs written to {target}", results.len())),
         Err(e) => Update::Error(e.to_string()),
     }

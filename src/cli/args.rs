@@ -70,6 +70,40 @@ impl SequenceArgs {
     }
 }
 
+/// How a recording logs images.
+#[derive(clap::Args, Clone)]
+pub struct ImageArgs {
+    /// JPEG quality (1-100) of recorded camera images.
+    #[arg(long, default_value_t = selectfusion::record::images::DEFAULT_JPEG_QUALITY)]
+    jpeg_quality: u8,
+    /// Record camera images uncompressed instead of as JPEG (about 10x larger).
+    #[arg(long, conflicts_with = "jpeg_quality")]
+    raw_images: bool,
+    /// Scale of recorded camera images (0.5: half width and height).
+    #[arg(long, default_value_t = 1.0)]
+    image_scale: f32,
+    /// Record depth images too (16-bit millimetres), at this scale (default 0.5).
+    #[arg(long, num_args = 0..=1, default_missing_value = "0.5")]
+    record_depth: Option<f32>,
+}
+
+impl ImageArgs {
+    /// The options as the recorder takes them (it checks their ranges).
+    pub fn options(&self) -> selectfusion::record::ImageOptions {
+        let Self {
+            jpeg_quality,
+            raw_images,
+            image_scale,
+            record_depth,
+        } = self;
+        selectfusion::record::ImageOptions {
+            jpeg_quality: (!raw_images).then_some(*jpeg_quality),
+            camera_scale: *image_scale,
+            depth_scale: *record_depth,
+        }
+    }
+}
+
 /// Sensor degradations (the same flags wherever a stream is degraded).
 #[derive(clap::Args, Clone)]
 pub struct DegradeArgs {

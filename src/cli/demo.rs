@@ -1,6 +1,6 @@
 //! `selectfusion demo`: the main job on the embedded default.
 
-use super::run::run_and_record;
+use super::run::{RunJob, run_and_record};
 use anyhow::Result;
 use selectfusion::degrade::DegradeConfig;
 use selectfusion::record::RecordSink;
@@ -21,14 +21,15 @@ impl DemoArgs {
     /// Runs the main job.
     pub fn run(self) -> Result<()> {
         let Self { frames } = self;
-        run_and_record(
-            &shipped::demo_sequence(frames),
-            &Default::default(),
-            &shipped::demo_models(),
-            DegradeConfig::from_preset(shipped::DEMO_PRESET, 0),
-            0,
-            &RecordSink::File(PathBuf::from("recordings/demo.rrd")),
-            Some(Path::new("recordings/demo.metrics.json")),
-        )
+        run_and_record(RunJob {
+            sequence: &shipped::demo_sequence(frames),
+            open_options: &Default::default(),
+            models: &shipped::demo_models(),
+            degrade: DegradeConfig::from_preset(shipped::DEMO_PRESET, 0),
+            seed: 0,
+            sink: &RecordSink::File(PathBuf::from("recordings/demo.rrd")),
+            images: Default::default(),
+            metrics_path: Some(Path::new("recordings/demo.metrics.json")),
+        })
     }
 }

@@ -1,7 +1,7 @@
 //! `selectfusion run`: models in lock-step on one degraded stream, written to a Rerun recording
 //! or streamed to a viewer; [`run_and_record`] also serves `demo`.
 
-use super::args::{DegradeArgs, SequenceArgs, create_parent_dir, open};
+use super::args::{DegradeArgs, ImageArgs, SequenceArgs, create_parent_dir, open};
 use super::progress::frames_bar;
 use anyhow::{Context, Result};
 use selectfusion::analysis::{ModelMetrics, metrics_table, model_metrics};
@@ -9,8 +9,8 @@ use selectfusion::data::OpenOptions;
 use selectfusion::data::kitti::write_atomically;
 use selectfusion::degrade::DegradeConfig;
 use selectfusion::eval::KittiConfig;
-use selectfusion::pipeline::{ModelRunner, run};
-use selectfusion::record::{RecordSink, RunContext, write_run};
+use selectfusion::pipeline::{FrameResult, FrameSink, ModelRunner, run_into};
+use selectfusion::record::{ImageOptions, RecordSink, RunContext, RunRecorder};
 use std::path::{Path, PathBuf};
 
 /// Run models over one (degraded) stream in lock-step and save everything to a Rerun
@@ -47,6 +47,8 @@ pub struct RunArgs {
     /// Metrics JSON to write.
     #[arg(long)]
     metrics: Option<PathBuf>,
+    #[command(flatten)]
+    images: ImageArgs,
 }
 
 impl RunArgs {
@@ -62,6 +64,7 @@ impl RunArgs {
             spawn,
             connect,
             metrics,
+            images,
         } = self;
         let sink = match (save, spawn, connect) {
             (_, true, _) => RecordSink::Spawn,
@@ -69,15 +72,16 @@ impl RunArgs {
             (Some(path), ..) => RecordSink::File(path),
             (None, ..) => RecordSink::File(PathBuf::from("recordings/run.rrd")),
         };
-        run_and_record(
-            &sequence,
-            &open_args.options(),
-            &models,
-            degrade.config_seeded(seed)?,
+        run_and_record(RunJob {
+            sequence: &sequence,
+            open_options: &open_args.options(),
+            models: &models,
+            degrade: degrade.config_seeded(seed)?,
             seed,
-            &sink,
-            metrics.as_deref(),
-        )
+            sink: &sink,
+            images: images.options(),
+            metrics_path: metrics.as_deref(),
+        })
     }
 }
 
@@ -87,17 +91,53 @@ struct MetricsFile<'a> {
     models: &'a [ModelMetrics],
 }
 
-/// Runs `models` on `sequence` under `degrade`, logs the run to `sink`, writes the metrics JSON
-/// and prints the side-by-side table.
-pub fn run_and_record(
-    sequence: &str,
-    open_options: &OpenOptions,
-    models: &[PathBuf],
-    degrade: DegradeConfig,
-    seed: u64,
-    sink: &RecordSink,
-    metrics_path: Option<&Path>,
-) -> Result<()> {
+/// One run to record: what `run` and `demo` ask for.
+pub struct RunJob<'a> {
+    /// Path or synthetic spec.
+    pub sequence: &'a str,
+    /// How the sequence is opened.
+    pub open_options: &'a OpenOptions,
+    /// Model weights files.
+    pub models: &'a [PathBuf],
+    /// Degradations.
+    pub degrade: DegradeConfig,
+    /// Seed of hard-mask noise at inference.
+    pub seed: u64,
+    /// Where the recording goes.
+    pub sink: &'a RecordSink,
+    /// How images are recorded.
+    pub images: ImageOptions,
+    /// Metrics JSON to write.
+    pub metrics_path: Option<&'a Path>,
+}
+
+/// The recorder and the progress bar, fed each frame while the run loop runs.
+struct RecordingProgress {
+    recorder: RunRecorder,
+    bar: indicatif::ProgressBar,
+}
+
+impl FrameSink for RecordingProgress {
+    fn frame(&mut self, r: &FrameResult) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        self.recorder.log_frame(r)?;
+        self.bar.set_position(r.pair.curr.index as u64 + 1);
+        Ok(())
+    }
+}
+
+/// Runs the job's models on its sequence, recording each frame as it passes; writes the
+/// metrics JSON and prints the side-by-side table.
+pub fn run_and_record(job: RunJob) -> Result<()> {
+    let RunJob {
+        sequence,
+        open_options,
+        models,
+        degrade,
+        seed,
+        sink,
+        images,
+        metrics_path,
+    } = job;
     let seq = open(sequence, open_options)?;
     let mut runners = models
         .iter()
@@ -110,29 +150,34 @@ pub fn run_and_record(
             })
         })
         .collect::<Result<Vec<_>>>()?;
-    let pb = frames_bar(seq.frame_count() as u64, "running");
-    let start = std::time::Instant::now();
-    let results = run(seq.as_ref(), &mut runners, degrade.clone(), |r| {
-        pb.set_position(r.pair.curr.index as u64 + 1)
-    })?;
-    pb.finish_and_clear();
-    let metrics = model_metrics(&results, &runners, &KittiConfig::default());
     if let RecordSink::File(p) = sink {
         create_parent_dir(p)?;
     }
     if let Some(p) = metrics_path {
         create_parent_dir(p)?;
     }
-    let log_start = std::time::Instant::now();
+    let start = std::time::Instant::now();
     let ctx = RunContext {
         sequence_name: &seq.info().name,
         calibration: &seq.info().calibration,
         degrade: &degrade,
-        metrics: &metrics,
         inference_seed: seed,
+        images,
     };
-    write_run(sink, &ctx, &results, &runners)?;
-    let log_secs = log_start.elapsed().as_secs_f64();
+    let mut sink_and_bar = RecordingProgress {
+        recorder: RunRecorder::start(sink, &ctx, &runners)?,
+        bar: frames_bar(seq.frame_count() as u64, "running"),
+    };
+    let results = run_into(
+        seq.as_ref(),
+        &mut runners,
+        degrade.clone(),
+        &mut sink_and_bar,
+    )?;
+    let RecordingProgress { recorder, bar } = sink_and_bar;
+    bar.finish_and_clear();
+    let metrics = model_metrics(&results, &runners, &KittiConfig::default());
+    recorder.finish(&results, &runners, &metrics)?;
     if let Some(path) = metrics_path {
         let text = serde_json::to_string_pretty(&MetricsFile { models: &metrics })?;
         write_atomically(path, text.as_bytes())?;
@@ -149,17 +194,20 @@ pub fn run_and_record(
     );
     print!("{}", metrics_table(&metrics).to_text(2));
     let target = match sink {
-        RecordSink::File(p) => format!(
-            "recording {} ({:.1} MB, ",
-            p.display(),
-            std::fs::metadata(p).map(|m| m.len()).unwrap_or(0) as f64 / 1e6
-        ),
-        RecordSink::Spawn => "streamed to a spawned viewer (".to_string(),
-        RecordSink::Connect(url) => format!("streamed to {url} ("),
+        RecordSink::File(p) => {
+            let bytes = std::fs::metadata(p).map(|m| m.len()).unwrap_or(0) as f64;
+            format!(
+                "recording {} ({:.1} MB, {:.0} KB per frame pair)",
+                p.display(),
+                bytes / 1e6,
+                bytes / 1e3 / results.len().max(1) as f64
+            )
+        }
+        RecordSink::Spawn => "streamed to a spawned viewer".to_string(),
+        RecordSink::Connect(url) => format!("streamed to {url}"),
     };
     println!(
-        "{target}logged in {log_secs:.1} s, {:.0} frames/s); metrics {}; {:.1} s in all",
-        results.len() as f64 / log_secs.max(1e-9),
+        "{target}; metrics {}; {:.1} s in all",
         metrics_path
             .map(|p| p.display().to_string())
             .unwrap_or_else(|| "-".into()),

@@ -1,12 +1,19 @@
 //! Rerun recordings of pipeline runs: entity paths and timelines (constants here, one place),
-//! static data once, per-frame images and poses, long series through the columnar API.
+//! static data once, per-frame images (JPEG by default, [`images`]) and poses as the run
+//! passes ([`RunRecorder`]), long series through the columnar API at the end.
 
-use crate::analysis::ModelMetrics;
-use crate::degrade::DegradeConfig;
+pub mod images;
+mod recorder;
+
+pub use images::{ImageOptions, RecordedImage};
+pub use recorder::{RunContext, RunRecorder};
+
 use crate::geometry::{Pose, quaternion_xyzw};
 use crate::pipeline::{FrameResult, ModelRunner};
 use std::path::PathBuf;
 
+/// Depth image of the camera (recorded on request, [`ImageOptions::depth_scale`]).
+pub const CAMERA_DEPTH: &str = "world/camera/depth";
 /// Timeline of frame indices.
 pub const TIMELINE_FRAME: &str = "frame";
 /// Timeline of sensor time (seconds since the first frame).
@@ -138,66 +145,6 @@ impl RecordSink {
     }
 }
 
-/// What a run recording shows besides the results: the sequence's name and calibration, the
-/// degradations and the metrics.
-pub struct RunContext<'a> {
-    /// Sequence name.
-    pub sequence_name: &'a str,
-    /// Calibration (camera intrinsics and mounting for the frustum, LIDAR mounting).
-    pub calibration: &'a crate::sensors::Calibration,
-    /// Degradation config.
-    pub degrade: &'a DegradeConfig,
-    /// Metrics per model.
-    pub metrics: &'a [ModelMetrics],
-    /// Seed of inference-time hard-mask noise (the degradation seed is in `degrade`).
-    pub inference_seed: u64,
-}
-
-/// Writes a whole run (results of [`crate::pipeline::run`]) to `sink`: a file goes through a
-/// temporary file renamed when complete.
-pub fn write_run(
-    sink: &RecordSink,
-    ctx: &RunContext,
-    results: &[FrameResult],
-    models: &[ModelRunner],
-) -> Result<(), RecordError> {
-    let err = |e: Box<dyn std::error::Error + Send + Sync>| RecordError::Rerun {
-        path: sink.describe(),
-        source: e,
-    };
-    let masked: Vec<String> = models
-        .iter()
-        .filter(|m| m.config().kind.has_mask())
-        .map(|m| m.name.clone())
-        .collect();
-    let builder = rerun::RecordingStreamBuilder::new("selectfusion")
-        .with_default_blueprint(default_blueprint(&masked));
-    match sink {
-        RecordSink::File(path) => crate::atomic_file::write_via_tmp(
-            path,
-            |tmp| {
-                let rec = builder.save(tmp).map_err(|e| err(e.into()))?;
-                log_run(&rec, ctx, results, models).map_err(err)?;
-                rec.flush_blocking().map_err(|e| err(e.into()))
-            },
-            |e| err(e.into()),
-        ),
-        RecordSink::Spawn | RecordSink::Connect(_) => {
-            let rec = match sink {
-                RecordSink::Spawn => builder.spawn(),
-                RecordSink::Connect(url) => builder.connect_grpc_opts(url.clone()),
-                RecordSink::File(_) => unreachable!("handled above"),
-            }
-            .map_err(|source| RecordError::Viewer {
-                path: sink.describe(),
-                source,
-            })?;
-            log_run(&rec, ctx, results, models).map_err(err)?;
-            rec.flush_blocking().map_err(|e| err(e.into()))
-        }
-    }
-}
-
 /// The default layout: the 3D world (trajectories, poses, camera frustum with the degraded
 /// image, LIDAR points) and the camera image on the left; selection rates, errors and
 /// degradation lanes (time series on the frame timeline, so their x axes are linked) on the
@@ -264,32 +211,6 @@ pub fn default_blueprint(masked_models: &[String]) -> rerun::blueprint::Blueprin
 
 type LogResult<T = ()> = Result<T, Box<dyn std::error::Error + Send + Sync>>;
 
-fn log_run(
-    rec: &rerun::RecordingStream,
-    ctx: &RunContext,
-    results: &[FrameResult],
-    models: &[ModelRunner],
-) -> LogResult {
-    log_properties(rec, ctx, models)?;
-    rec.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
-    let Some(first) = results.first() else {
-        return Ok(());
-    };
-    if let Some(k) = &ctx.calibration.camera {
-        log_pinhole(rec, k, first)?;
-    }
-    let clock = log_frames(rec, ctx.calibration, results, models)?;
-    log_trajectories_and_series(rec, results, models, &clock)?;
-    log_masks(rec, results, models)?;
-    log_degradation_lanes(rec, results, &clock)?;
-    let doc = crate::analysis::metrics_table(ctx.metrics).to_markdown();
-    rec.log_static(
-        ANALYSIS_METRICS,
-        &rerun::TextDocument::new(doc).with_media_type(rerun::MediaType::markdown()),
-    )?;
-    Ok(())
-}
-
 /// A model as the `run` property records it: its descriptor and its whole config.
 #[derive(serde::Serialize)]
 struct RecordedModel<'a> {
@@ -312,6 +233,7 @@ fn log_properties(
         "sequence": sequence_name,
         "degradation": degrade,
         "seeds": {"degradation": degrade.seed, "inference": ctx.inference_seed},
+        "images": ctx.images,
         "models": models.iter().map(|m| RecordedModel { model: m.descriptor(), config: m.config() }).collect::<Vec<_>>(),
     });
     rec.send_property(
@@ -322,20 +244,14 @@ fn log_properties(
     Ok(())
 }
 
-/// The camera frustum: the image's pinhole, sized to the logged image (its resolution may
-/// differ from the calibration's when frames were rendered or resized to another size).
+/// The camera frustum: the image's pinhole, sized to the recorded image (its resolution may
+/// differ from the calibration's when frames were rendered, resized or recorded scaled).
 fn log_pinhole(
     rec: &rerun::RecordingStream,
     k: &crate::sensors::CameraIntrinsics,
-    first: &FrameResult,
+    (w, h): (u32, u32),
 ) -> LogResult {
-    let (w, h) = first
-        .pair
-        .curr
-        .image
-        .as_ref()
-        .map(|i| (i.width as f32, i.height as f32))
-        .unwrap_or((k.width as f32, k.height as f32));
+    let (w, h) = (w as f32, h as f32);
     let (sx, sy) = (w / k.width as f32, h / k.height as f32);
     rec.log_static(
         WORLD_CAMERA,
@@ -350,6 +266,7 @@ fn log_pinhole(
 }
 
 /// Each frame's position on the three timelines, for the columnar series.
+#[derive(Default)]
 struct Clock {
     frames: Vec<i64>,
     seconds: Vec<f64>,
@@ -360,77 +277,6 @@ impl Clock {
     fn columns(&self) -> [rerun::TimeColumn; 3] {
         timelines(&self.frames, &self.seconds, &self.distances_cm)
     }
-}
-
-/// Per frame: the image, the current poses (ground truth, camera, LIDAR, every model) and the
-/// degradation events.
-fn log_frames(
-    rec: &rerun::RecordingStream,
-    calib: &crate::sensors::Calibration,
-    results: &[FrameResult],
-    models: &[ModelRunner],
-) -> LogResult<Clock> {
-    let Some(first) = results.first() else {
-        return Ok(Clock {
-            frames: Vec::new(),
-            seconds: Vec::new(),
-            distances_cm: Vec::new(),
-        });
-    };
-    let t0 = first.pair.prev.t_ns;
-    let mut distance_cm = 0i64;
-    let mut last_gt: Option<Pose> = first.pair.world_from_prev;
-    let (mut seconds, mut distances) = (Vec::new(), Vec::new());
-    for r in results {
-        let k = r.pair.curr.index as i64;
-        if let (Some(a), Some(b)) = (last_gt, r.pair.world_from_curr) {
-            distance_cm += ((b.translation.vector - a.translation.vector).norm() * 100.0) as i64;
-        }
-        last_gt = r.pair.world_from_curr;
-        rec.set_time_sequence(TIMELINE_FRAME, k);
-        rec.set_duration_secs(TIMELINE_TIME, (r.pair.curr.t_ns - t0) as f64 * 1e-9);
-        rec.set_time_sequence(TIMELINE_DISTANCE, distance_cm);
-        seconds.push((r.pair.curr.t_ns - t0) as f64 * 1e-9);
-        distances.push(distance_cm);
-        if let Some(img) = &r.pair.curr.image {
-            let rgb = img.to_rgb();
-            rec.log(
-                CAMERA_IMAGE,
-                &rerun::Image::from_rgb24(rgb.data, [rgb.width, rgb.height]),
-            )?;
-        }
-        if let Some(gt) = &r.pair.world_from_curr {
-            rec.log(WORLD_GROUND_TRUTH_POSE, &transform(gt))?;
-            if calib.camera.is_some() {
-                rec.log(WORLD_CAMERA, &transform(&(gt * calib.body_from_camera)))?;
-            }
-            if let (Some(scan), Some(body_from_lidar)) = (&r.pair.curr.lidar, calib.body_from_lidar)
-                && r.pair.curr.index % LIDAR_FRAME_STRIDE == 0
-            {
-                rec.log(WORLD_LIDAR, &transform(&(gt * body_from_lidar)))?;
-                rec.log(WORLD_LIDAR_POINTS, &lidar_points(scan))?;
-            }
-        }
-        for (m, mf) in models.iter().zip(&r.models) {
-            rec.log(strategy_pose(&m.name), &transform(&mf.world_from_body))?;
-        }
-        if !r.applied.is_empty() {
-            let text: Vec<String> = r
-                .applied
-                .iter()
-                .map(|a| format!("{} (severity {})", a.kind.name(), a.severity))
-                .collect();
-            rec.log(
-                DEGRADATION_EVENTS,
-                &rerun::TextLog::new(format!("frame {k}: {}", text.join(", "))),
-            )?;
-        }
-    }
-    Ok(Clock {
-        frames: results.iter().map(|r| r.pair.curr.index as i64).collect(),
-        seconds,
-        distances_cm: distances,
-    })
 }
 
 /// Static trajectories (ground truth, each model), and each model's errors and selection
