@@ -33,6 +33,9 @@ pub enum PipelineError {
     /// Models that cannot share one stream.
     #[error("{0}")]
     Incompatible(String),
+    /// A model cannot read the sequence's LIDAR scans: the layouts differ too much to reproject.
+    #[error(transparent)]
+    LidarLayout(Box<LidarLayoutMismatch>),
     /// A sink (recording, viewer) failed to take a frame.
     #[error("writing frame {frame}: {source}")]
     Sink {
@@ -279,11 +282,85 @@ pub fn pairing_for(models: &[ModelRunner]) -> Result<PairingConfig, PipelineErro
     })
 }
 
+/// The least share of a model's vertical LIDAR field of view a sequence's layout must cover for
+/// its scans to be reprojected into the model's layout.
+pub const MIN_LIDAR_COVERAGE: f64 = 0.5;
+
+/// A sequence's LIDAR layout too far from a model's to reproject.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "model {model} reads LIDAR scans as {model_layout}; the sequence's LIDAR is \
+     {sequence_layout}, which covers {coverage_percent:.0}% of the model's vertical field of \
+     view (reprojecting needs at least {min_percent:.0}%)",
+    min_percent = MIN_LIDAR_COVERAGE * 100.0
+)]
+pub struct LidarLayoutMismatch {
+    /// The model's name.
+    pub model: String,
+    /// The layout the model was trained with.
+    pub model_layout: RangeProjection,
+    /// The sequence's layout.
+    pub sequence_layout: RangeProjection,
+    /// How much of the model's vertical field of view the sequence's covers, percent.
+    pub coverage_percent: f64,
+}
+
+/// How a LIDAR model reads a sequence's scans.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LidarLayoutUse {
+    /// The model reads no LIDAR, or the sequence has none.
+    NotUsed,
+    /// The sequence's layout is the model's.
+    Same,
+    /// Scans of another layout are projected with the model's (beams the model's layout does
+    /// not have are resampled, elevations outside its field of view dropped).
+    Reprojected {
+        /// The sequence's layout.
+        from: RangeProjection,
+        /// The model's layout.
+        to: RangeProjection,
+    },
+    /// The sequence does not say: scans are projected with the model's layout.
+    Unknown,
+}
+
+/// Checks that `model` can read the LIDAR of a sequence calibrated as `calibration`: the same
+/// layout, or one that covers at least [`MIN_LIDAR_COVERAGE`] of the model's vertical field of
+/// view (reprojected), else an error naming both layouts.
+pub fn check_lidar_layout(
+    calibration: &crate::sensors::Calibration,
+    model: &ModelRunner,
+) -> Result<LidarLayoutUse, PipelineError> {
+    let cfg = model.config();
+    if !cfg.modalities().contains(&Modality::Lidar) || calibration.body_from_lidar.is_none() {
+        return Ok(LidarLayoutUse::NotUsed);
+    }
+    let Some(seq_layout) = calibration.lidar_layout else {
+        return Ok(LidarLayoutUse::Unknown);
+    };
+    let model_layout = cfg.lidar_layout;
+    if seq_layout == model_layout {
+        return Ok(LidarLayoutUse::Same);
+    }
+    let coverage = model_layout.vertical_coverage_by(&seq_layout);
+    if coverage < MIN_LIDAR_COVERAGE {
+        return Err(PipelineError::LidarLayout(Box::new(LidarLayoutMismatch {
+            model: model.name.clone(),
+            model_layout,
+            sequence_layout: seq_layout,
+            coverage_percent: coverage * 100.0,
+        })));
+    }
+    Ok(LidarLayoutUse::Reprojected {
+        from: seq_layout,
+        to: model_layout,
+    })
+}
+
 /// One frame pair at a time through the models: the run loop that `run` (CLI, study) and the
 /// panel's worker share. The degradation config can be changed between pairs.
 pub struct Stepper<'a> {
     pairs: DegradedPairs<'a>,
-    proj: RangeProjection,
     device: Device,
 }
 
@@ -305,9 +382,11 @@ impl<'a> Stepper<'a> {
         first_frame: usize,
     ) -> Result<Self, PipelineError> {
         let pairing = pairing_for(models)?;
+        for m in models {
+            check_lidar_layout(&seq.info().calibration, m)?;
+        }
         Ok(Self {
             pairs: DegradedPairs::starting_at(seq, degrade, pairing, first_frame),
-            proj: RangeProjection::HDL32,
             device: Device::Cpu,
         })
     }
@@ -326,7 +405,7 @@ impl<'a> Stepper<'a> {
             Ok(dp) => dp,
             Err(e) => return Some(Err(e.into())),
         };
-        Some(step_models(dp, models, &self.proj, &self.device))
+        Some(step_models(dp, models, &self.device))
     }
 }
 
@@ -365,7 +444,6 @@ pub fn run_into(
 fn step_models(
     dp: crate::degrade::DegradedPair,
     models: &mut [ModelRunner],
-    proj: &RangeProjection,
     device: &Device,
 ) -> Result<FrameResult, PipelineError> {
     let mut frames = Vec::with_capacity(models.len());
@@ -381,7 +459,7 @@ fn step_models(
             let f = match features.iter().find(|(k, _)| k == key) {
                 Some((_, f)) => f.clone(),
                 None => {
-                    let x = modality_input(&dp.pair, m.model.config(), key.0, proj, device)?;
+                    let x = modality_input(&dp.pair, m.model.config(), key.0, device)?;
                     let mut ctx = ForwardContext {
                         train: false,
                         temperature: 1.0,

@@ -146,3 +146,24 @@ fn eval_warns_once_per_file_with_repeated_timestamps() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("0.018857"), "{stdout}");
 }
+
+#[test]
+fn lidar_model_on_kitti_scans_reprojects_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let (seq, gt) = kitti_folder_with_poses_elsewhere(dir.path(), 6);
+    let out = selectfusion(&[
+        "evaluate",
+        "--model",
+        "assets/models/lvo-lidar.safetensors",
+        "--sequence",
+        seq.to_str().unwrap(),
+        "--kitti-poses",
+        gt.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("lvo-lidar reprojects the sequence's LIDAR scans (64 beams from +2.00 to -24.80 deg, 2048 columns) into its own layout (32 beams from +10.67 to -30.67 deg, 512 columns)"),
+        "{stderr}"
+    );
+}

@@ -51,6 +51,11 @@ fn write_then_read_back_everything() {
             < 1e-12
     );
     assert!(cal_a.body_from_lidar.is_some());
+    assert_eq!(
+        cal_a.lidar_layout,
+        Some(selectfusion::sensors::RangeProjection::HDL32),
+        "the layout travels as the LIDAR channel's metadata"
+    );
     assert_eq!(cal_a.imu_noise, cal_b.imu_noise);
     let frames_a: Vec<_> = back.frames().collect::<Result<_, _>>().unwrap();
     let frames_b: Vec<_> = seq.frames().collect::<Result<_, _>>().unwrap();

@@ -100,7 +100,12 @@ fn run_degrade(
         );
     }
     if !sheet_frames.is_empty() {
-        let sheet = frames_sheet(&sheet_frames);
+        let layout = seq
+            .info()
+            .calibration
+            .lidar_layout
+            .unwrap_or(selectfusion::sensors::RangeProjection::HDL32);
+        let sheet = frames_sheet(&sheet_frames, &layout);
         save_png(&sheet, preview)?;
         println!("degraded frames in {}", preview.display());
     }

@@ -74,6 +74,7 @@ impl EvaluateArgs {
                     ModelRunner::load(p, seed).with_context(|| format!("loading {}", p.display()))
                 })
                 .collect::<Result<Vec<_>>>()?;
+            super::run::note_lidar_layouts(seq.as_ref(), &runners)?;
             let pb = frames_bar(seq.frame_count() as u64, "evaluating");
             let results = run(seq.as_ref(), &mut runners, cfg.clone(), |r| {
                 pb.set_position(r.pair.curr.index as u64)

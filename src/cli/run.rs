@@ -6,10 +6,13 @@ use super::progress::frames_bar;
 use anyhow::{Context, Result};
 use selectfusion::analysis::{ModelMetrics, metrics_table, model_metrics};
 use selectfusion::data::OpenOptions;
+use selectfusion::data::Sequence;
 use selectfusion::data::kitti::write_atomically;
 use selectfusion::degrade::DegradeConfig;
 use selectfusion::eval::KittiConfig;
-use selectfusion::pipeline::{FrameResult, FrameSink, ModelRunner, run_into};
+use selectfusion::pipeline::{
+    FrameResult, FrameSink, LidarLayoutUse, ModelRunner, check_lidar_layout, run_into,
+};
 use selectfusion::record::{ImageOptions, RecordSink, RunContext, RunRecorder};
 use std::path::{Path, PathBuf};
 
@@ -150,6 +153,7 @@ pub fn run_and_record(job: RunJob) -> Result<()> {
             })
         })
         .collect::<Result<Vec<_>>>()?;
+    note_lidar_layouts(seq.as_ref(), &runners)?;
     if let RecordSink::File(p) = sink {
         create_parent_dir(p)?;
     }
@@ -213,5 +217,27 @@ pub fn run_and_record(job: RunJob) -> Result<()> {
             .unwrap_or_else(|| "-".into()),
         start.elapsed().as_secs_f64()
     );
+    Ok(())
+}
+
+/// Says on stderr how each LIDAR model reads the sequence's scans where it is not as trained
+/// (reprojected from another layout, or a layout the sequence does not give); fails where the
+/// layouts are too far apart.
+pub fn note_lidar_layouts(seq: &dyn Sequence, runners: &[ModelRunner]) -> Result<()> {
+    for m in runners {
+        match check_lidar_layout(&seq.info().calibration, m)? {
+            LidarLayoutUse::Reprojected { from, to } => eprintln!(
+                "note: {} reprojects the sequence's LIDAR scans ({from}) into its own layout ({to})",
+                m.name
+            ),
+            LidarLayoutUse::Unknown => eprintln!(
+                "note: the sequence does not give its LIDAR layout; {} projects the scans with its \
+                 own ({})",
+                m.name,
+                m.config().lidar_layout
+            ),
+            LidarLayoutUse::NotUsed | LidarLayoutUse::Same => {}
+        }
+    }
     Ok(())
 }

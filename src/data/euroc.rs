@@ -67,6 +67,7 @@ impl EurocSequence {
                         camera: Some(camera),
                         body_from_camera,
                         body_from_lidar: None,
+                        lidar_layout: None,
                         imu_noise,
                     },
                     sensors: SensorSet {

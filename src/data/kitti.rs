@@ -8,7 +8,7 @@ use super::{
     SourceFormat, load_image,
 };
 use crate::geometry::{Pose, pose_from_row_major_3x4, row_major_3x4};
-use crate::sensors::{Calibration, CameraIntrinsics, LidarScan, PoseStamped};
+use crate::sensors::{Calibration, CameraIntrinsics, LidarScan, PoseStamped, RangeProjection};
 use nalgebra::Translation3;
 use std::path::{Path, PathBuf};
 
@@ -224,6 +224,7 @@ impl KittiOdometrySequence {
                     calibration: Calibration {
                         camera: Some(camera),
                         body_from_camera,
+                        lidar_layout: body_from_lidar.map(|_| RangeProjection::HDL64),
                         body_from_lidar,
                         imu_noise: None,
                     },

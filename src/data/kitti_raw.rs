@@ -10,7 +10,9 @@ use super::{
     SourceFormat, load_image,
 };
 use crate::geometry::{Pose, rotation_from_euler_zyx};
-use crate::sensors::{Calibration, CameraIntrinsics, ImuSample, LidarScan, PoseStamped};
+use crate::sensors::{
+    Calibration, CameraIntrinsics, ImuSample, LidarScan, PoseStamped, RangeProjection,
+};
 use nalgebra::{Matrix3, Translation3, UnitQuaternion, Vector3};
 use std::path::{Path, PathBuf};
 
@@ -109,6 +111,7 @@ impl KittiRawSequence {
                         camera: Some(camera),
                         body_from_camera,
                         body_from_lidar: Some(body_from_lidar),
+                        lidar_layout: Some(RangeProjection::HDL64),
                         imu_noise: None,
                     },
                     sensors: SensorSet {

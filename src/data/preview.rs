@@ -60,11 +60,17 @@ pub fn contact_sheet(seq: &dyn Sequence, indices: &[usize]) -> Result<Image> {
             })?;
         frames.push(frame);
     }
-    Ok(frames_sheet(&frames))
+    let layout = seq
+        .info()
+        .calibration
+        .lidar_layout
+        .unwrap_or(RangeProjection::HDL32);
+    Ok(frames_sheet(&frames, &layout))
 }
 
-/// The contact sheet of frames already in memory (see [`contact_sheet`]).
-pub fn frames_sheet(frames: &[super::Frame]) -> Image {
+/// The contact sheet of frames already in memory (see [`contact_sheet`]); LIDAR scans are drawn
+/// as range images of `lidar_layout` (the sequence's).
+pub fn frames_sheet(frames: &[super::Frame], lidar_layout: &RangeProjection) -> Image {
     let mut tiles: Vec<Vec<Image>> = Vec::new();
     for frame in frames {
         let mut row = Vec::new();
@@ -77,8 +83,7 @@ pub fn frames_sheet(frames: &[super::Frame]) -> Image {
             row.push(depth_to_rgb(d, max.max(1.0)));
         }
         if let Some(scan) = &frame.lidar {
-            let proj = RangeProjection::HDL32;
-            let r = proj.project(scan);
+            let r = lidar_layout.project(scan);
             let d = DepthImage {
                 width: r.cols as u32,
                 height: r.rows as u32,

@@ -107,7 +107,8 @@ pub struct Degrader<'a> {
     cfg: DegradeConfig,
     gt_times: Vec<i64>,
     gt_poses: Vec<Pose>,
-    /// Beam layout used by `lidar-beam-dropout`.
+    /// Beam layout used by `lidar-beam-dropout`: the sequence's, or the 32-beam layout where
+    /// the sequence does not say.
     pub lidar_projection: RangeProjection,
     gyro_drift_dir: Vector3<f64>,
     accel_drift_dir: Vector3<f64>,
@@ -136,7 +137,11 @@ impl<'a> Degrader<'a> {
             seq,
             gt_times: gt.iter().map(|p| p.t_ns).collect(),
             gt_poses: gt.iter().map(|p| p.world_from_body).collect(),
-            lidar_projection: RangeProjection::HDL32,
+            lidar_projection: seq
+                .info()
+                .calibration
+                .lidar_layout
+                .unwrap_or(RangeProjection::HDL32),
             gyro_drift_dir: unit_vector(&mut r),
             accel_drift_dir: unit_vector(&mut r),
             cfg,

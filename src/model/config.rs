@@ -237,6 +237,15 @@ pub struct ModelConfig {
     pub quaternion_loss: QuaternionLoss,
     /// Seed of inference-time Gumbel noise.
     pub seed: u64,
+    /// The LIDAR layout (beams, vertical field of view, columns) range images are projected
+    /// with: the training data's. Configs written before this field read as the 32-beam layout
+    /// of the synthetic driving world they were trained on.
+    #[serde(default = "hdl32")]
+    pub lidar_layout: crate::sensors::RangeProjection,
+}
+
+fn hdl32() -> crate::sensors::RangeProjection {
+    crate::sensors::RangeProjection::HDL32
 }
 
 impl ModelConfig {
@@ -301,6 +310,7 @@ impl ModelConfig {
             quaternion_loss_weight: 10.0,
             quaternion_loss: QuaternionLoss::Paper,
             seed: 0,
+            lidar_layout: crate::sensors::RangeProjection::HDL32,
         };
         cfg.temporal.input_dim = cfg.fused_dim();
         cfg

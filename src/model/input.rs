@@ -118,11 +118,12 @@ pub fn depth_input(d: &DepthImage, cfg: &ModelConfig, device: &Device) -> Result
 }
 
 /// The network input of modality `m` for one frame pair, with a leading batch dimension of 1.
+/// LIDAR scans are projected with the model's layout ([`ModelConfig::lidar_layout`]): scans of
+/// another sensor are reprojected into it (see `pipeline::check_lidar_layout`).
 pub fn modality_input(
     pair: &crate::data::FramePair,
     cfg: &ModelConfig,
     m: super::Modality,
-    lidar_projection: &RangeProjection,
     device: &Device,
 ) -> Result<Tensor> {
     use super::Modality;
@@ -137,7 +138,7 @@ pub fn modality_input(
         },
         Modality::Inertial => imu_input(&pair.imu_window, cfg, device),
         Modality::Lidar => match (pair.prev.lidar.as_ref(), pair.curr.lidar.as_ref()) {
-            (Some(a), Some(b)) => lidar_input(a, b, lidar_projection, cfg, device),
+            (Some(a), Some(b)) => lidar_input(a, b, &cfg.lidar_layout, cfg, device),
             _ => Err(missing("LIDAR scan")),
         },
         Modality::Rgb => match pair.curr.image.as_ref() {
@@ -155,12 +156,11 @@ pub fn modality_input(
 pub fn pair_inputs(
     pair: &crate::data::FramePair,
     cfg: &ModelConfig,
-    lidar_projection: &RangeProjection,
     device: &Device,
 ) -> Result<super::ModelInputs> {
     let mut out = super::ModelInputs::default();
     for m in cfg.modalities() {
-        out.set(m, modality_input(pair, cfg, m, lidar_projection, device)?);
+        out.set(m, modality_input(pair, cfg, m, device)?);
     }
     Ok(out)
 }

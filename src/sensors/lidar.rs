@@ -11,6 +11,15 @@ pub struct LidarScan {
     pub intensity: Option<Vec<f32>>,
 }
 
+/// Channel-metadata key of the number of beams.
+pub const LAYOUT_BEAMS: &str = "lidar_beams";
+/// Channel-metadata key of the number of azimuth columns.
+pub const LAYOUT_COLUMNS: &str = "lidar_columns";
+/// Channel-metadata key of the highest elevation, degrees.
+pub const LAYOUT_ELEVATION_MAX: &str = "lidar_elevation_max_deg";
+/// Channel-metadata key of the lowest elevation, degrees.
+pub const LAYOUT_ELEVATION_MIN: &str = "lidar_elevation_min_deg";
+
 /// Parameters of the cylindrical projection
 /// `col = atan2(y, x) / d_alpha`, `row = asin(z / r) / d_beta`, value `r = |p|`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -33,6 +42,52 @@ impl RangeProjection {
         elevation_max_deg: 10.67,
         elevation_min_deg: -30.67,
     };
+
+    /// A 64-beam sensor like KITTI's Velodyne HDL-64E (+2.0 to -24.8 degrees).
+    pub const HDL64: Self = Self {
+        rows: 64,
+        cols: 2048,
+        elevation_max_deg: 2.0,
+        elevation_min_deg: -24.8,
+    };
+
+    /// The fraction of this layout's vertical field of view that `other`'s covers (0 to 1).
+    pub fn vertical_coverage_by(&self, other: &Self) -> f64 {
+        let lo = self.elevation_min_deg.max(other.elevation_min_deg);
+        let hi = self.elevation_max_deg.min(other.elevation_max_deg);
+        let span = self.elevation_max_deg - self.elevation_min_deg;
+        if span <= 0.0 {
+            return 0.0;
+        }
+        ((hi - lo) / span).clamp(0.0, 1.0)
+    }
+
+    /// The layout as channel metadata (MCAP PointCloud2 topics).
+    pub fn to_metadata(&self) -> std::collections::BTreeMap<String, String> {
+        [
+            (LAYOUT_BEAMS, self.rows.to_string()),
+            (LAYOUT_COLUMNS, self.cols.to_string()),
+            (LAYOUT_ELEVATION_MAX, self.elevation_max_deg.to_string()),
+            (LAYOUT_ELEVATION_MIN, self.elevation_min_deg.to_string()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect()
+    }
+
+    /// The layout from channel metadata, when all four keys are there and sensible.
+    pub fn from_metadata(meta: &std::collections::BTreeMap<String, String>) -> Option<Self> {
+        let layout = Self {
+            rows: meta.get(LAYOUT_BEAMS)?.parse().ok()?,
+            cols: meta.get(LAYOUT_COLUMNS)?.parse().ok()?,
+            elevation_max_deg: meta.get(LAYOUT_ELEVATION_MAX)?.parse().ok()?,
+            elevation_min_deg: meta.get(LAYOUT_ELEVATION_MIN)?.parse().ok()?,
+        };
+        (layout.rows >= 2
+            && layout.cols >= 1
+            && layout.elevation_max_deg > layout.elevation_min_deg)
+            .then_some(layout)
+    }
 
     /// Elevation step `d_beta` between rows, radians.
     pub fn d_beta_rad(&self) -> f64 {
@@ -88,6 +143,16 @@ impl RangeProjection {
     }
 }
 
+impl std::fmt::Display for RangeProjection {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} beams from {:+.2} to {:+.2} deg, {} columns",
+            self.rows, self.elevation_max_deg, self.elevation_min_deg, self.cols
+        )
+    }
+}
+
 /// A cylindrical range image, row-major `rows x cols`, metres; `0.0` = no return.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RangeImage {
@@ -118,6 +183,26 @@ mod tests {
         assert_eq!(img.range_m[row * proj.cols + proj.cols / 4], 5.0);
         let filled = img.range_m.iter().filter(|r| **r > 0.0).count();
         assert_eq!(filled, 2);
+    }
+
+    #[test]
+    fn layouts_round_trip_through_metadata_and_compare_by_field_of_view() {
+        let hdl64 = RangeProjection::HDL64;
+        assert_eq!(
+            RangeProjection::from_metadata(&hdl64.to_metadata()),
+            Some(hdl64)
+        );
+        let mut partial = hdl64.to_metadata();
+        partial.remove(LAYOUT_COLUMNS);
+        assert_eq!(RangeProjection::from_metadata(&partial), None);
+        // HDL-64E's +2.0..-24.8 covers 26.8 of HDL-32E's 41.34 degrees.
+        let c = RangeProjection::HDL32.vertical_coverage_by(&hdl64);
+        assert!((c - 26.8 / 41.34).abs() < 1e-9, "{c}");
+        assert_eq!(hdl64.vertical_coverage_by(&RangeProjection::HDL32), 1.0);
+        assert_eq!(
+            hdl64.to_string(),
+            "64 beams from +2.00 to -24.80 deg, 2048 columns"
+        );
     }
 
     #[test]

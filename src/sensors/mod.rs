@@ -108,6 +108,8 @@ pub struct Calibration {
     pub body_from_camera: Pose,
     /// LIDAR pose in the body frame, when the sequence has a LIDAR.
     pub body_from_lidar: Option<Pose>,
+    /// The LIDAR's layout (beams, vertical field of view, columns), when the sequence says.
+    pub lidar_layout: Option<RangeProjection>,
     /// IMU noise model, when known.
     pub imu_noise: Option<ImuNoise>,
 }
@@ -118,6 +120,7 @@ impl Default for Calibration {
             camera: None,
             body_from_camera: Pose::identity(),
             body_from_lidar: None,
+            lidar_layout: None,
             imu_noise: None,
         }
     }

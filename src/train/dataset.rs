@@ -6,7 +6,6 @@ use crate::data::{OpenOptions, PairingConfig, open_sequence};
 use crate::degrade::{DegradeConfig, DegradedPairs};
 use crate::model::input::{modality_input, task_target};
 use crate::model::{Modality, ModelConfig, ModelInputs};
-use crate::sensors::RangeProjection;
 use candle_core::{Device, Tensor};
 
 /// Samples of one split.
@@ -146,10 +145,10 @@ pub fn build_dataset(
     // Stream id of the next block of windows (a sequence, or its backward copy).
     let mut stream = 0usize;
     let pairing = model_pairing(cfg);
-    let proj = RangeProjection::HDL32;
     let mut n = 0usize;
     for (si, spec) in sequences.iter().enumerate() {
         let seq = open_sequence(spec, open)?;
+        check_lidar_layout(spec, seq.as_ref(), cfg)?;
         let mut aug = augment.clone();
         aug.seed = crate::rng::derive_seed(augment.seed, "augment", si as u64);
         let start = n;
@@ -160,7 +159,7 @@ pub fn build_dataset(
                 continue;
             };
             for (k, m) in cfg.modalities().into_iter().enumerate() {
-                per[k].push(modality_input(&p, cfg, m, &proj, device)?);
+                per[k].push(modality_input(&p, cfg, m, device)?);
             }
             if reverse {
                 let back = played_backwards(&p);
@@ -250,6 +249,46 @@ fn window_starts(a: usize, b: usize, t: usize, stride: usize) -> impl Iterator<I
     (a..(b + 1).saturating_sub(t))
         .step_by(stride.max(1))
         .filter(move |w| w + t <= b)
+}
+
+/// The LIDAR layout a model trained on `sequences` reads: the first one's (the synthetic 32-beam
+/// layout where it does not say). Models without LIDAR keep `current`.
+pub fn training_lidar_layout(
+    sequences: &[String],
+    open: &OpenOptions,
+    cfg: &ModelConfig,
+) -> Result<crate::sensors::RangeProjection> {
+    if !cfg.modalities().contains(&crate::model::Modality::Lidar) {
+        return Ok(cfg.lidar_layout);
+    }
+    let Some(first) = sequences.first() else {
+        return Ok(cfg.lidar_layout);
+    };
+    let seq = open_sequence(first, open)?;
+    Ok(seq
+        .info()
+        .calibration
+        .lidar_layout
+        .unwrap_or(crate::sensors::RangeProjection::HDL32))
+}
+
+/// Fails when a LIDAR model is fed a sequence whose (known) layout is not the model's.
+pub(super) fn check_lidar_layout(
+    spec: &str,
+    seq: &dyn crate::data::Sequence,
+    cfg: &ModelConfig,
+) -> Result<()> {
+    if !cfg.modalities().contains(&crate::model::Modality::Lidar) {
+        return Ok(());
+    }
+    match seq.info().calibration.lidar_layout {
+        Some(layout) if layout != cfg.lidar_layout => Err(super::TrainError::LidarLayout {
+            sequence: spec.to_string(),
+            layout,
+            expected: cfg.lidar_layout,
+        }),
+        _ => Ok(()),
+    }
 }
 
 #[cfg(test)]

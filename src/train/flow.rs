@@ -353,7 +353,7 @@ fn flow_sets(
     let (h, w) = (fcfg.height, fcfg.width);
     let strides: Vec<usize> = taps.iter().map(|&t| FlowNetEncoder::stride_at(t)).collect();
     let lidar = fp.encoder == Modality::Lidar;
-    let proj = crate::sensors::RangeProjection::HDL32;
+    let proj = cfg.lidar_layout;
     let spec = DenseTarget {
         m: fp.encoder,
         channels: 2,

@@ -66,6 +66,20 @@ pub enum TrainError {
         /// What was needed.
         message: String,
     },
+    /// A training or validation sequence's LIDAR layout differs from the model's (one model
+    /// learns one layout: the first training sequence's).
+    #[error(
+        "{sequence}: LIDAR layout {layout}; the model's (from the first training sequence) is \
+         {expected}"
+    )]
+    LidarLayout {
+        /// The sequence.
+        sequence: String,
+        /// Its layout.
+        layout: crate::sensors::RangeProjection,
+        /// The model's.
+        expected: crate::sensors::RangeProjection,
+    },
     /// The model's variables are unusable: a thread panicked while holding their lock.
     #[error("the model's variables lock is poisoned (a thread panicked while training)")]
     VariablesLocked,

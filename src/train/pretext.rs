@@ -136,11 +136,11 @@ where
     use crate::data::open_sequence;
     let (h, w) = (spec.h, spec.w);
     let pairing = super::dataset::model_pairing(cfg);
-    let proj = crate::sensors::RangeProjection::HDL32;
     let mut inputs = Vec::new();
     let mut targets: Vec<Vec<Tensor>> = vec![Vec::new(); spec.strides.len()];
     for name in sequences {
         let seq = open_sequence(name, open)?;
+        super::dataset::check_lidar_layout(name, seq.as_ref(), cfg)?;
         let calib = seq.info().calibration.clone();
         for pair in crate::data::FramePairs::new(seq.as_ref(), pairing) {
             let pair = pair?;
@@ -148,7 +148,7 @@ where
                 continue;
             };
             inputs.push(crate::model::input::modality_input(
-                &pair, cfg, spec.m, &proj, device,
+                &pair, cfg, spec.m, device,
             )?);
             for (k, &s) in spec.strides.iter().enumerate() {
                 let pooled: Vec<f32> = super::flow::pool_cells(&dense, spec.channels, h, w, s)

@@ -682,6 +682,8 @@ pub fn train_reporting(
     std::fs::create_dir_all(&recipe.out_dir).map_err(|e| file_err(&recipe.out_dir, e))?;
     let files = RunFiles::new(recipe);
     check_recipe(recipe, &cfg)?;
+    cfg.lidar_layout =
+        super::dataset::training_lidar_layout(&recipe.data.train, &recipe.data.open, &cfg)?;
     let (varmap, model) = initialised_model(recipe, &cfg, &files, &device, report)?;
     let mut log = start_log(recipe, resume, &files, &varmap, &device, report)?;
     // Pre-training; a resumed run whose checkpoint came after it keeps its weights.

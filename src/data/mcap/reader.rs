@@ -12,7 +12,7 @@ use crate::data::{
 use crate::geometry::{Pose, pose_from_translation_quaternion_xyzw};
 use crate::sensors::{
     Calibration, CameraIntrinsics, DepthImage, Image, ImuNoise, ImuSample, LidarScan, PixelFormat,
-    PoseStamped,
+    PoseStamped, RangeProjection,
 };
 use nalgebra::Vector3;
 use std::collections::{BTreeMap, HashMap};
@@ -120,7 +120,16 @@ impl McapSequence {
                         .unwrap_or_else(|| "mcap".into()),
                     source: path.to_path_buf(),
                     format: SourceFormat::Mcap,
-                    calibration: calibration(small.camera_info, &small.tf, &scan.imu_meta),
+                    calibration: calibration(
+                        small.camera_info,
+                        &small.tf,
+                        &scan.imu_meta,
+                        resolved
+                            .lidar
+                            .as_ref()
+                            .and_then(|t| scan.lidar_meta.get(t))
+                            .unwrap_or(&BTreeMap::new()),
+                    ),
                     sensors,
                 },
                 frame_times_ns,
@@ -169,6 +178,8 @@ struct Scan {
     messages: Vec<(String, RosType, Vec<u8>)>,
     image_stamps: HashMap<String, Vec<i64>>,
     imu_meta: BTreeMap<String, String>,
+    /// Channel metadata of each PointCloud2 topic (its layout, where the writer gave it).
+    lidar_meta: BTreeMap<String, BTreeMap<String, String>>,
 }
 
 fn scan(path: &Path) -> Result<Scan> {
@@ -177,6 +188,7 @@ fn scan(path: &Path) -> Result<Scan> {
         messages: Vec::new(),
         image_stamps: HashMap::new(),
         imu_meta: BTreeMap::new(),
+        lidar_meta: BTreeMap::new(),
     };
     let mut counts: HashMap<String, usize> = HashMap::new();
     for msg in message_reader(path)? {
@@ -219,6 +231,10 @@ fn scan(path: &Path) -> Result<Scan> {
                 out.messages.push((topic, ty, msg.data.into_owned()));
             }
             RosType::Image | RosType::CompressedImage | RosType::PointCloud2 => {
+                if ty == RosType::PointCloud2 && !out.lidar_meta.contains_key(&topic) {
+                    out.lidar_meta
+                        .insert(topic.clone(), msg.channel.metadata.clone());
+                }
                 let h: HeaderOnly = from_cdr(&msg.data)
                     .map_err(|e| msg_err(path, &topic, index, format!("bad CDR header: {e}")))?;
                 out.image_stamps
@@ -355,6 +371,7 @@ fn calibration(
     camera_info: Option<RosCameraInfo>,
     tf: &[RosTransformStamped],
     imu_meta: &BTreeMap<String, String>,
+    lidar_meta: &BTreeMap<String, String>,
 ) -> Calibration {
     let transform = |child: &str| -> Option<Pose> {
         tf.iter()
@@ -396,6 +413,7 @@ fn calibration(
         camera,
         body_from_camera: transform(frame_ids::CAMERA).unwrap_or_else(Pose::identity),
         body_from_lidar: transform(frame_ids::LIDAR),
+        lidar_layout: RangeProjection::from_metadata(lidar_meta),
         imu_noise,
     }
 }

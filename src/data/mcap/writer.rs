@@ -148,7 +148,14 @@ fn write_to(
     let ch = Channels {
         image: out.channel(&topics.image, RosType::Image, BTreeMap::new())?,
         depth: out.channel(&topics.depth, RosType::Image, BTreeMap::new())?,
-        lidar: out.channel(&topics.lidar, RosType::PointCloud2, BTreeMap::new())?,
+        lidar: out.channel(
+            &topics.lidar,
+            RosType::PointCloud2,
+            info.calibration
+                .lidar_layout
+                .map(|l| l.to_metadata())
+                .unwrap_or_default(),
+        )?,
         imu: out.channel(&topics.imu, RosType::Imu, imu_metadata(&info.calibration))?,
         pose: out.channel(&topics.pose, RosType::PoseStamped, BTreeMap::new())?,
         camera_info: out.channel(&topics.camera_info, RosType::CameraInfo, BTreeMap::new())?,

@@ -234,6 +234,7 @@ impl SyntheticSequence {
                         camera: Some(camera.intrinsics.clone()),
                         body_from_camera,
                         body_from_lidar,
+                        lidar_layout: lidar.as_ref().map(|rig| rig.projection),
                         imu_noise: Some(noise),
                     },
                     sensors: SensorSet {
