@@ -17,6 +17,11 @@ use crate::pipeline::{FrameResult, FrameSink, ModelRunner};
 use crate::sensors::Calibration;
 use std::path::PathBuf;
 
+/// Frames between waits for the sink to catch up: the SDK queues up to 1024 messages for its
+/// writer thread, which at camera resolution holds tens of megabytes when the writer falls
+/// behind the run loop; waiting every so often keeps the queue, and the peak memory, short.
+pub const FLUSH_EVERY_FRAMES: usize = 32;
+
 /// What a run recording shows besides the frames: the sequence's name and calibration, the
 /// degradations, the seeds and how images are recorded.
 pub struct RunContext<'a> {
@@ -168,7 +173,11 @@ impl RunRecorder {
                 &rerun::DepthImage::from_gray16(bytemuck_u16(&mm), size).with_meter(1000.0),
             )?;
         }
-        self.log_poses_and_events(r)
+        self.log_poses_and_events(r)?;
+        if self.clock.frames.len().is_multiple_of(FLUSH_EVERY_FRAMES) {
+            self.rec.flush_blocking()?;
+        }
+        Ok(())
     }
 
     fn log_poses_and_events(&self, r: &FrameResult) -> LogResult {

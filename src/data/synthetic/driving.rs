@@ -53,8 +53,7 @@ fn build_road_field(path: &[PathPoint]) -> RoadField {
     let origin = [minx - cap - 2.0, miny - cap - 2.0];
     let nx = ((maxx - minx + 2.0 * cap + 4.0) / RES_M).ceil() as usize;
     let ny = ((maxy - miny + 2.0 * cap + 4.0) / RES_M).ceil() as usize;
-    let mut dist_m = vec![cap; nx * ny];
-    let mut along_m = vec![0.0f32; nx * ny];
+    let mut field = RoadField::new(origin, RES_M, nx, ny);
     let segments: Vec<(PathPoint, PathPoint)> = if path.len() == 1 {
         vec![(path[0], path[0])]
     } else {
@@ -74,25 +73,21 @@ fn build_road_field(path: &[PathPoint]) -> RoadField {
                 let u = (((cx - a.x) * sx + (cy - a.y) * sy) / len2).clamp(0.0, 1.0);
                 let (px, py) = (a.x + u * sx, a.y + u * sy);
                 let d = ((cx - px).powi(2) + (cy - py).powi(2)).sqrt();
-                let cell = j * nx + i;
-                if d < dist_m[cell].abs() {
+                if d < field.cell(i, j).0.abs() {
                     // Signed (left of the drive positive) so bilinear sampling stays exact
                     // across the centreline, where the lane marking is drawn.
                     let side = sx * (cy - a.y) - sy * (cx - a.x);
-                    dist_m[cell] = if side >= 0.0 { d } else { -d };
-                    along_m[cell] = a.along_m + u * (b.along_m - a.along_m);
+                    field.set(
+                        i,
+                        j,
+                        if side >= 0.0 { d } else { -d },
+                        a.along_m + u * (b.along_m - a.along_m),
+                    );
                 }
             }
         }
     }
-    RoadField {
-        origin,
-        res_m: RES_M,
-        nx,
-        ny,
-        dist_m,
-        along_m,
-    }
+    field
 }
 
 const FACADE_COLOURS: [[f32; 3]; 8] = [

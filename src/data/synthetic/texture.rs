@@ -97,15 +97,69 @@ pub struct RoadField {
     pub nx: usize,
     /// Rows.
     pub ny: usize,
-    /// Signed distance to the centreline (left positive), metres, capped at `CAP_M`.
-    pub dist_m: Vec<f32>,
-    /// Arc length of the nearest centreline point, metres.
-    pub along_m: Vec<f32>,
+    /// Tiles of `TILE x TILE` cells, row-major over the field; a tile no segment came within
+    /// `CAP_M` of is absent (all its cells at the cap), so the field's memory follows the
+    /// drive's length, not the area of its bounding box.
+    tiles: Vec<Option<Box<RoadTile>>>,
+    tiles_x: usize,
+}
+
+/// Cells per tile side.
+const TILE: usize = 32;
+
+/// Signed distance to the centreline (left positive, metres, capped at `CAP_M`) and arc length
+/// of the nearest centreline point (metres) of a tile's cells.
+#[derive(Debug, Clone)]
+struct RoadTile {
+    dist_m: [f32; TILE * TILE],
+    along_m: [f32; TILE * TILE],
 }
 
 impl RoadField {
     /// Distance cap, metres.
     pub const CAP_M: f32 = 30.0;
+
+    /// A field of `nx x ny` cells of `res_m` metres from `origin`, every cell at the cap.
+    pub fn new(origin: [f32; 2], res_m: f32, nx: usize, ny: usize) -> Self {
+        let tiles_x = nx.div_ceil(TILE);
+        Self {
+            origin,
+            res_m,
+            nx,
+            ny,
+            tiles: vec![None; tiles_x * ny.div_ceil(TILE)],
+            tiles_x,
+        }
+    }
+
+    fn index(&self, i: usize, j: usize) -> (usize, usize) {
+        (
+            (j / TILE) * self.tiles_x + i / TILE,
+            (j % TILE) * TILE + i % TILE,
+        )
+    }
+
+    /// Cell `(i, j)`: signed distance and arc length.
+    pub fn cell(&self, i: usize, j: usize) -> (f32, f32) {
+        let (t, c) = self.index(i, j);
+        match &self.tiles[t] {
+            Some(tile) => (tile.dist_m[c], tile.along_m[c]),
+            None => (Self::CAP_M, 0.0),
+        }
+    }
+
+    /// Sets cell `(i, j)`.
+    pub fn set(&mut self, i: usize, j: usize, dist_m: f32, along_m: f32) {
+        let (t, c) = self.index(i, j);
+        let tile = self.tiles[t].get_or_insert_with(|| {
+            Box::new(RoadTile {
+                dist_m: [Self::CAP_M; TILE * TILE],
+                along_m: [0.0; TILE * TILE],
+            })
+        });
+        tile.dist_m[c] = dist_m;
+        tile.along_m[c] = along_m;
+    }
 
     /// Distance to the centreline (bilinear on the signed field) and the nearest arc length.
     pub fn sample(&self, x: f32, y: f32) -> (f32, f32) {
@@ -116,7 +170,7 @@ impl RoadField {
         }
         let (i, j) = (u as usize, v as usize);
         let (fu, fv) = (u - i as f32, v - j as f32);
-        let at = |ii: usize, jj: usize| self.dist_m[jj * self.nx + ii];
+        let at = |ii: usize, jj: usize| self.cell(ii, jj).0;
         let d = lerp(
             lerp(at(i, j), at(i + 1, j), fu),
             lerp(at(i, j + 1), at(i + 1, j + 1), fu),
@@ -125,7 +179,7 @@ impl RoadField {
         .abs();
         let ni = if fu < 0.5 { i } else { i + 1 };
         let nj = if fv < 0.5 { j } else { j + 1 };
-        (d, self.along_m[nj * self.nx + ni])
+        (d, self.cell(ni, nj).1)
     }
 }
 
