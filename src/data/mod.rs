@@ -11,6 +11,7 @@ pub mod mcap;
 mod open;
 mod pairs;
 pub mod preview;
+pub mod range;
 pub mod seven_scenes;
 mod summary;
 pub mod synthetic;

@@ -27,12 +27,33 @@ impl OpenOptions {
 
 /// Opens `input`: a synthetic spec (`synthetic:driving?seed=3&frames=800`, see
 /// [`SyntheticSpec`]), an `.mcap` file, or a folder in EuRoC, KITTI odometry, KITTI raw,
-/// TUM RGB-D or 7-Scenes layout.
+/// TUM RGB-D or 7-Scenes layout. A path may end in `?frames=A-B` for frames A to B only
+/// (inclusive, re-indexed from 0; [`super::range::FrameRange`]).
 pub fn open_sequence(input: &str, opts: &OpenOptions) -> Result<Box<dyn Sequence>> {
     if input.starts_with("synthetic:") {
         let spec = SyntheticSpec::parse(input)?;
         return Ok(Box::new(spec.build()?));
     }
+    if let Some((path, query)) = input.rsplit_once('?') {
+        let range = query
+            .strip_prefix("frames=")
+            .and_then(super::range::parse_frame_range)
+            .ok_or_else(|| DataError::Format {
+                input: input.into(),
+                message: format!(
+                    "'?{query}': a path takes only `?frames=A-B` (first and last frame, inclusive)"
+                ),
+            })?;
+        let whole = open_path(path, opts)?;
+        return Ok(Box::new(super::range::FrameRange::new(
+            whole, range.0, range.1, input,
+        )?));
+    }
+    open_path(input, opts)
+}
+
+/// Opens a file or folder, detecting its format.
+fn open_path(input: &str, opts: &OpenOptions) -> Result<Box<dyn Sequence>> {
     let path = Path::new(input);
     if !path.exists() {
         return Err(DataError::Missing {
