@@ -339,9 +339,17 @@ fn frame_range_of_a_real_sequence_is_reindexed_from_zero() {
     let spec = format!("{}?frames=600-699", dir.display());
     let test = open_sequence(&spec, &OpenOptions::default()).unwrap();
     assert_eq!(test.frame_count(), 100);
-    assert!(test.info().name.ends_with("[600-699]"), "{}", test.info().name);
+    assert!(
+        test.info().name.ends_with("[600-699]"),
+        "{}",
+        test.info().name
+    );
     assert_eq!(test.frame_times_ns()[0], whole.frame_times_ns()[600]);
-    assert_eq!(test.ground_truth()[0].t_ns, whole.ground_truth()[599].t_ns, "one pose of margin");
+    assert_eq!(
+        test.ground_truth()[0].t_ns,
+        whole.ground_truth()[599].t_ns,
+        "one pose of margin"
+    );
     let f = test.frames_from(1).next().unwrap().unwrap();
     assert_eq!(f.index, 1);
     let g = whole.frames_from(601).next().unwrap().unwrap();

@@ -17,10 +17,16 @@ use crate::pipeline::{FrameResult, FrameSink, ModelRunner};
 use crate::sensors::Calibration;
 use std::path::PathBuf;
 
-/// Frames between waits for the sink to catch up: the SDK queues up to 1024 messages for its
-/// writer thread, which at camera resolution holds tens of megabytes when the writer falls
-/// behind the run loop; waiting every so often keeps the queue, and the peak memory, short.
-pub const FLUSH_EVERY_FRAMES: usize = 32;
+/// How a file recording batches rows into chunks: the SDK keeps metadata of every chunk until
+/// the file's footer is written, so few large chunks (a flush every 5 s or 8 MiB) keep that
+/// small on long runs, and back-pressure at 16 MiB in flight keeps the writer's queue short
+/// (the SDK's defaults, made for live viewers, flush every 200 ms and queue up to 100 MiB).
+pub const FILE_BATCHING: rerun::log::ChunkBatcherConfig = rerun::log::ChunkBatcherConfig {
+    flush_tick: std::time::Duration::from_secs(5),
+    flush_num_bytes: 8 * 1024 * 1024,
+    max_bytes_in_flight: 16 * 1024 * 1024,
+    ..rerun::log::ChunkBatcherConfig::DEFAULT
+};
 
 /// What a run recording shows besides the frames: the sequence's name and calibration, the
 /// degradations, the seeds and how images are recorded.
@@ -79,7 +85,11 @@ impl RunRecorder {
         let (rec, tmp) = match sink {
             RecordSink::File(path) => {
                 let tmp = crate::atomic_file::tmp_path(path);
-                (builder.save(&tmp).map_err(|e| err(e.into()))?, Some(tmp))
+                let rec = builder
+                    .batcher_config(FILE_BATCHING)
+                    .save(&tmp)
+                    .map_err(|e| err(e.into()))?;
+                (rec, Some(tmp))
             }
             RecordSink::Spawn => (builder.spawn().map_err(|e| viewer(sink, e))?, None),
             RecordSink::Connect(url) => (
@@ -173,11 +183,7 @@ impl RunRecorder {
                 &rerun::DepthImage::from_gray16(bytemuck_u16(&mm), size).with_meter(1000.0),
             )?;
         }
-        self.log_poses_and_events(r)?;
-        if self.clock.frames.len().is_multiple_of(FLUSH_EVERY_FRAMES) {
-            self.rec.flush_blocking()?;
-        }
-        Ok(())
+        self.log_poses_and_events(r)
     }
 
     fn log_poses_and_events(&self, r: &FrameResult) -> LogResult {
