@@ -17,13 +17,10 @@ use crate::pipeline::{FrameResult, FrameSink, ModelRunner};
 use crate::sensors::Calibration;
 use std::path::PathBuf;
 
-/// How a file recording batches rows into chunks: the SDK keeps metadata of every chunk until
-/// the file's footer is written, so few large chunks (a flush every 5 s or 8 MiB) keep that
-/// small on long runs, and back-pressure at 16 MiB in flight keeps the writer's queue short
-/// (the SDK's defaults, made for live viewers, flush every 200 ms and queue up to 100 MiB).
+/// How a file recording batches rows into chunks: the SDK's defaults, with back-pressure at
+/// 16 MiB in flight instead of 100 MiB, so a writer that falls behind the run loop holds the
+/// loop back before its queue holds much.
 pub const FILE_BATCHING: rerun::log::ChunkBatcherConfig = rerun::log::ChunkBatcherConfig {
-    flush_tick: std::time::Duration::from_secs(5),
-    flush_num_bytes: 8 * 1024 * 1024,
     max_bytes_in_flight: 16 * 1024 * 1024,
     ..rerun::log::ChunkBatcherConfig::DEFAULT
 };
