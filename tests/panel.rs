@@ -84,7 +84,10 @@ fn panel_steps_toggles_a_degradation_and_compares_with_the_clean_stream() {
     let (last, earlier) = app.frames.split_last().unwrap();
     let (_, _, rgb) = last.image.as_ref().unwrap();
     assert!(rgb.iter().all(|&v| v == 0), "the image is missing");
-    assert!(earlier.iter().all(|f| f.image.is_none()), "earlier images are let go");
+    assert!(
+        earlier.iter().all(|f| f.image.is_none()),
+        "earlier images are let go"
+    );
     assert_eq!(app.degraded_windows(), vec![(4.0, 7.0)]);
     // The clean run covers the same frames, undegraded, and its estimates differ.
     assert_eq!(app.clean.len(), 4);

@@ -27,6 +27,11 @@ pub struct TrainArgs {
     /// Override the recipe's output folder.
     #[arg(long)]
     out_dir: Option<PathBuf>,
+    /// Check the recipe instead of training: open every sequence, check sensors, ground truth,
+    /// calibration, frame counts, one image size and IMU coverage, then run one forward and
+    /// backward step on one batch; each problem names the sequence and what was expected.
+    #[arg(long, conflicts_with = "resume")]
+    check: bool,
 }
 
 /// Set by Ctrl-C; the trainer stops after the current step.
@@ -40,8 +45,12 @@ impl TrainArgs {
             resume,
             epochs,
             out_dir,
+            check,
         } = self;
         let mut r = Recipe::from_file(&recipe)?;
+        if check {
+            return check_recipe(&recipe, &r);
+        }
         if let Some(e) = epochs {
             r.epochs = e;
         }
@@ -96,4 +105,29 @@ fn render_event(bar: &Mutex<Option<ProgressBar>>, event: TrainEvent) {
             None => eprintln!("{line}"),
         },
     }
+}
+
+/// `train --check`: prints what each sequence has and every problem; fails when there is one.
+fn check_recipe(path: &std::path::Path, r: &Recipe) -> Result<()> {
+    let report = selectfusion::train::check::check(r)?;
+    for line in &report.sequences {
+        println!("  {line}");
+    }
+    if !report.problems.is_empty() {
+        for p in &report.problems {
+            eprintln!("problem: {p}");
+        }
+        anyhow::bail!(
+            "{}: {} problem(s) found; nothing was trained",
+            path.display(),
+            report.problems.len()
+        );
+    }
+    println!(
+        "{}: every sequence has what {} reads; one step on one batch: loss {:.5}",
+        path.display(),
+        r.name,
+        report.step_loss.unwrap_or(f64::NAN)
+    );
+    Ok(())
 }

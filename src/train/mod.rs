@@ -4,6 +4,7 @@
 //! and frozen cached encoders (the authors' frozen visual encoder: pre-train it in
 //! the vision-only model, then cache its features).
 
+pub mod check;
 mod dataset;
 pub mod flow;
 mod pretext;

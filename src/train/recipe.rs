@@ -248,14 +248,58 @@ fn one() -> usize {
 impl Recipe {
     /// Reads a TOML recipe; relative `init_from` / `out_dir` paths stay relative to the working
     /// directory (recipes are run from the project root).
+    /// `${NAME}` in data entries and the KITTI poses path is replaced by the environment
+    /// variable `NAME` (dataset roots such as `KITTI_RAW`, `EUROC`, `SEVEN_SCENES`); an unset one
+    /// is an error naming it.
     pub fn from_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| TrainError::File {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-        toml::from_str(&text).map_err(|e| TrainError::File {
+        let mut recipe: Self = toml::from_str(&text).map_err(|e| TrainError::File {
             path: path.to_path_buf(),
             message: e.to_string(),
-        })
+        })?;
+        let expand = |what: String, v: &str| {
+            expand_env(v).map_err(|name| TrainError::File {
+                path: path.to_path_buf(),
+                message: format!(
+                    "{what}: ${{{name}}} is not set (the dataset's root folder; see \
+                     assets/recipes/paper/README.md)"
+                ),
+            })
+        };
+        for (role, specs) in [
+            ("data.train", &mut recipe.data.train),
+            ("data.validation", &mut recipe.data.validation),
+        ] {
+            for (i, spec) in specs.iter_mut().enumerate() {
+                *spec = expand(format!("{role}[{i}]"), spec)?;
+            }
+        }
+        if let Some(p) = &recipe.data.open.kitti_poses {
+            let expanded = expand("data.open.kitti_poses".into(), &p.to_string_lossy())?;
+            recipe.data.open.kitti_poses = Some(PathBuf::from(expanded));
+        }
+        Ok(recipe)
     }
+}
+
+/// Replaces every `${NAME}` in `text` by the environment variable; `Err(NAME)` for an unset one.
+pub fn expand_env(text: &str) -> std::result::Result<String, String> {
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(start) = rest.find("${") {
+        out.push_str(&rest[..start]);
+        let after = &rest[start + 2..];
+        let Some(end) = after.find('}') else {
+            out.push_str(&rest[start..]);
+            return Ok(out);
+        };
+        let name = &after[..end];
+        out.push_str(&std::env::var(name).map_err(|_| name.to_string())?);
+        rest = &after[end + 1..];
+    }
+    out.push_str(rest);
+    Ok(out)
 }
