@@ -11,6 +11,7 @@ pub mod app;
 pub mod atomic_file;
 pub mod data;
 pub mod degrade;
+pub mod device;
 pub mod eval;
 pub mod geometry;
 pub mod model;

@@ -36,6 +36,9 @@ pub enum PipelineError {
     /// A model cannot read the sequence's LIDAR scans: the layouts differ too much to reproject.
     #[error(transparent)]
     LidarLayout(Box<LidarLayoutMismatch>),
+    /// The device cannot be used.
+    #[error(transparent)]
+    Device(Box<crate::device::DeviceError>),
     /// A sink (recording, viewer) failed to take a frame.
     #[error("writing frame {frame}: {source}")]
     Sink {
@@ -45,6 +48,12 @@ pub enum PipelineError {
         #[source]
         source: Box<dyn std::error::Error + Send + Sync>,
     },
+}
+
+impl From<crate::device::DeviceError> for PipelineError {
+    fn from(e: crate::device::DeviceError) -> Self {
+        Self::Device(Box::new(e))
+    }
 }
 
 /// Takes each whole frame pair result while the run loop runs (images, depth, LIDAR included).
@@ -77,6 +86,7 @@ pub struct ModelRunner {
     /// equal fingerprints (fused models built on one frozen encoder) share its features.
     encoder_keys: Vec<(Modality, u64)>,
     world_from_body: Option<Pose>,
+    device: Device,
 }
 
 /// What identifies a loaded model wherever models are listed: the study's files, the panel's
@@ -119,9 +129,16 @@ impl ModelRunner {
         }
     }
 
-    /// Loads `path` (config JSON beside it); `seed` drives inference-time Gumbel noise.
+    /// Loads `path` (config JSON beside it) on the CPU; `seed` drives inference-time Gumbel
+    /// noise.
     pub fn load(path: &Path, seed: u64) -> Result<Self, PipelineError> {
-        let (model, varmap) = crate::model::load_model(path, &Device::Cpu)?;
+        Self::load_on(path, seed, &Device::Cpu)
+    }
+
+    /// Loads `path` onto `device` (see [`crate::device::DeviceSpec`]); the Gumbel noise is
+    /// drawn on the CPU from the same seeded stream on every device.
+    pub fn load_on(path: &Path, seed: u64, device: &Device) -> Result<Self, PipelineError> {
+        let (model, varmap) = crate::model::load_model(path, device)?;
         let encoder_keys = encoder_fingerprints(model.config(), &varmap)?;
         let name = path
             .file_stem()
@@ -135,7 +152,13 @@ impl ModelRunner {
             encoder_keys,
             name,
             model,
+            device: device.clone(),
         })
+    }
+
+    /// The device the model runs on.
+    pub fn device(&self) -> &Device {
+        &self.device
     }
 
     /// The config.
@@ -385,9 +408,18 @@ impl<'a> Stepper<'a> {
         for m in models {
             check_lidar_layout(&seq.info().calibration, m)?;
         }
+        let device = models
+            .first()
+            .map(|m| m.device.clone())
+            .unwrap_or(Device::Cpu);
+        if models.iter().any(|m| !m.device.same_device(&device)) {
+            return Err(PipelineError::Incompatible(
+                "models in one run must be on one device".into(),
+            ));
+        }
         Ok(Self {
             pairs: DegradedPairs::starting_at(seq, degrade, pairing, first_frame),
-            device: Device::Cpu,
+            device,
         })
     }
 

@@ -143,6 +143,8 @@ pub struct StudyConfig {
     pub kitti_lengths_m: Option<Vec<f64>>,
     /// How the sequences are opened (MCAP topics, KITTI poses file).
     pub open: OpenOptions,
+    /// Where the models run.
+    pub device: crate::device::DeviceSpec,
 }
 
 /// One model on one run.
@@ -287,11 +289,15 @@ pub fn run_study(
 /// The study's models, loaded once (every run starts them afresh with `reset`: zero state, the
 /// seed's noise), and the task they share.
 fn load_models(cfg: &StudyConfig) -> Result<(Vec<ModelRunner>, Task), StudyError> {
+    let device = cfg.device.open().map_err(|e| StudyError::Run {
+        context: format!("opening device {}", cfg.device),
+        source: e.into(),
+    })?;
     let runners = cfg
         .models
         .iter()
         .map(|p| {
-            ModelRunner::load(p, cfg.seeds[0]).map_err(|e| StudyError::Run {
+            ModelRunner::load_on(p, cfg.seeds[0], &device).map_err(|e| StudyError::Run {
                 context: format!("loading {}", p.display()),
                 source: e,
             })

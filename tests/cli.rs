@@ -167,3 +167,28 @@ fn lidar_model_on_kitti_scans_reprojects_and_says_so() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_gpu_device_without_its_feature_is_a_clear_error() {
+    let out = selectfusion(&[
+        "run",
+        "--sequence",
+        "synthetic:driving?seed=1&frames=3&width=64&height=32&lidar=0",
+        "--model",
+        "assets/models/vio-hard.safetensors",
+        "--device",
+        "cuda:0",
+        "--save",
+        "/nonexistent-dir/never-written.rrd",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    if cfg!(feature = "cuda") {
+        return;
+    }
+    assert!(
+        stderr.contains("device cuda:0") && stderr.contains("--features cuda"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -21,6 +21,7 @@ fn config() -> StudyConfig {
         ],
         kitti_lengths_m: Some(vec![10.0, 20.0, 40.0]),
         open: Default::default(),
+        device: Default::default(),
     }
 }
 

@@ -45,6 +45,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         train_projection: false,
         scene_coord_pretrain: None,
         quaternion_loss: Default::default(),
+        device: Default::default(),
     }
 }
 

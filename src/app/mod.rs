@@ -127,11 +127,14 @@ impl PanelApp {
         self.texture_frame = None;
         let ctx = ctx.clone();
         let w = worker::spawn(
-            self.settings.sequence.clone(),
-            self.settings.open.clone(),
-            self.settings.models.clone(),
-            self.settings.degrade_config(),
-            self.settings.seed,
+            worker::WorkerInput {
+                sequence: self.settings.sequence.clone(),
+                open: self.settings.open.clone(),
+                models: self.settings.models.clone(),
+                degrade: self.settings.degrade_config(),
+                seed: self.settings.seed,
+                device: self.settings.device,
+            },
             move || ctx.request_repaint(),
         );
         w.send(Command::SetSpeed(self.settings.speed_fps));

@@ -37,6 +37,8 @@ pub struct PanelSettings {
     pub speed_fps: f32,
     /// Seed of degradations and hard-mask noise.
     pub seed: u64,
+    /// Where the models run.
+    pub device: crate::device::DeviceSpec,
 }
 
 impl Default for PanelSettings {
@@ -57,6 +59,7 @@ impl Default for PanelSettings {
                 .collect(),
             speed_fps: 10.0,
             seed: 0,
+            device: crate::device::DeviceSpec::Cpu,
         }
     }
 }

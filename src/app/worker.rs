@@ -126,24 +126,33 @@ impl Drop for WorkerHandle {
     }
 }
 
-/// Starts a worker for `sequence` (opened with `open`) and `models` under `degrade`; `repaint`
-/// is called after every update (the UI's `request_repaint`).
-pub fn spawn(
-    sequence: String,
-    open: OpenOptions,
-    models: Vec<PathBuf>,
-    degrade: DegradeConfig,
-    seed: u64,
-    repaint: impl Fn() + Send + 'static,
-) -> WorkerHandle {
+/// What a worker runs: the sequence and how it is opened, the models and their device, the
+/// degradations and the seed.
+#[derive(Debug, Clone)]
+pub struct WorkerInput {
+    /// Path or synthetic spec.
+    pub sequence: String,
+    /// How the sequence is opened.
+    pub open: OpenOptions,
+    /// Model weights files.
+    pub models: Vec<PathBuf>,
+    /// Degradations at the start.
+    pub degrade: DegradeConfig,
+    /// Seed of degradations and hard-mask noise.
+    pub seed: u64,
+    /// Where the models run.
+    pub device: crate::device::DeviceSpec,
+}
+
+/// Starts a worker for `input`; `repaint` is called after every update (the UI's
+/// `request_repaint`).
+pub fn spawn(input: WorkerInput, repaint: impl Fn() + Send + 'static) -> WorkerHandle {
     let (ctx, crx) = channel();
     let (utx, urx) = sync_channel(CHANNEL_CAPACITY);
     let thread = std::thread::Builder::new()
         .name("selectfusion-worker".into())
         .spawn(move || {
-            if let Err(e) = work(
-                &sequence, &open, &models, degrade, seed, crx, &utx, &repaint,
-            ) {
+            if let Err(e) = work(input, crx, &utx, &repaint) {
                 let _ = utx.send(Update::Error(e.to_string()));
                 repaint();
             }
@@ -156,11 +165,15 @@ pub fn spawn(
     }
 }
 
-fn load(models: &[PathBuf], seed: u64) -> Result<Vec<ModelRunner>, AppError> {
+fn load(
+    models: &[PathBuf],
+    seed: u64,
+    device: &candle_core::Device,
+) -> Result<Vec<ModelRunner>, AppError> {
     models
         .iter()
         .map(|p| {
-            ModelRunner::load(p, seed).map_err(|source| AppError::LoadModel {
+            ModelRunner::load_on(p, seed, device).map_err(|source| AppError::LoadModel {
                 path: p.clone(),
                 source,
             })
@@ -210,23 +223,29 @@ struct CleanBranch<'a> {
     runners: Vec<ModelRunner>,
 }
 
-#[allow(clippy::too_many_arguments)]
 fn work(
-    sequence: &str,
-    open: &OpenOptions,
-    model_paths: &[PathBuf],
-    degrade: DegradeConfig,
-    seed: u64,
+    input: WorkerInput,
     commands: Receiver<Command>,
     updates: &SyncSender<Update>,
     repaint: &dyn Fn(),
 ) -> Result<(), AppError> {
+    let WorkerInput {
+        sequence,
+        open,
+        models: model_paths,
+        degrade,
+        seed,
+        device,
+    } = input;
     let seq: Box<dyn Sequence> =
-        open_sequence(sequence, open).map_err(|source| AppError::OpenSequence {
-            sequence: sequence.to_string(),
+        open_sequence(&sequence, &open).map_err(|source| AppError::OpenSequence {
+            sequence: sequence.clone(),
             source,
         })?;
-    let runners = load(model_paths, seed)?;
+    let device = device
+        .open()
+        .map_err(|e| AppError::Run(e.into()))?;
+    let runners = load(&model_paths, seed, &device)?;
     let send = |u: Update| -> bool {
         let ok = updates.send(u).is_ok();
         repaint();
@@ -242,7 +261,8 @@ fn work(
         t0_ns: seq.frame_times_ns().first().copied().unwrap_or(0),
         stepper: Stepper::new(seq.as_ref(), &runners, degrade.clone())?,
         seq: seq.as_ref(),
-        model_paths,
+        model_paths: &model_paths,
+        device,
         seed,
         runners,
         current: degrade,
@@ -293,6 +313,7 @@ fn work(
 struct WorkerState<'a> {
     seq: &'a dyn Sequence,
     model_paths: &'a [PathBuf],
+    device: candle_core::Device,
     seed: u64,
     t0_ns: i64,
     runners: Vec<ModelRunner>,
@@ -336,7 +357,7 @@ impl<'a> WorkerState<'a> {
 
     /// A clean run from the live models' current state, from the next pair on.
     fn start_clean_branch(&mut self) -> Result<(), AppError> {
-        let mut branch = load(self.model_paths, self.seed)?;
+        let mut branch = load(self.model_paths, self.seed, &self.device)?;
         for (b, live) in branch.iter_mut().zip(&self.runners) {
             b.restore(&live.snapshot());
         }

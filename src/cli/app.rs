@@ -23,6 +23,10 @@ pub struct AppArgs {
     /// Settings file (default: $XDG_CONFIG_HOME/selectfusion/panel.json).
     #[arg(long)]
     settings: Option<PathBuf>,
+    /// Where the models run instead of the saved device: cpu, cuda, cuda:N, metal (GPU
+    /// backends are cargo features).
+    #[arg(long)]
+    device: Option<selectfusion::device::DeviceSpec>,
 }
 
 impl AppArgs {
@@ -33,6 +37,7 @@ impl AppArgs {
             open,
             models,
             settings,
+            device,
         } = self;
         let path = settings.unwrap_or_else(PanelSettings::default_path);
         let mut s = PanelSettings::load(&path)?;
@@ -42,6 +47,9 @@ impl AppArgs {
         }
         if !models.is_empty() {
             s.models = models;
+        }
+        if let Some(d) = device {
+            s.device = d;
         }
         run_app(s, Some(path))?;
         Ok(())

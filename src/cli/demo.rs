@@ -15,12 +15,15 @@ pub struct DemoArgs {
     /// Frames of the held-out drive.
     #[arg(long, default_value_t = shipped::DEMO_FRAMES)]
     frames: usize,
+    /// Where the models run: cpu, cuda, cuda:N, metal (GPU backends are cargo features).
+    #[arg(long, default_value = "cpu")]
+    device: selectfusion::device::DeviceSpec,
 }
 
 impl DemoArgs {
     /// Runs the main job.
     pub fn run(self) -> Result<()> {
-        let Self { frames } = self;
+        let Self { frames, device } = self;
         run_and_record(RunJob {
             sequence: &shipped::demo_sequence(frames),
             open_options: &Default::default(),
@@ -30,6 +33,7 @@ impl DemoArgs {
             sink: &RecordSink::File(PathBuf::from("recordings/demo.rrd")),
             images: Default::default(),
             metrics_path: Some(Path::new("recordings/demo.metrics.json")),
+            device,
         })
     }
 }

@@ -29,6 +29,9 @@ pub struct EvaluateArgs {
     /// Seed of inference-time Gumbel noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Where the models run: cpu, cuda, cuda:N, metal (GPU backends are cargo features).
+    #[arg(long, default_value = "cpu")]
+    device: selectfusion::device::DeviceSpec,
     /// Write the metrics as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -56,9 +59,11 @@ impl EvaluateArgs {
             open: open_args,
             degrade,
             seed,
+            device,
             json,
             trajectories,
         } = self;
+        let device = device.open()?;
         let open_options = open_args.options();
         let cfg = degrade.config_seeded(0)?;
         let kitti = KittiConfig::default();
@@ -71,7 +76,8 @@ impl EvaluateArgs {
             let mut runners = models
                 .iter()
                 .map(|p| {
-                    ModelRunner::load(p, seed).with_context(|| format!("loading {}", p.display()))
+                    ModelRunner::load_on(p, seed, &device)
+                        .with_context(|| format!("loading {}", p.display()))
                 })
                 .collect::<Result<Vec<_>>>()?;
             super::run::note_lidar_layouts(seq.as_ref(), &runners)?;

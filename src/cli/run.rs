@@ -9,6 +9,7 @@ use selectfusion::data::OpenOptions;
 use selectfusion::data::Sequence;
 use selectfusion::data::kitti::write_atomically;
 use selectfusion::degrade::DegradeConfig;
+use selectfusion::device::DeviceSpec;
 use selectfusion::eval::KittiConfig;
 use selectfusion::pipeline::{
     FrameResult, FrameSink, LidarLayoutUse, ModelRunner, check_lidar_layout, run_into,
@@ -52,6 +53,10 @@ pub struct RunArgs {
     metrics: Option<PathBuf>,
     #[command(flatten)]
     images: ImageArgs,
+    /// Where the models run: cpu, cuda, cuda:N, metal (GPU backends are cargo features:
+    /// `cargo build --release --features cuda`).
+    #[arg(long, default_value = "cpu")]
+    device: DeviceSpec,
 }
 
 impl RunArgs {
@@ -68,6 +73,7 @@ impl RunArgs {
             connect,
             metrics,
             images,
+            device,
         } = self;
         let sink = match (save, spawn, connect) {
             (_, true, _) => RecordSink::Spawn,
@@ -84,6 +90,7 @@ impl RunArgs {
             sink: &sink,
             images: images.options(),
             metrics_path: metrics.as_deref(),
+            device,
         })
     }
 }
@@ -112,6 +119,8 @@ pub struct RunJob<'a> {
     pub images: ImageOptions,
     /// Metrics JSON to write.
     pub metrics_path: Option<&'a Path>,
+    /// Where the models run.
+    pub device: DeviceSpec,
 }
 
 /// The recorder and the progress bar, fed each frame while the run loop runs.
@@ -140,12 +149,14 @@ pub fn run_and_record(job: RunJob) -> Result<()> {
         sink,
         images,
         metrics_path,
+        device,
     } = job;
     let seq = open(sequence, open_options)?;
+    let device = device.open()?;
     let mut runners = models
         .iter()
         .map(|p| {
-            ModelRunner::load(p, seed).with_context(|| {
+            ModelRunner::load_on(p, seed, &device).with_context(|| {
                 format!(
                     "loading {} (train it with `selectfusion train --recipe assets/recipes/<name>.toml`)",
                     p.display()

@@ -44,6 +44,9 @@ pub struct StudyArgs {
     out_dir: PathBuf,
     #[command(flatten)]
     open: SequenceArgs,
+    /// Where the models run: cpu, cuda, cuda:N, metal (GPU backends are cargo features).
+    #[arg(long, default_value = "cpu")]
+    device: selectfusion::device::DeviceSpec,
 }
 
 impl StudyArgs {
@@ -59,6 +62,7 @@ impl StudyArgs {
             kitti_lengths,
             out_dir,
             open,
+            device,
         } = self;
         let cfg = StudyConfig {
             models: if models.is_empty() {
@@ -79,6 +83,7 @@ impl StudyArgs {
             },
             kitti_lengths_m: (!kitti_lengths.is_empty()).then_some(kitti_lengths),
             open: open.options(),
+            device,
         };
         let total = cfg.seeds.len() * cfg.sequences.len() * cfg.test_sets.len();
         let pb = styled(

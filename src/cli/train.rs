@@ -32,6 +32,10 @@ pub struct TrainArgs {
     /// backward step on one batch; each problem names the sequence and what was expected.
     #[arg(long, conflicts_with = "resume")]
     check: bool,
+    /// Train on this device instead of the recipe's: cpu, cuda, cuda:N, metal (GPU backends
+    /// are cargo features: `cargo build --release --features cuda`).
+    #[arg(long)]
+    device: Option<selectfusion::device::DeviceSpec>,
 }
 
 /// Set by Ctrl-C; the trainer stops after the current step.
@@ -46,8 +50,12 @@ impl TrainArgs {
             epochs,
             out_dir,
             check,
+            device,
         } = self;
         let mut r = Recipe::from_file(&recipe)?;
+        if let Some(d) = device {
+            r.device = d;
+        }
         if check {
             return check_recipe(&recipe, &r);
         }

@@ -799,9 +799,10 @@ fn f32_slice<'a>(
 
 impl Module for Conv2dLayer {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        // The im2col kernel is a CPU kernel: on a GPU candle's convolution runs instead.
         match self.imp {
-            ConvImpl::Im2colGemm => self.im2col_gemm(x),
-            ConvImpl::Candle => self.candle_conv(x),
+            ConvImpl::Im2colGemm if x.device().is_cpu() => self.im2col_gemm(x),
+            _ => self.candle_conv(x),
         }
     }
 }

@@ -261,7 +261,7 @@ pub(super) fn pretrain(
     stop: &std::sync::atomic::AtomicBool,
     report: super::Reporter<'_>,
 ) -> Result<Vec<FlowEpochLog>> {
-    let device = candle_core::Device::Cpu;
+    let device = recipe.device.open()?;
     let cfg = model.config();
     let (enc, fcfg) = match (model.flownet(fp.encoder), cfg.encoder(fp.encoder)) {
         (Some(enc), crate::model::EncoderConfig::FlowNet(fcfg)) => (enc, fcfg),

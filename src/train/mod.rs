@@ -81,6 +81,9 @@ pub enum TrainError {
         /// The model's.
         expected: crate::sensors::RangeProjection,
     },
+    /// The training device cannot be used.
+    #[error(transparent)]
+    Device(Box<crate::device::DeviceError>),
     /// The model's variables are unusable: a thread panicked while holding their lock.
     #[error("the model's variables lock is poisoned (a thread panicked while training)")]
     VariablesLocked,
@@ -88,3 +91,9 @@ pub enum TrainError {
 
 /// Result alias of the training layer.
 pub type Result<T, E = TrainError> = std::result::Result<T, E>;
+
+impl From<crate::device::DeviceError> for TrainError {
+    fn from(e: crate::device::DeviceError) -> Self {
+        Self::Device(Box::new(e))
+    }
+}

@@ -239,6 +239,13 @@ pub struct Recipe {
     /// Initialisation of convolution weights (linear layers stay Xavier).
     #[serde(default)]
     pub conv_init: ConvInit,
+    /// Where training runs (`cpu`, `cuda`, `cuda:N`, `metal`); `train --device` overrides it.
+    #[serde(default, skip_serializing_if = "is_cpu")]
+    pub device: crate::device::DeviceSpec,
+}
+
+fn is_cpu(d: &crate::device::DeviceSpec) -> bool {
+    *d == crate::device::DeviceSpec::Cpu
 }
 
 fn one() -> usize {

@@ -159,7 +159,7 @@ pub(super) fn pretrain(
     stop: &std::sync::atomic::AtomicBool,
     report: super::Reporter<'_>,
 ) -> Result<Vec<SceneCoordEpochLog>> {
-    let device = candle_core::Device::Cpu;
+    let device = recipe.device.open()?;
     let cfg = model.config();
     let (m, enc, rcfg) = resnet_encoder(model, recipe)?;
     let widths = rcfg.stage_widths;

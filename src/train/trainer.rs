@@ -674,7 +674,7 @@ pub fn train_reporting(
     stop: &AtomicBool,
     report: Reporter<'_>,
 ) -> Result<TrainOutcome> {
-    let device = Device::Cpu;
+    let device = recipe.device.open()?;
     let mut cfg = ModelConfig::preset(recipe.preset, recipe.task, recipe.kind);
     cfg.hard_logits = recipe.hard_logits;
     cfg.quaternion_loss = recipe.quaternion_loss;

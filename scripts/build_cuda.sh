@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Builds selectfusion with the CUDA backend on a machine without a GPU or a system CUDA
+# toolkit: the CUDA compiler, runtime headers and CCCL come from PyPI (one CUDA root), then
+# `cargo build --release --features cuda` (or the features given) runs in its own target
+# folder so the CPU build stays warm.
+#   scripts/build_cuda.sh [features]      (default: cuda; e.g. "cuda cudnn")
+# CUDA_COMPUTE_CAP picks the GPU generation the kernels are compiled for (default 90, H100).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+features="${1:-cuda}"
+toolkit="${CUDA_TOOLKIT_DIR:-.cuda-toolkit}"
+# CUDA 13's PyPI wheels carry the whole compiler driver (nvcc, cudafe++, ptxas, nvlink) under
+# nvidia/cu13/ (the -cu12 ones only ptxas), and the runtime headers and CCCL beside it.
+packages=(nvidia-cuda-nvcc nvidia-cuda-runtime nvidia-cuda-cccl)
+if [[ "$features" == *cudnn* ]]; then packages+=(nvidia-cudnn-cu13); fi
+python3 -m pip install --quiet --target "$toolkit/pip" "${packages[@]}"
+root="$PWD/$toolkit/pip/nvidia/cu13"
+[ -x "$root/bin/nvcc" ] || { echo "no nvcc under $root" >&2; exit 1; }
+[ -e "$root/lib64" ] || ln -s lib "$root/lib64"
+# PyPI ships versioned libraries only; the linker looks for the plain names too.
+for lib in "$root"/lib/lib*.so.*; do
+    [ -e "$lib" ] || continue
+    plain="${lib%%.so.*}.so"
+    [ -e "$plain" ] || ln -s "$(basename "$lib")" "$plain"
+done
+export CUDA_ROOT="$root" CUDA_PATH="$root" CUDA_HOME="$root"
+export PATH="$root/bin:$PATH"
+export LD_LIBRARY_PATH="$root/lib64:${LD_LIBRARY_PATH:-}"
+export CUDA_COMPUTE_CAP="${CUDA_COMPUTE_CAP:-90}"
+nvcc --version | tail -2
+cargo build --release --features "$features" --target-dir target/cuda
+echo "built target/cuda/release/selectfusion with features: $features"
