@@ -11,8 +11,12 @@ features="${1:-cuda}"
 toolkit="${CUDA_TOOLKIT_DIR:-.cuda-toolkit}"
 # CUDA 13's PyPI wheels carry the whole compiler driver (nvcc, cudafe++, ptxas, nvlink) under
 # nvidia/cu13/ (the -cu12 ones only ptxas), and the runtime headers and CCCL beside it.
-packages=(nvidia-cuda-nvcc nvidia-cuda-runtime nvidia-cuda-cccl)
+# Pinned to 13.4, the newest toolkit candle's cudarc 0.19 knows (nvcc, its NVVM and CRT together).
+cuda="${CUDA_PYPI_VERSION:-13.4.*}"
+packages=("nvidia-cuda-nvcc==$cuda" "nvidia-nvvm==$cuda" "nvidia-cuda-crt==$cuda"
+    "nvidia-cuda-runtime==$cuda" nvidia-cuda-cccl)
 if [[ "$features" == *cudnn* ]]; then packages+=(nvidia-cudnn-cu13); fi
+rm -rf "$toolkit/pip"
 python3 -m pip install --quiet --target "$toolkit/pip" "${packages[@]}"
 root="$PWD/$toolkit/pip/nvidia/cu13"
 [ -x "$root/bin/nvcc" ] || { echo "no nvcc under $root" >&2; exit 1; }
