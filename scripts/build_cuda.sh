@@ -32,5 +32,20 @@ export PATH="$root/bin:$PATH"
 export LD_LIBRARY_PATH="$root/lib64:${LD_LIBRARY_PATH:-}"
 export CUDA_COMPUTE_CAP="${CUDA_COMPUTE_CAP:-90}"
 nvcc --version | tail -2
-cargo build --release --features "$features" --target-dir target/cuda
-echo "built target/cuda/release/selectfusion with features: $features"
+# candle links cudarc against the driver (libcuda) and cuBLAS, cuRAND and NVRTC: on a machine
+# without the NVIDIA driver the binary cannot be linked, so everything up to the library is
+# compiled (the CUDA kernels and all Rust code), which is what catches a broken GPU build.
+if ldconfig -p 2>/dev/null | grep -q "libcuda\.so"; then
+    python3 -m pip install --quiet --target "$toolkit/pip" "nvidia-cublas" "nvidia-curand" \
+        "nvidia-cuda-nvrtc==$cuda"
+    for lib in "$root"/lib/lib*.so.*; do
+        plain="${lib%%.so.*}.so"
+        [ -e "$plain" ] || ln -s "$(basename "$lib")" "$plain"
+    done
+    cargo build --release --features "$features" --target-dir target/cuda
+    echo "built target/cuda/release/selectfusion with features: $features"
+else
+    cargo build --release --features "$features" --target-dir target/cuda --lib
+    echo "compiled the library with features: $features (no NVIDIA driver here: the binary is"
+    echo "linked on a machine with one)"
+fi

@@ -242,9 +242,7 @@ fn work(
             sequence: sequence.clone(),
             source,
         })?;
-    let device = device
-        .open()
-        .map_err(|e| AppError::Run(e.into()))?;
+    let device = device.open().map_err(|e| AppError::Run(e.into()))?;
     let runners = load(&model_paths, seed, &device)?;
     let send = |u: Update| -> bool {
         let ok = updates.send(u).is_ok();
