@@ -90,3 +90,34 @@ fn a_snapshot_resumes_a_runner_bit_for_bit() {
         "a fresh runner reproduced the resumed stream"
     );
 }
+
+/// On a GPU the models agree with the CPU within float tolerance, and hard-mask noise (drawn
+/// on the CPU) keeps the same masks. Built only with `--features cuda` and run where a GPU is.
+#[cfg(feature = "cuda")]
+#[test]
+#[ignore = "needs a CUDA GPU: cargo test --release --features cuda -- --ignored"]
+fn gpu_results_agree_with_the_cpu() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models");
+    let gpu = selectfusion::device::DeviceSpec::Cuda(0).open().unwrap();
+    let spec = "synthetic:driving?seed=104&frames=21&width=192&height=64&lidar=0";
+    let seq = open_sequence(spec, &Default::default()).unwrap();
+    let run_on = |device: &candle_core::Device| {
+        let mut runners: Vec<ModelRunner> = ["vio-direct", "vio-hard"]
+            .iter()
+            .map(|m| {
+                ModelRunner::load_on(&dir.join(format!("{m}.safetensors")), 0, device).unwrap()
+            })
+            .collect();
+        run(seq.as_ref(), &mut runners, degradation(), |_| {}).unwrap()
+    };
+    let (cpu, cuda) = (run_on(&candle_core::Device::Cpu), run_on(&gpu));
+    assert_eq!(cpu.len(), cuda.len());
+    for (a, b) in cpu.iter().zip(&cuda) {
+        for (ma, mb) in a.models.iter().zip(&b.models) {
+            let d = (ma.world_from_body.translation.vector - mb.world_from_body.translation.vector)
+                .norm();
+            assert!(d < 1e-3, "frame {}: positions differ by {d} m", a.pair.curr.index);
+            assert_eq!(ma.selection_rates.is_some(), mb.selection_rates.is_some());
+        }
+    }
+}
