@@ -116,7 +116,11 @@ fn gpu_results_agree_with_the_cpu() {
         for (ma, mb) in a.models.iter().zip(&b.models) {
             let d = (ma.world_from_body.translation.vector - mb.world_from_body.translation.vector)
                 .norm();
-            assert!(d < 1e-3, "frame {}: positions differ by {d} m", a.pair.curr.index);
+            assert!(
+                d < 1e-3,
+                "frame {}: positions differ by {d} m",
+                a.pair.curr.index
+            );
             assert_eq!(ma.selection_rates.is_some(), mb.selection_rates.is_some());
         }
     }
