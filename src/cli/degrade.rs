@@ -100,11 +100,7 @@ fn run_degrade(
         );
     }
     if !sheet_frames.is_empty() {
-        let layout = seq
-            .info()
-            .calibration
-            .lidar_layout
-            .unwrap_or(selectfusion::sensors::RangeProjection::HDL32);
+        let layout = seq.info().calibration.lidar_layout_or_default();
         let sheet = frames_sheet(&sheet_frames, &layout);
         save_png(&sheet, preview)?;
         println!("degraded frames in {}", preview.display());

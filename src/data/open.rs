@@ -34,16 +34,7 @@ pub fn open_sequence(input: &str, opts: &OpenOptions) -> Result<Box<dyn Sequence
         let spec = SyntheticSpec::parse(input)?;
         return Ok(Box::new(spec.build()?));
     }
-    if let Some((path, query)) = input.rsplit_once('?') {
-        let range = query
-            .strip_prefix("frames=")
-            .and_then(super::range::parse_frame_range)
-            .ok_or_else(|| DataError::Format {
-                input: input.into(),
-                message: format!(
-                    "'?{query}': a path takes only `?frames=A-B` (first and last frame, inclusive)"
-                ),
-            })?;
+    if let Some((path, range)) = super::range::split_frame_range(input)? {
         let whole = open_path(path, opts)?;
         return Ok(Box::new(super::range::FrameRange::new(
             whole, range.0, range.1, input,

@@ -60,12 +60,10 @@ pub fn contact_sheet(seq: &dyn Sequence, indices: &[usize]) -> Result<Image> {
             })?;
         frames.push(frame);
     }
-    let layout = seq
-        .info()
-        .calibration
-        .lidar_layout
-        .unwrap_or(RangeProjection::HDL32);
-    Ok(frames_sheet(&frames, &layout))
+    Ok(frames_sheet(
+        &frames,
+        &seq.info().calibration.lidar_layout_or_default(),
+    ))
 }
 
 /// The contact sheet of frames already in memory (see [`contact_sheet`]); LIDAR scans are drawn

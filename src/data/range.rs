@@ -13,6 +13,24 @@ pub struct FrameRange {
     streams: SequenceStreams,
 }
 
+/// Splits `<path>?frames=A-B` into the path and the inclusive range; `Ok(None)` for a path
+/// without a query, an error naming the input for any other query.
+pub fn split_frame_range(input: &str) -> Result<Option<(&str, (usize, usize))>> {
+    let Some((path, query)) = input.rsplit_once('?') else {
+        return Ok(None);
+    };
+    let range = query
+        .strip_prefix("frames=")
+        .and_then(parse_frame_range)
+        .ok_or_else(|| DataError::Format {
+            input: input.into(),
+            message: format!(
+                "'?{query}': a path takes only `?frames=A-B` (first and last frame, inclusive)"
+            ),
+        })?;
+    Ok(Some((path, range)))
+}
+
 /// Parses `A-B` (inclusive frame indices).
 pub fn parse_frame_range(text: &str) -> Option<(usize, usize)> {
     let (a, b) = text.split_once('-')?;

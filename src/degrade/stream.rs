@@ -137,11 +137,7 @@ impl<'a> Degrader<'a> {
             seq,
             gt_times: gt.iter().map(|p| p.t_ns).collect(),
             gt_poses: gt.iter().map(|p| p.world_from_body).collect(),
-            lidar_projection: seq
-                .info()
-                .calibration
-                .lidar_layout
-                .unwrap_or(RangeProjection::HDL32),
+            lidar_projection: seq.info().calibration.lidar_layout_or_default(),
             gyro_drift_dir: unit_vector(&mut r),
             accel_drift_dir: unit_vector(&mut r),
             cfg,

@@ -114,6 +114,14 @@ pub struct Calibration {
     pub imu_noise: Option<ImuNoise>,
 }
 
+impl Calibration {
+    /// The LIDAR layout, or the synthetic rig's 32-beam layout where the sequence does not say
+    /// (beam dropout, previews and training need one).
+    pub fn lidar_layout_or_default(&self) -> RangeProjection {
+        self.lidar_layout.unwrap_or(RangeProjection::HDL32)
+    }
+}
+
 impl Default for Calibration {
     fn default() -> Self {
         Self {

@@ -205,17 +205,8 @@ pub fn first_frames(spec: &str, n: usize) -> Result<String> {
         s.frames = s.frames.min(n);
         return Ok(s.to_spec_string());
     }
-    let (path, start) = match spec.rsplit_once('?') {
-        Some((path, query)) => {
-            let (a, _) = query
-                .strip_prefix("frames=")
-                .and_then(crate::data::range::parse_frame_range)
-                .ok_or_else(|| crate::data::DataError::Format {
-                    input: spec.into(),
-                    message: "a path takes only `?frames=A-B`".into(),
-                })?;
-            (path, a)
-        }
+    let (path, start) = match crate::data::range::split_frame_range(spec)? {
+        Some((path, (a, _))) => (path, a),
         None => (spec, 0),
     };
     Ok(format!("{path}?frames={start}-{}", start + n.max(1) - 1))

@@ -265,11 +265,7 @@ pub fn training_lidar_layout(
         return Ok(cfg.lidar_layout);
     };
     let seq = open_sequence(first, open)?;
-    Ok(seq
-        .info()
-        .calibration
-        .lidar_layout
-        .unwrap_or(crate::sensors::RangeProjection::HDL32))
+    Ok(seq.info().calibration.lidar_layout_or_default())
 }
 
 /// Fails when a LIDAR model is fed a sequence whose (known) layout is not the model's.
