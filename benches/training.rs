@@ -13,6 +13,9 @@ use selectfusion::model::{
 };
 use std::time::Instant;
 
+#[path = "common/pytorch.rs"]
+mod reference;
+
 const BATCH: usize = 8;
 const STEPS: usize = 5;
 
@@ -96,18 +99,37 @@ impl Case {
 }
 
 fn main() {
+    // As `selectfusion train` runs.
+    selectfusion::allocator::set_allocator_policy(
+        selectfusion::allocator::AllocatorPolicy::Training,
+    );
+    if std::env::args().any(|a| a == "--profile") {
+        print_profile();
+        return;
+    }
     println!(
         "selectfusion training benchmark ({} threads): compact vio-vision, {BATCH} windows x \
          {STEPS} pairs, 64x192\n",
         rayon::current_num_threads()
     );
-    let mut cases = [
-        Case::new("candle's conv2d", ConvImpl::Candle),
-        Case::new("ours (ConvGemm, default)", ConvImpl::Im2colGemm),
-    ];
+    let only_ours = std::env::args().any(|a| a == "--ours");
+    let mut cases: Vec<Case> = if only_ours {
+        vec![Case::new("ours (ConvGemm, default)", ConvImpl::Im2colGemm)]
+    } else {
+        vec![
+            Case::new("candle's conv2d", ConvImpl::Candle),
+            Case::new("ours (ConvGemm, default)", ConvImpl::Im2colGemm),
+        ]
+    };
     // Rounds of one untimed step (the other case's allocations and weights leave this one's
     // memory cold), then three timed steps, per case.
-    for _ in 0..5 {
+    let args: Vec<String> = std::env::args().collect();
+    let rounds = args
+        .iter()
+        .position(|a| a == "--rounds")
+        .and_then(|i| args.get(i + 1)?.parse().ok())
+        .unwrap_or(5);
+    for _ in 0..rounds {
         for c in cases.iter_mut() {
             c.step();
             c.step_ms.pop();
@@ -127,5 +149,245 @@ fn main() {
             (BATCH * STEPS) as f64 / ms * 1e3,
             base / ms
         );
+    }
+    if std::env::var_os("SELECTFUSION_BENCH_STEPS").is_some() {
+        for c in &cases {
+            let steps: Vec<String> = c.step_ms.iter().map(|t| format!("{t:.0}")).collect();
+            println!("{}: {}", c.name, steps.join(" "));
+        }
+    }
+    let ours = cases.last().map(Case::median_ms).unwrap_or(f64::NAN);
+    match reference::ms("training", rayon::current_num_threads()) {
+        Ok(torch) => println!(
+            "\nPyTorch (benches/pytorch_reference.py training, same shapes, loss and AdamW): \
+             {torch:.1} ms / step ({:.0} pairs / s); ours / PyTorch = {:.2}",
+            (BATCH * STEPS) as f64 / torch * 1e3,
+            ours / torch
+        ),
+        Err(e) => println!("\nPyTorch reference not run: {e}"),
+    }
+}
+
+/// Median of `rounds` timings of `f` (after one untimed call), milliseconds.
+fn median_of(rounds: usize, mut f: impl FnMut() -> f64) -> f64 {
+    f();
+    let mut v: Vec<f64> = (0..rounds).map(|_| f()).collect();
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Where a training step's time goes (`cargo bench --bench training -- --profile`): the step's
+/// phases (forward, backward, optimiser), then each operation alone at the step's shapes,
+/// forward and backward: the ten convolutions, the projection, the two-layer LSTM over the
+/// windows, the head with the loss. Rows as [`pytorch_profile`] names them.
+fn profile() -> Vec<(String, f64, f64)> {
+    const ROUNDS: usize = 9;
+    let d = Device::Cpu;
+    let mut rows = Vec::new();
+    let mut case = Case::new("ours", ConvImpl::Im2colGemm);
+    let (mut fwd, mut bwd, mut opt) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..ROUNDS {
+        let t = Instant::now();
+        let mut ctx = ForwardContext {
+            train: true,
+            temperature: 1.0,
+            rng: &mut case.rng,
+        };
+        let state = case.model.zero_state(BATCH).expect("state");
+        let out = case
+            .model
+            .forward_window(&case.inputs, BATCH, STEPS, &state, &mut ctx)
+            .expect("forward");
+        let loss = odometry_loss(&out.pose, &case.target, 100.0).expect("loss");
+        fwd.push(ms_since(t));
+        let t = Instant::now();
+        let grads = loss.backward().expect("backward");
+        bwd.push(ms_since(t));
+        let t = Instant::now();
+        case.opt.step(&grads).expect("step");
+        opt.push(ms_since(t));
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (f, b) = (median(&mut fwd), median(&mut bwd));
+    rows.push(("whole step: forward + loss / backward".into(), f, b));
+    rows.push(("whole step: AdamW".into(), median(&mut opt), 0.0));
+
+    let cfg = ModelConfig::preset(
+        Preset::Compact,
+        Task::Vio,
+        ModelKind::Single(Modality::Visual),
+    );
+    let fl = &cfg.flownet;
+    let n = BATCH * STEPS;
+    let (mut h, mut w, mut c_in) = (fl.height, fl.width, fl.in_channels);
+    const KERNELS: [usize; 10] = [7, 5, 5, 3, 3, 3, 3, 3, 3, 3];
+    const STRIDES: [usize; 10] = [2, 2, 2, 1, 2, 1, 2, 1, 2, 1];
+    for i in 0..10 {
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &d);
+        let spec = selectfusion::model::conv::ConvSpec {
+            c_in,
+            c_out: fl.widths[i],
+            k: KERNELS[i],
+            stride: STRIDES[i],
+            padding: (KERNELS[i] - 1) / 2,
+            bias: true,
+        };
+        let conv = selectfusion::model::conv::Conv2dLayer::new(spec, ConvImpl::Im2colGemm, vb)
+            .expect("conv");
+        let conv = if i < 9 {
+            conv.with_leaky_relu(0.1)
+        } else {
+            conv
+        };
+        let x0 = Tensor::rand(-0.5f32, 0.5, (n, c_in, h, w), &d).expect("tensor");
+        // The first layer's input is the images (no gradient), the others' a layer's output.
+        let x = if i == 0 {
+            x0
+        } else {
+            candle_core::Var::from_tensor(&x0)
+                .expect("var")
+                .as_tensor()
+                .clone()
+        };
+        let (oh, ow) = conv.output_hw(h, w);
+        let g = Tensor::randn(0f32, 1.0, (n, fl.widths[i], oh, ow), &d).expect("tensor");
+        let f = median_of(ROUNDS, || {
+            let t = Instant::now();
+            std::hint::black_box(candle_core::Module::forward(&conv, &x).expect("forward"));
+            ms_since(t)
+        });
+        let b = median_of(ROUNDS, || {
+            let y = candle_core::Module::forward(&conv, &x).expect("forward");
+            let loss = (y * &g).expect("mul").sum_all().expect("sum");
+            let t = Instant::now();
+            std::hint::black_box(loss.backward().expect("backward"));
+            ms_since(t)
+        });
+        rows.push((
+            format!(
+                "{} {c_in}->{} k{} s{} at {h}x{w}",
+                selectfusion::model::flownet::LAYER_NAMES[i],
+                fl.widths[i],
+                KERNELS[i],
+                STRIDES[i]
+            ),
+            f,
+            b,
+        ));
+        (h, w, c_in) = (oh, ow, fl.widths[i]);
+    }
+
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &d);
+    let flat = fl.flat_dim();
+    let fc = candle_nn::linear(flat, fl.feature_dim, vb.pp("fc")).expect("fc");
+    let x =
+        candle_core::Var::from_tensor(&Tensor::randn(0f32, 1.0, (n, flat), &d).expect("tensor"))
+            .expect("var");
+    let f = median_of(ROUNDS, || {
+        let t = Instant::now();
+        std::hint::black_box(candle_core::Module::forward(&fc, x.as_tensor()).expect("fc"));
+        ms_since(t)
+    });
+    let b = median_of(ROUNDS, || {
+        let y = candle_core::Module::forward(&fc, x.as_tensor()).expect("fc");
+        let loss = y.sum_all().expect("sum");
+        let t = Instant::now();
+        std::hint::black_box(loss.backward().expect("backward"));
+        ms_since(t)
+    });
+    rows.push((format!("fc {flat}->{}", fl.feature_dim), f, b));
+
+    let lstm = selectfusion::model::temporal::TemporalLstm::new(&cfg.temporal, vb.pp("temporal"))
+        .expect("lstm");
+    let head =
+        selectfusion::model::heads::RelativePoseHead::new(cfg.temporal.hidden_dim, vb.pp("head"))
+            .expect("head");
+    let feats = candle_core::Var::from_tensor(
+        &Tensor::randn(0f32, 1.0, (BATCH, STEPS, cfg.temporal.input_dim), &d).expect("tensor"),
+    )
+    .expect("var");
+    let state = lstm.zero_state(BATCH).expect("state");
+    let mut rng = selectfusion::rng::rng_for(0, "bench", 1);
+    let f = median_of(ROUNDS, || {
+        let t = Instant::now();
+        std::hint::black_box(
+            lstm.sequence(feats.as_tensor(), &state, Some(&mut rng))
+                .expect("lstm"),
+        );
+        ms_since(t)
+    });
+    let b = median_of(ROUNDS, || {
+        let (y, _) = lstm
+            .sequence(feats.as_tensor(), &state, Some(&mut rng))
+            .expect("lstm");
+        let loss = y.sum_all().expect("sum");
+        let t = Instant::now();
+        std::hint::black_box(loss.backward().expect("backward"));
+        ms_since(t)
+    });
+    rows.push((
+        format!(
+            "LSTM 2x{} over {BATCH}x{STEPS}x{} (dropout)",
+            cfg.temporal.hidden_dim, cfg.temporal.input_dim
+        ),
+        f,
+        b,
+    ));
+    let hidden = candle_core::Var::from_tensor(
+        &Tensor::randn(0f32, 1.0, (BATCH, STEPS, cfg.temporal.hidden_dim), &d).expect("tensor"),
+    )
+    .expect("var");
+    let target = Tensor::randn(0f32, 0.1, (BATCH, STEPS, 6), &d).expect("tensor");
+    let f = median_of(ROUNDS, || {
+        let t = Instant::now();
+        let pose = head.forward(hidden.as_tensor()).expect("head");
+        std::hint::black_box(odometry_loss(&pose, &target, 100.0).expect("loss"));
+        ms_since(t)
+    });
+    let b = median_of(ROUNDS, || {
+        let pose = head.forward(hidden.as_tensor()).expect("head");
+        let loss = odometry_loss(&pose, &target, 100.0).expect("loss");
+        let t = Instant::now();
+        std::hint::black_box(loss.backward().expect("backward"));
+        ms_since(t)
+    });
+    rows.push(("pose head + loss".into(), f, b));
+    rows
+}
+
+fn print_profile() {
+    println!(
+        "selectfusion training profile ({} threads): compact vio-vision, {BATCH} windows x \
+         {STEPS} pairs, 64x192; each row the median of 9 timings\n",
+        rayon::current_num_threads()
+    );
+    let ours = profile();
+    let torch = reference::run("profile", rayon::current_num_threads());
+    let theirs = |name: &str, i: usize| -> Option<f64> {
+        let rows = torch.as_ref().ok()?.get("rows")?.as_array()?;
+        let row = rows.iter().find(|r| r[0].as_str() == Some(name))?;
+        row[i].as_f64()
+    };
+    println!("| operation | forward ms | backward ms | PyTorch forward ms | PyTorch backward ms |");
+    println!("|---|---|---|---|---|");
+    let show = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+    for (name, f, b) in &ours {
+        println!(
+            "| {name} | {f:.2} | {b:.2} | {} | {} |",
+            show(theirs(name, 1)),
+            show(theirs(name, 2))
+        );
+    }
+    if let Err(e) = &torch {
+        println!("\nPyTorch reference not run: {e}");
     }
 }

@@ -6,6 +6,7 @@
 //! [`model`] -> [`analysis`] -> sinks ([`record`], [`app`]), driven by the run loop in
 //! [`pipeline`]. `docs/architecture.md` has the module map.
 
+pub mod allocator;
 pub mod analysis;
 pub mod app;
 pub mod atomic_file;

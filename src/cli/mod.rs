@@ -44,7 +44,11 @@ enum Command {
 impl Cli {
     /// Runs the chosen subcommand.
     pub fn run(self) -> anyhow::Result<()> {
-        keep_frame_buffers_out_of_the_heap();
+        use selectfusion::allocator::{AllocatorPolicy, set_allocator_policy};
+        set_allocator_policy(match self.command {
+            Command::Train(_) => AllocatorPolicy::Training,
+            _ => AllocatorPolicy::Streaming,
+        });
         match self.command {
             Command::Generate(a) => a.run(),
             Command::Info(a) => a.run(),
@@ -58,21 +62,5 @@ impl Cli {
             Command::Study(a) => a.run(),
             Command::Degrade(a) => a.run(),
         }
-    }
-}
-
-/// Frame buffers (images, depth, point clouds) of tens to hundreds of KB are allocated and freed
-/// every frame, interleaved with small long-lived allocations (per-frame results, the recorder's
-/// clock). glibc's malloc raises its mmap threshold after the first such buffer is freed, and
-/// from then on places them in the heap, where the small ones pin the freed space: without a
-/// fixed threshold a long run's heap can grow by about a frame per frame (200 MB after 2,000
-/// frames at 192x64 with under 20 MB in use, measured with heaptrack and /proc/PID/smaps). A
-/// fixed threshold keeps every buffer of 64 KB or more in its own mapping, returned to the
-/// system when freed.
-fn keep_frame_buffers_out_of_the_heap() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only changes allocator parameters; it is called before any thread starts.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 64 * 1024);
     }
 }

@@ -215,6 +215,18 @@ impl Im2Col {
         }
         let out = &mut buf[..n];
         let split_row = |(dst, row): (&mut [f32], &[f32])| {
+            if s == 2 {
+                // The common stride as a plain deinterleave, which vectorises.
+                let (even, odd) = dst.split_at_mut(wq);
+                for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
+                    *e = pair[0];
+                    *o = pair[1];
+                }
+                if w % 2 == 1 {
+                    even[w / 2] = row[w - 1];
+                }
+                return;
+            }
             for (j, group) in row.chunks(s).enumerate() {
                 for (phase, v) in group.iter().enumerate() {
                     dst[phase * wq + j] = *v;
@@ -313,6 +325,25 @@ impl Im2Col {
     }
 }
 
+/// Runs `f` on each item, spread over candle's own CPU threads (its barrier pool, which runs
+/// candle's element-wise ops): a training step then keeps one set of busy threads instead of
+/// candle's and rayon's competing for the cores. Items are handed out in any order; each runs
+/// once, on one thread.
+fn on_candle_threads<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync) {
+    let slots: Vec<std::sync::Mutex<Option<T>>> = items
+        .into_iter()
+        .map(|t| std::sync::Mutex::new(Some(t)))
+        .collect();
+    candle_core::utils::barrier_pool().execute_chunked(slots.len(), |range| {
+        for slot in &slots[range] {
+            let item = slot.lock().map(|mut s| s.take()).ok().flatten();
+            if let Some(item) = item {
+                f(item);
+            }
+        }
+    });
+}
+
 /// A strided f32 matrix view for [`gemm_f32`]: pointer, row stride, column stride (elements).
 type View<T> = (T, isize, isize);
 
@@ -373,6 +404,12 @@ const DW_GROUPS: usize = 8;
 /// only bounds the memory for larger inputs; at 256x512 every layer fits (conv2: 52 MB).
 const CONV_CHUNK_FLOATS: usize = 16 << 20;
 
+/// Largest column chunk of one thread's sequential gemms (a training batch's images, one per
+/// thread), in floats (1 MB): the chunk is written by im2col and read by the gemm while it is
+/// in the core's cache; whole-layer columns (3.6 MB per image for the compact conv1) went
+/// through memory twice.
+const THREAD_CHUNK_FLOATS: usize = 256 << 10;
+
 thread_local! {
     /// [`ConvGemm`]'s column buffer, kept between calls on this thread (at most
     /// [`CONV_CHUNK_FLOATS`]): a fresh buffer per layer costs its page faults every frame.
@@ -402,11 +439,19 @@ struct ConvGemm {
 }
 
 impl ConvGemm {
-    /// Output rows per column chunk (every row at once when the image's columns fit).
-    fn chunk_rows(&self) -> usize {
+    /// Output rows per column chunk (every row at once when the image's columns fit). A gemm
+    /// over all threads (`parallel`) takes the whole layer; one thread's sequential gemms take
+    /// chunks that stay in its cache between im2col writing them and the gemm reading them
+    /// ([`THREAD_CHUNK_FLOATS`]).
+    fn chunk_rows(&self, parallel: bool) -> usize {
         let g = &self.geo;
         let (oh, ow) = g.out_hw();
-        (self.chunk_floats / (g.c * g.k * g.k * ow).max(1)).clamp(1, oh.max(1))
+        let floats = if parallel {
+            self.chunk_floats
+        } else {
+            self.chunk_floats.min(THREAD_CHUNK_FLOATS)
+        };
+        (floats / (g.c * g.k * g.k * ow).max(1)).clamp(1, oh.max(1))
     }
 
     /// Whether a batch runs one image per thread with sequential gemms instead of one image at
@@ -444,7 +489,6 @@ impl ConvGemm {
         bias: Option<&[f32]>,
         b: usize,
     ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
-        use rayon::prelude::*;
         self.check(w, bias)?;
         let g = &self.geo;
         let (oh, ow) = g.out_hw();
@@ -461,9 +505,7 @@ impl ConvGemm {
             )
         };
         if per_image {
-            out.par_chunks_mut(self.c_out * l)
-                .enumerate()
-                .for_each(image);
+            on_candle_threads(out.chunks_mut(self.c_out * l).enumerate().collect(), image);
         } else {
             out.chunks_mut(self.c_out * l).enumerate().for_each(image);
         }
@@ -525,7 +567,7 @@ impl ConvGemm {
     fn column_chunks(&self, x: &[f32], parallel: bool, mut f: impl FnMut(usize, usize, &[f32])) {
         let g = &self.geo;
         let (oh, ow) = g.out_hw();
-        let (kk, rows) = (g.c * g.k * g.k, self.chunk_rows());
+        let (kk, rows) = (g.c * g.k * g.k, self.chunk_rows(parallel));
         let (mut cols, mut split_buf) = (COLUMNS.take(), SPLIT.take());
         if cols.len() < kk * rows * ow {
             cols = vec![0f32; kk * rows * ow];
@@ -543,8 +585,9 @@ impl ConvGemm {
 
     /// Gradients `(dx, dw, dbias)` from the input `x`, weights `w`, output `y` and the
     /// output's gradient, for a batch of `b` images. Per image: its columns again (im2col
-    /// into the per-thread buffer), `dw += gy * cols^T` and `dcols = w^T * gy` as gemms on
-    /// strided views (no transposed copies), then col2im of `dcols` into `dx`.
+    /// into the per-thread buffer), `dw += gy * cols^T` and, with `need_dx`, `dcols = w^T * gy`
+    /// as gemms on strided views (no transposed copies), then col2im of `dcols` into `dx`.
+    /// Without `need_dx` (the input is data, not a layer's output) `dx` is empty.
     fn backward(
         &self,
         x: &[f32],
@@ -552,8 +595,8 @@ impl ConvGemm {
         y: &[f32],
         grad: &[f32],
         b: usize,
+        need_dx: bool,
     ) -> candle_core::Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
-        use rayon::prelude::*;
         self.check(w, None)?;
         let g = &self.geo;
         let (oh, ow) = g.out_hw();
@@ -580,7 +623,12 @@ impl ConvGemm {
         for (i, channel) in gy.chunks(l).enumerate() {
             dbias[i % self.c_out] += channel.iter().sum::<f32>();
         }
-        let mut dx = vec![0f32; b * plane];
+        let mut dx = if need_dx {
+            vec![0f32; b * plane]
+        } else {
+            Vec::new()
+        };
+        let dx_plane = if need_dx { plane } else { 0 };
         let nw = self.c_out * kk;
         // The weight gradient is summed in a fixed order whatever the threads: images in
         // `groups` contiguous runs, each run's images in order into its own partial, then the
@@ -589,33 +637,35 @@ impl ConvGemm {
         let groups = b.clamp(1, DW_GROUPS);
         let per_image = Self::per_image(b);
         let mut partials = vec![0f32; groups * nw];
-        let mut runs: Vec<(&mut [f32], &mut [f32], usize)> = Vec::with_capacity(groups);
+        let mut runs: Vec<(&mut [f32], &mut [f32], std::ops::Range<usize>)> =
+            Vec::with_capacity(groups);
         {
             let (mut dx_rest, mut first) = (&mut dx[..], 0);
             for (gi, partial) in partials.chunks_mut(nw).enumerate() {
                 let end = (gi + 1) * b / groups;
-                let (run, rest) = dx_rest.split_at_mut((end - first) * plane);
-                runs.push((partial, run, first));
+                let (run, rest) = dx_rest.split_at_mut((end - first) * dx_plane);
+                runs.push((partial, run, first..end));
                 dx_rest = rest;
                 first = end;
             }
         }
-        let run = |(partial, dx_run, first): (&mut [f32], &mut [f32], usize), parallel: bool| {
-            for (i, dx_b) in dx_run.chunks_mut(plane).enumerate() {
-                let bi = first + i;
+        let run = |(partial, dx_run, images): (&mut [f32], &mut [f32], std::ops::Range<usize>),
+                   parallel: bool| {
+            let mut dx_images = dx_run.chunks_mut(plane);
+            for bi in images {
                 let gy_b = &gy[bi * self.c_out * l..(bi + 1) * self.c_out * l];
                 self.backward_image(
                     &x[bi * plane..(bi + 1) * plane],
                     w,
                     gy_b,
-                    dx_b,
+                    dx_images.next(),
                     partial,
                     parallel,
                 );
             }
         };
         if per_image {
-            runs.into_par_iter().for_each(|r| run(r, false));
+            on_candle_threads(runs, |r| run(r, false));
         } else {
             runs.into_iter().for_each(|r| run(r, true));
         }
@@ -634,7 +684,7 @@ impl ConvGemm {
         x: &[f32],
         w: &[f32],
         gy: &[f32],
-        dx: &mut [f32],
+        mut dx: Option<&mut [f32]>,
         dw: &mut [f32],
         parallel: bool,
     ) {
@@ -642,8 +692,9 @@ impl ConvGemm {
         let (oh, ow) = g.out_hw();
         let (l, kk) = (oh * ow, g.c * g.k * g.k);
         let mut dcols = COLUMN_GRADIENTS.take();
-        if dcols.len() < kk * self.chunk_rows() * ow {
-            dcols = vec![0f32; kk * self.chunk_rows() * ow];
+        let rows = self.chunk_rows(parallel);
+        if dx.is_some() && dcols.len() < kk * rows * ow {
+            dcols = vec![0f32; kk * rows * ow];
         }
         self.column_chunks(x, parallel, |r0, r1, cols| {
             let lc = (r1 - r0) * ow;
@@ -662,17 +713,22 @@ impl ConvGemm {
                     (cols.as_ptr(), 1, lc as isize),
                     parallel,
                 );
-                // dcols (kk x lc) = w^T (kk x c_out) * gy_rows (c_out x lc).
-                gemm_f32(
-                    (kk, lc, self.c_out),
-                    (dcols.as_mut_ptr(), lc as isize, 1),
-                    false,
-                    (w.as_ptr(), 1, kk as isize),
-                    (gy_rows.as_ptr(), l as isize, 1),
-                    parallel,
-                );
             }
-            g.col2im_rows(&dcols[..kk * lc], r0, r1, dx, parallel);
+            if let Some(dx) = dx.as_deref_mut() {
+                // SAFETY: as above.
+                unsafe {
+                    // dcols (kk x lc) = w^T (kk x c_out) * gy_rows (c_out x lc).
+                    gemm_f32(
+                        (kk, lc, self.c_out),
+                        (dcols.as_mut_ptr(), lc as isize, 1),
+                        false,
+                        (w.as_ptr(), 1, kk as isize),
+                        (gy_rows.as_ptr(), l as isize, 1),
+                        parallel,
+                    );
+                }
+                g.col2im_rows(&dcols[..kk * lc], r0, r1, dx, parallel);
+            }
         });
         COLUMN_GRADIENTS.set(dcols);
     }
@@ -684,7 +740,7 @@ impl ConvGemm {
         w: &Tensor,
         y: &Tensor,
         grad: &Tensor,
-    ) -> candle_core::Result<(Tensor, Tensor, Tensor)> {
+    ) -> candle_core::Result<(Option<Tensor>, Tensor, Tensor)> {
         let (x, w, y, grad) = (
             x.contiguous()?,
             w.contiguous()?,
@@ -696,16 +752,21 @@ impl ConvGemm {
         let (sw, lw) = w.storage_and_layout();
         let (sy, ly) = y.storage_and_layout();
         let (sg, lg) = grad.storage_and_layout();
+        // An input that tracks no gradient (the images) needs no input gradient.
+        let need_dx = x.track_op();
         let (dx, dw, dbias) = self.backward(
             cpu_f32(&sx, lx)?,
             cpu_f32(&sw, lw)?,
             cpu_f32(&sy, ly)?,
             cpu_f32(&sg, lg)?,
             b,
+            need_dx,
         )?;
         let device = x.device();
         Ok((
-            Tensor::from_vec(dx, x.dims(), device)?,
+            need_dx
+                .then(|| Tensor::from_vec(dx, x.dims(), device))
+                .transpose()?,
             Tensor::from_vec(dw, w.dims(), device)?,
             Tensor::from_vec(dbias, self.c_out, device)?,
         ))
@@ -746,7 +807,7 @@ impl candle_core::CustomOp2 for ConvGemm {
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
         let (dx, dw, _) = self.backward_tensors(x, w, res, grad)?;
-        Ok((Some(dx), Some(dw)))
+        Ok((dx, Some(dw)))
     }
 }
 
@@ -782,7 +843,7 @@ impl candle_core::CustomOp3 for ConvGemm {
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (dx, dw, dbias) = self.backward_tensors(x, w, res, grad)?;
-        Ok((Some(dx), Some(dw), Some(dbias)))
+        Ok((dx, Some(dw), Some(dbias)))
     }
 }
 
@@ -957,6 +1018,49 @@ mod tests {
                     diff < 1e-3,
                     "batch {batch} k{k} s{stride} rows {rows}: {diff}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn an_input_without_gradient_gets_none_and_the_same_weight_gradients() {
+        let d = Device::Cpu;
+        for batch in [2, 6] {
+            let x = Tensor::randn(0f32, 1.0, (batch, 3, 11, 9), &d).unwrap();
+            let x_var = candle_core::Var::from_tensor(&x).unwrap();
+            let varmap = candle_nn::VarMap::new();
+            let vb = VarBuilder::from_varmap(&varmap, DType::F32, &d);
+            let spec = ConvSpec {
+                c_in: 3,
+                c_out: 4,
+                k: 5,
+                stride: 2,
+                padding: 2,
+                bias: true,
+            };
+            let conv = Conv2dLayer::new(spec, ConvImpl::Im2colGemm, vb)
+                .unwrap()
+                .with_leaky_relu(0.1);
+            let grads = |input: &Tensor| {
+                conv.forward(input)
+                    .unwrap()
+                    .sqr()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .backward()
+                    .unwrap()
+            };
+            let (data, var) = (grads(&x), grads(x_var.as_tensor()));
+            assert!(data.get(&x).is_none());
+            assert!(var.get(x_var.as_tensor()).is_some());
+            let mut params = vec![&conv.weight];
+            params.extend(conv.bias.as_ref());
+            for p in params {
+                // The same sums in the same order: identical, not merely close.
+                let diff =
+                    crate::model::max_abs_diff(data.get(p).unwrap(), var.get(p).unwrap()).unwrap();
+                assert_eq!(diff, 0.0, "batch {batch}");
             }
         }
     }
