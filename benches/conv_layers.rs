@@ -7,6 +7,9 @@ use candle_nn::{VarBuilder, VarMap};
 use selectfusion::model::conv::{Conv2dLayer, ConvImpl, ConvSpec};
 use std::time::Instant;
 
+#[path = "common/pytorch.rs"]
+mod reference;
+
 /// `(c_in, c_out, kernel, stride)` of FlowNetS conv1 .. conv6_1.
 const LAYERS: [(usize, usize, usize, usize); 10] = [
     (6, 64, 7, 2),
@@ -34,12 +37,23 @@ fn best_ms(f: impl Fn() -> Tensor) -> f64 {
 
 fn main() {
     let d = Device::Cpu;
+    let torch = reference::run("flownet", rayon::current_num_threads());
+    let torch_layer = |i: usize| -> Option<f64> {
+        torch
+            .as_ref()
+            .ok()?
+            .get("layer_ms")?
+            .as_array()?
+            .get(i)?
+            .as_f64()
+    };
+    let show = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
     let (mut h, mut w) = (256usize, 512usize);
     let (mut conv_total, mut gemm_total, mut gflop) = (0.0, 0.0, 0.0);
     println!(
-        "| layer | output | GFLOP | conv ms | GFLOP/s | gemm alone ms | GFLOP/s | conv / gemm |"
+        "| layer | output | GFLOP | conv ms | GFLOP/s | gemm alone ms | GFLOP/s | conv / gemm | PyTorch ms | conv / PyTorch |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for (i, (ci, co, k, s)) in LAYERS.into_iter().enumerate() {
         let vm = VarMap::new();
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &d);
@@ -66,19 +80,57 @@ fn main() {
         let gemm_ms = best_ms(|| a.matmul(&b).expect("matmul"));
         let g = 2.0 * (oh * ow * ci * k * k * co) as f64 / 1e9;
         println!(
-            "| {} {ci}->{co} k{k} s{s} | {oh}x{ow} | {g:.2} | {conv_ms:.1} | {:.0} | {gemm_ms:.1} | {:.0} | {:.2} |",
+            "| {} {ci}->{co} k{k} s{s} | {oh}x{ow} | {g:.2} | {conv_ms:.1} | {:.0} | {gemm_ms:.1} | {:.0} | {:.2} | {} | {} |",
             i + 1,
             g / conv_ms * 1e3,
             g / gemm_ms * 1e3,
-            conv_ms / gemm_ms
+            conv_ms / gemm_ms,
+            show(torch_layer(i)),
+            torch_layer(i).map_or("-".to_string(), |t| format!("{:.2}", conv_ms / t)),
         );
         (conv_total, gemm_total, gflop) = (conv_total + conv_ms, gemm_total + gemm_ms, gflop + g);
         (h, w) = (oh, ow);
     }
+    let torch_total = torch.as_ref().ok().and_then(|t| t.get("ms")?.as_f64());
+    let torch_sum: Option<f64> = (0..10).map(torch_layer).sum();
     println!(
-        "| all | | {gflop:.1} | {conv_total:.1} | {:.0} | {gemm_total:.1} | {:.0} | {:.2} |",
+        "| all (sum of the layers) | | {gflop:.1} | {conv_total:.1} | {:.0} | {gemm_total:.1} | {:.0} | {:.2} | {} | {} |",
         gflop / conv_total * 1e3,
         gflop / gemm_total * 1e3,
-        conv_total / gemm_total
+        conv_total / gemm_total,
+        show(torch_sum),
+        torch_sum.map_or("-".to_string(), |t| format!("{:.2}", conv_total / t)),
     );
+    // The whole stack in one call, as the encoder runs it (and as PyTorch's `all` is timed):
+    // median of 7 after a warm-up.
+    let cfg = selectfusion::model::flownet::FlowNetConfig::paper(6, 256, 512, 256);
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &d);
+    let encoder =
+        selectfusion::model::flownet::FlowNetEncoder::new(&cfg, vb.pp("flownet"), vb.pp("fc"))
+            .expect("encoder");
+    let x = Tensor::randn(0f32, 1.0, (1, 6, 256, 512), &d).expect("input");
+    let _ = encoder.conv_features(&x).expect("forward");
+    let mut stack: Vec<f64> = (0..7)
+        .map(|_| {
+            let t = Instant::now();
+            std::hint::black_box(encoder.conv_features(&x).expect("forward"));
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    stack.sort_by(f64::total_cmp);
+    let stack_ms = stack[3];
+    println!(
+        "| stack in one call (median of 7) | | {gflop:.1} | {stack_ms:.1} | {:.0} | | | | {} | {} |",
+        gflop / stack_ms * 1e3,
+        show(torch_total),
+        torch_total.map_or("-".to_string(), |t| format!("{:.2}", stack_ms / t)),
+    );
+    match &torch {
+        Ok(_) => println!(
+            "\nPyTorch: benches/pytorch_reference.py flownet (each layer alone, and the stack in one \
+             call; median of 7)"
+        ),
+        Err(e) => println!("\nPyTorch reference not run: {e}"),
+    }
 }

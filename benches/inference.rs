@@ -12,6 +12,9 @@ use selectfusion::model::{
 };
 use std::time::Instant;
 
+#[path = "common/pytorch.rs"]
+mod reference;
+
 /// Sustained f32 gemm throughput of candle on this 2-core machine (../shared/docs/CRATES.md).
 const ROOFLINE_GFLOPS: f64 = 250.0;
 
@@ -123,6 +126,7 @@ fn main() {
         "selectfusion inference benchmark ({} threads), VIO, batch 1, one frame pair per step\n",
         rayon::current_num_threads()
     );
+    let mut compact_vision_ms = f64::NAN;
     println!("| preset | model | ms / frame (median of rounds) | vs direct | peak RSS so far |");
     println!("|---|---|---|---|---|");
     for (preset, rounds, iters) in [(Preset::Compact, 9, 40), (Preset::Paper, 5, 3)] {
@@ -144,6 +148,18 @@ fn main() {
                 peak_rss_mb()
             );
         }
+        if preset == Preset::Compact {
+            compact_vision_ms = times[0];
+        }
+    }
+    let threads = rayon::current_num_threads();
+    match reference::ms("inference", threads) {
+        Ok(torch) => println!(
+            "\nPyTorch (benches/pytorch_reference.py inference): compact vio-vision {torch:.2} ms / \
+             frame; ours / PyTorch = {:.2}",
+            compact_vision_ms / torch
+        ),
+        Err(e) => println!("\nPyTorch reference not run: {e}"),
     }
     let mut paper = ModelConfig::preset(
         Preset::Paper,
@@ -205,14 +221,27 @@ fn main() {
         })
         .collect();
     let times = measure(&cfgs, 5, 3);
+    let torch_stack = reference::ms("flownet", threads);
+    let mut ours_stack = f64::NAN;
     for ((imp, t), mut rounds) in imps.iter().zip(times).zip(encoder_rounds) {
         rounds.sort_by(f64::total_cmp);
         let enc = rounds[rounds.len() / 2];
+        if *imp == ConvImpl::Im2colGemm {
+            ours_stack = enc;
+        }
         let vs = gflop / measured_gflops * 1e3;
         println!(
             "| {imp:?} | {enc:.0} | {:.2} / {:.2} | {t:.0} |",
             enc / roofline_ms,
             enc / vs
         );
+    }
+    match torch_stack {
+        Ok(torch) => println!(
+            "\nPyTorch (benches/pytorch_reference.py flownet): paper FlowNetS convolutions \
+             {torch:.1} ms / frame pair; our encoder (convolutions and fc) / PyTorch = {:.2}",
+            ours_stack / torch
+        ),
+        Err(e) => println!("\nPyTorch reference not run: {e}"),
     }
 }

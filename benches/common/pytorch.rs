@@ -27,6 +27,7 @@ pub fn run(case: &str, threads: usize) -> Result<serde_json::Value, String> {
 }
 
 /// The reference's `ms` for `case`, or why there is none.
+#[allow(dead_code)]
 pub fn ms(case: &str, threads: usize) -> Result<f64, String> {
     run(case, threads)?
         .get("ms")

@@ -404,6 +404,10 @@ const DW_GROUPS: usize = 8;
 /// only bounds the memory for larger inputs; at 256x512 every layer fits (conv2: 52 MB).
 const CONV_CHUNK_FLOATS: usize = 16 << 20;
 
+/// Multiply-accumulates of one image's convolution from which its work is spread over the
+/// threads ([`ConvGemm::spread_one_image`]).
+const SPREAD_MACS: usize = 32 << 20;
+
 /// Largest column chunk of one thread's sequential gemms (a training batch's images, one per
 /// thread), in floats (1 MB): the chunk is written by im2col and read by the gemm while it is
 /// in the core's cache; whole-layer columns (3.6 MB per image for the compact conv1) went
@@ -463,6 +467,15 @@ impl ConvGemm {
         threads > 1 && b >= 2 * threads
     }
 
+    /// Whether one image's columns and gemm are worth spreading over the threads: below
+    /// [`SPREAD_MACS`] multiply-accumulates the fork-joins cost more than they save (the
+    /// compact encoders at batch 1).
+    fn spread_one_image(&self) -> bool {
+        let g = &self.geo;
+        let (oh, ow) = g.out_hw();
+        self.c_out * g.c * g.k * g.k * oh * ow >= SPREAD_MACS
+    }
+
     fn check(&self, w: &[f32], bias: Option<&[f32]>) -> candle_core::Result<()> {
         let kk = self.geo.c * self.geo.k * self.geo.k;
         if w.len() != self.c_out * kk {
@@ -501,7 +514,7 @@ impl ConvGemm {
                 w,
                 bias,
                 image_out,
-                !per_image,
+                !per_image && self.spread_one_image(),
             )
         };
         if per_image {
@@ -667,7 +680,8 @@ impl ConvGemm {
         if per_image {
             on_candle_threads(runs, |r| run(r, false));
         } else {
-            runs.into_iter().for_each(|r| run(r, true));
+            runs.into_iter()
+                .for_each(|r| run(r, self.spread_one_image()));
         }
         let mut dw = vec![0f32; nw];
         for partial in partials.chunks(nw) {
