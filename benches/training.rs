@@ -5,7 +5,7 @@
 //! over interleaved rounds, each round starting with an untimed step).
 
 use candle_core::{DType, Device, Tensor};
-use candle_nn::{Optimizer, VarBuilder, VarMap};
+use candle_nn::{VarBuilder, VarMap};
 use selectfusion::model::conv::ConvImpl;
 use selectfusion::model::heads::odometry_loss;
 use selectfusion::model::{
@@ -22,7 +22,7 @@ const STEPS: usize = 5;
 struct Case {
     name: &'static str,
     model: SelectFusion,
-    opt: candle_nn::AdamW,
+    opt: selectfusion::train::Adam,
     inputs: ModelInputs,
     target: Tensor,
     rng: rand_chacha::ChaCha8Rng,
@@ -41,7 +41,8 @@ impl Case {
         let varmap = VarMap::new();
         let model = SelectFusion::new(&cfg, VarBuilder::from_varmap(&varmap, DType::F32, &d))
             .expect("model builds");
-        let opt = candle_nn::AdamW::new(
+        // The optimiser `selectfusion train` uses (candle's AdamW update, fused on the CPU).
+        let opt = selectfusion::train::Adam::new(
             varmap.all_vars(),
             candle_nn::ParamsAdamW {
                 lr: 1e-4,

@@ -249,6 +249,20 @@ impl Im2Col {
     /// `(C * k * k, (r1 - r0) * ow)` (padding cells zero); `split` is the image's
     /// [`Im2Col::split_columns`].
     fn im2col_rows(&self, split: &[f32], r0: usize, r1: usize, dst: &mut [f32], parallel: bool) {
+        let lc = (r1 - r0) * self.out_hw().1;
+        self.im2col_block(split, r0, r1, (dst, lc, 0), parallel);
+    }
+
+    /// [`Im2Col::im2col_rows`] into columns `off..off + (r1 - r0) * ow` of a matrix with rows
+    /// of `ld` values (several images' columns side by side).
+    fn im2col_block(
+        &self,
+        split: &[f32],
+        r0: usize,
+        r1: usize,
+        (dst, ld, off): (&mut [f32], usize, usize),
+        parallel: bool,
+    ) {
         use rayon::prelude::*;
         let (_, ow) = self.out_hw();
         let (k, s, wq, lc) = (self.k, self.stride, self.phase_width(), (r1 - r0) * ow);
@@ -257,7 +271,8 @@ impl Im2Col {
             let src = &split[c * plane..(c + 1) * plane];
             for ky in 0..k {
                 for kx in 0..k {
-                    let row = &mut block[(ky * k + kx) * lc..(ky * k + kx + 1) * lc];
+                    let at = (ky * k + kx) * ld + off;
+                    let row = &mut block[at..at + lc];
                     let (ox0, ox1) = self.valid_ox(kx, ow);
                     // Input column of ox0 and where it sits in its phase row.
                     let ix0 = (ox0 * s + kx).saturating_sub(self.padding);
@@ -280,9 +295,9 @@ impl Im2Col {
             }
         };
         if parallel {
-            dst.par_chunks_mut(k * k * lc).enumerate().for_each(channel);
+            dst.par_chunks_mut(k * k * ld).enumerate().for_each(channel);
         } else {
-            dst.chunks_mut(k * k * lc).enumerate().for_each(channel);
+            dst.chunks_mut(k * k * ld).enumerate().for_each(channel);
         }
     }
 
@@ -290,13 +305,28 @@ impl Im2Col {
     /// `r0..r1` (laid out as `im2col_rows` writes them) onto one image's gradient `dst`
     /// `(C, H, W)`.
     fn col2im_rows(&self, cols: &[f32], r0: usize, r1: usize, dst: &mut [f32], parallel: bool) {
+        let lc = (r1 - r0) * self.out_hw().1;
+        self.col2im_block((cols, lc, 0), r0, r1, dst, parallel);
+    }
+
+    /// [`Im2Col::col2im_rows`] from columns `off..off + (r1 - r0) * ow` of a matrix with rows of
+    /// `ld` values.
+    fn col2im_block(
+        &self,
+        (cols, ld, off): (&[f32], usize, usize),
+        r0: usize,
+        r1: usize,
+        dst: &mut [f32],
+        parallel: bool,
+    ) {
         use rayon::prelude::*;
         let (_, ow) = self.out_hw();
         let (k, lc) = (self.k, (r1 - r0) * ow);
         let channel = |(block, plane): (&[f32], &mut [f32])| {
             for ky in 0..k {
                 for kx in 0..k {
-                    let row = &block[(ky * k + kx) * lc..(ky * k + kx + 1) * lc];
+                    let at = (ky * k + kx) * ld + off;
+                    let row = &block[at..at + lc];
                     let (ox0, ox1) = self.valid_ox(kx, ow);
                     for oy in r0..r1 {
                         let Some(iy) = self.input_row(ky, oy) else {
@@ -314,11 +344,11 @@ impl Im2Col {
         };
         let plane = self.h * self.w;
         if parallel {
-            cols.par_chunks(k * k * lc)
+            cols.par_chunks(k * k * ld)
                 .zip(dst.par_chunks_mut(plane))
                 .for_each(channel);
         } else {
-            cols.chunks(k * k * lc)
+            cols.chunks(k * k * ld)
                 .zip(dst.chunks_mut(plane))
                 .for_each(channel);
         }
@@ -342,6 +372,26 @@ fn on_candle_threads<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync) {
             }
         }
     });
+}
+
+/// A batch's images split into `groups` contiguous runs (the runs [`ConvGemm::backward`] sums
+/// the weight gradient over), each with its share of `out` (`per_image` values an image).
+fn image_runs(
+    b: usize,
+    out: &mut [f32],
+    per_image: usize,
+) -> Vec<(std::ops::Range<usize>, &mut [f32])> {
+    let groups = b.clamp(1, DW_GROUPS);
+    let (mut rest, mut first) = (out, 0);
+    let mut runs = Vec::with_capacity(groups);
+    for gi in 0..groups {
+        let end = (gi + 1) * b / groups;
+        let (run, tail) = rest.split_at_mut((end - first) * per_image);
+        runs.push((first..end, run));
+        rest = tail;
+        first = end;
+    }
+    runs
 }
 
 /// A strided f32 matrix view for [`gemm_f32`]: pointer, row stride, column stride (elements).
@@ -404,6 +454,10 @@ const DW_GROUPS: usize = 8;
 /// only bounds the memory for larger inputs; at 256x512 every layer fits (conv2: 52 MB).
 const CONV_CHUNK_FLOATS: usize = 16 << 20;
 
+/// Output positions up to which a training batch's images run through a layer in groups
+/// ([`ConvGemm::grouped`]).
+const GROUP_MAX_POSITIONS: usize = 256;
+
 /// Multiply-accumulates of one image's convolution from which its work is spread over the
 /// threads ([`ConvGemm::spread_one_image`]).
 const SPREAD_MACS: usize = 32 << 20;
@@ -420,6 +474,9 @@ thread_local! {
     static COLUMNS: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
     /// [`ConvGemm`]'s phase-split input ([`Im2Col::split_columns`]), kept the same way.
     static SPLIT: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+    /// A group's gemm product or side-by-side output gradients ([`ConvGemm::forward_group`],
+    /// [`ConvGemm::backward_group`]), kept the same way.
+    static GROUP_PRODUCT: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
     /// The backward pass's column gradients, kept the same way.
     static COLUMN_GRADIENTS: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
 }
@@ -517,7 +574,17 @@ impl ConvGemm {
                 !per_image && self.spread_one_image(),
             )
         };
-        if per_image {
+        if per_image && self.grouped() {
+            let runs = image_runs(b, &mut out, self.c_out * l);
+            on_candle_threads(runs, |(images, out_run)| {
+                self.forward_group(
+                    &x[images.start * plane..images.end * plane],
+                    w,
+                    bias,
+                    out_run,
+                )
+            });
+        } else if per_image {
             on_candle_threads(out.chunks_mut(self.c_out * l).enumerate().collect(), image);
         } else {
             out.chunks_mut(self.c_out * l).enumerate().for_each(image);
@@ -526,6 +593,72 @@ impl ConvGemm {
             candle_core::CpuStorage::F32(out),
             candle_core::Shape::from((b, self.c_out, oh, ow)),
         ))
+    }
+
+    /// Whether a training batch's images go through this layer in groups, one gemm per group
+    /// with the images' columns side by side: for small outputs (the deep layers of the compact
+    /// encoder, 3 to 192 positions) one image's gemm is too small to run well.
+    fn grouped(&self) -> bool {
+        let (oh, ow) = self.geo.out_hw();
+        oh * ow <= GROUP_MAX_POSITIONS
+    }
+
+    /// A run of images `x` `(n, C, H, W)` into `out` `(n, c_out, oh * ow)` with one gemm over
+    /// their columns side by side (on this thread), then bias and activation while the result
+    /// is copied to each image's place.
+    fn forward_group(&self, x: &[f32], w: &[f32], bias: Option<&[f32]>, out: &mut [f32]) {
+        let g = &self.geo;
+        let (oh, ow) = g.out_hw();
+        let (l, kk, plane) = (oh * ow, g.c * g.k * g.k, g.c * g.h * g.w);
+        let n = x.len() / plane;
+        let ld = n * l;
+        let cols = self.group_columns(x, n);
+        let mut prod = GROUP_PRODUCT.take();
+        prod.resize(self.c_out * ld, 0.0);
+        // SAFETY: prod holds c_out * ld values written at co * ld + j (j < ld); w holds
+        // c_out * kk values read at co * kk + i; cols holds kk * ld values read at i * ld + j.
+        unsafe {
+            gemm_f32(
+                (self.c_out, ld, kk),
+                (prod.as_mut_ptr(), ld as isize, 1),
+                false,
+                (w.as_ptr(), kk as isize, 1),
+                (cols.as_ptr(), ld as isize, 1),
+                false,
+            );
+        }
+        let slope = self.leaky_slope.unwrap_or(1.0);
+        for (i, image_out) in out.chunks_mut(self.c_out * l).enumerate() {
+            for (co, channel) in image_out.chunks_mut(l).enumerate() {
+                let b = bias.map_or(0.0, |b| b[co]);
+                let src = &prod[co * ld + i * l..co * ld + (i + 1) * l];
+                for (v, p) in channel.iter_mut().zip(src) {
+                    let y = p + b;
+                    *v = if y < 0.0 { y * slope } else { y };
+                }
+            }
+        }
+        GROUP_PRODUCT.set(prod);
+        COLUMNS.set(cols);
+    }
+
+    /// The columns of `n` images `x` `(n, C, H, W)` side by side, `(C * k * k, n * oh * ow)`,
+    /// in this thread's column buffer (the caller gives it back to [`COLUMNS`]).
+    fn group_columns(&self, x: &[f32], n: usize) -> Vec<f32> {
+        let g = &self.geo;
+        let (oh, ow) = g.out_hw();
+        let (l, kk, plane) = (oh * ow, g.c * g.k * g.k, g.c * g.h * g.w);
+        let mut cols = COLUMNS.take();
+        if cols.len() < kk * n * l {
+            cols.resize(kk * n * l, 0.0);
+        }
+        let mut split_buf = SPLIT.take();
+        for i in 0..n {
+            let split = g.split_columns(&x[i * plane..(i + 1) * plane], &mut split_buf, false);
+            g.im2col_block(split, 0, oh, (&mut cols[..kk * n * l], n * l, i * l), false);
+        }
+        SPLIT.set(split_buf);
+        cols
     }
 
     /// One image `x` `(C, H, W)` into `out` `(c_out, oh * ow)`; `parallel`: spread the column
@@ -662,8 +795,16 @@ impl ConvGemm {
                 first = end;
             }
         }
+        let grouped = per_image && self.grouped();
         let run = |(partial, dx_run, images): (&mut [f32], &mut [f32], std::ops::Range<usize>),
                    parallel: bool| {
+            if grouped {
+                let gy_run = &gy[images.start * self.c_out * l..images.end * self.c_out * l];
+                let x_run = &x[images.start * plane..images.end * plane];
+                let dx_run = (!dx_run.is_empty()).then_some(dx_run);
+                self.backward_group(x_run, w, gy_run, dx_run, partial);
+                return;
+            }
             let mut dx_images = dx_run.chunks_mut(plane);
             for bi in images {
                 let gy_b = &gy[bi * self.c_out * l..(bi + 1) * self.c_out * l];
@@ -745,6 +886,70 @@ impl ConvGemm {
             }
         });
         COLUMN_GRADIENTS.set(dcols);
+    }
+
+    /// [`ConvGemm::backward_image`] for a run of images at once (on this thread): their
+    /// columns side by side, `dw += gy * cols^T` and `dcols = w^T * gy` as one gemm each over
+    /// the run, then col2im of each image's block of `dcols`.
+    fn backward_group(
+        &self,
+        x: &[f32],
+        w: &[f32],
+        gy: &[f32],
+        dx: Option<&mut [f32]>,
+        dw: &mut [f32],
+    ) {
+        let g = &self.geo;
+        let (oh, ow) = g.out_hw();
+        let (l, kk, plane) = (oh * ow, g.c * g.k * g.k, g.c * g.h * g.w);
+        let n = x.len() / plane;
+        let ld = n * l;
+        let cols = self.group_columns(x, n);
+        // The run's output gradients side by side, (c_out, n * l).
+        let mut gy_side = GROUP_PRODUCT.take();
+        gy_side.resize(self.c_out * ld, 0.0);
+        for (i, image) in gy.chunks(self.c_out * l).enumerate() {
+            for (co, channel) in image.chunks(l).enumerate() {
+                gy_side[co * ld + i * l..co * ld + (i + 1) * l].copy_from_slice(channel);
+            }
+        }
+        // SAFETY (both gemms): gy_side holds c_out * ld values at co * ld + j, cols and dcols
+        // kk * ld values at i * ld + j, dw and w c_out * kk values at co * kk + i.
+        unsafe {
+            // dw (c_out x kk) += gy_side (c_out x ld) * cols^T (ld x kk).
+            gemm_f32(
+                (self.c_out, kk, ld),
+                (dw.as_mut_ptr(), kk as isize, 1),
+                true,
+                (gy_side.as_ptr(), ld as isize, 1),
+                (cols.as_ptr(), 1, ld as isize),
+                false,
+            );
+        }
+        if let Some(dx) = dx {
+            let mut dcols = COLUMN_GRADIENTS.take();
+            if dcols.len() < kk * ld {
+                dcols.resize(kk * ld, 0.0);
+            }
+            // SAFETY: as above.
+            unsafe {
+                // dcols (kk x ld) = w^T (kk x c_out) * gy_side (c_out x ld).
+                gemm_f32(
+                    (kk, ld, self.c_out),
+                    (dcols.as_mut_ptr(), ld as isize, 1),
+                    false,
+                    (w.as_ptr(), 1, kk as isize),
+                    (gy_side.as_ptr(), ld as isize, 1),
+                    false,
+                );
+            }
+            for (i, dx_image) in dx.chunks_mut(plane).enumerate() {
+                g.col2im_block((&dcols[..kk * ld], ld, i * l), 0, oh, dx_image, false);
+            }
+            COLUMN_GRADIENTS.set(dcols);
+        }
+        GROUP_PRODUCT.set(gy_side);
+        COLUMNS.set(cols);
     }
 
     /// [`ConvGemm::backward`] on tensors (the op's `bwd`).

@@ -4,6 +4,7 @@
 //! and frozen cached encoders (the authors' frozen visual encoder: pre-train it in
 //! the vision-only model, then cache its features).
 
+mod adam;
 pub mod check;
 mod dataset;
 pub mod flow;
@@ -13,6 +14,7 @@ mod recipe;
 pub mod scene_coords;
 mod trainer;
 
+pub use adam::Adam;
 pub use dataset::{CacheStage, Dataset, build_dataset, reversed_input};
 pub use progress::{Reporter, TrainEvent};
 pub use recipe::{Augment, ConvInit, DataSpec, Recipe, TemperatureSchedule};

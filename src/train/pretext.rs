@@ -246,9 +246,8 @@ pub(super) fn fit(
     stop: &std::sync::atomic::AtomicBool,
     report: super::Reporter<'_>,
 ) -> Result<()> {
-    use candle_nn::Optimizer;
     let device = train.inputs.device().clone();
-    let mut opt = candle_nn::AdamW::new(
+    let mut opt = super::Adam::new(
         vars,
         candle_nn::ParamsAdamW {
             lr: cfg.learning_rate,

@@ -8,7 +8,7 @@ use crate::model::{
 };
 use crate::rng::rng_for;
 use candle_core::{DType, Device, Tensor};
-use candle_nn::{Optimizer, VarBuilder, VarMap};
+use candle_nn::{VarBuilder, VarMap};
 use rand::Rng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
@@ -474,7 +474,7 @@ fn training_data(
 
 /// Adam without weight decay over every variable but the frozen encoders' (their projections
 /// included where the recipe trains them).
-fn optimiser(recipe: &Recipe, varmap: &VarMap) -> Result<candle_nn::AdamW> {
+fn optimiser(recipe: &Recipe, varmap: &VarMap) -> Result<super::Adam> {
     let frozen: Vec<&str> = recipe
         .freeze
         .iter()
@@ -495,7 +495,7 @@ fn optimiser(recipe: &Recipe, varmap: &VarMap) -> Result<candle_nn::AdamW> {
         weight_decay: 0.0,
         ..Default::default()
     };
-    Ok(candle_nn::AdamW::new(vars, params)?)
+    Ok(super::Adam::new(vars, params)?)
 }
 
 /// What one epoch's steps add up to.
@@ -560,7 +560,7 @@ fn train_epoch(
     recipe: &Recipe,
     cfg: &ModelConfig,
     model: &SelectFusion,
-    opt: &mut candle_nn::AdamW,
+    opt: &mut super::Adam,
     train_set: &Dataset,
     epoch: usize,
     stop: &AtomicBool,
