@@ -91,7 +91,7 @@ pub struct ModelRunner {
 
 /// What identifies a loaded model wherever models are listed: the study's files, the panel's
 /// model list.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ModelDescriptor {
     /// Name (`vio-hard`).
     pub name: String,
@@ -102,7 +102,8 @@ pub struct ModelDescriptor {
     /// Fusion or single modality (JSON `fusion`: `direct`, `soft`, `hard` or the modality).
     #[serde(
         rename = "fusion",
-        serialize_with = "crate::analysis::serialize_kind_name"
+        serialize_with = "crate::analysis::serialize_kind_name",
+        deserialize_with = "crate::analysis::deserialize_kind_name"
     )]
     pub kind: crate::model::ModelKind,
     /// Whether it has masks (soft, hard).

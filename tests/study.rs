@@ -170,3 +170,64 @@ fn run_trajectories_round_trip_through_tum_with_the_reported_metrics() {
     );
     assert!(close(a, reported[0].ate_m().unwrap()), "ATE {a}");
 }
+
+/// `study --shard I/N` then `study merge`: the same three files as one unsharded run, byte for
+/// byte; a missing, repeated or foreign shard is refused with the file named.
+#[test]
+fn sharded_study_merges_into_the_unsharded_files_bit_for_bit() {
+    use selectfusion::study::{Shard, StudyShard, merge_shards};
+    let mut cfg = config();
+    cfg.test_sets.truncate(2);
+    let whole = tempfile::tempdir().unwrap();
+    run_study(&cfg, |_, _, _| {})
+        .unwrap()
+        .write(whole.path())
+        .unwrap();
+    let shards = tempfile::tempdir().unwrap();
+    let paths: Vec<_> = (1..=3)
+        .map(|index| {
+            let part = StudyShard::run(&cfg, Shard { index, count: 3 }, |_, _, _| {}).unwrap();
+            assert_eq!(part.cells, 4);
+            part.write(shards.path()).unwrap()
+        })
+        .collect();
+    // Shard 3 of 3 owns cell 2 only.
+    assert_eq!(StudyShard::read(&paths[2]).unwrap().runs.len(), 1);
+    let merged = tempfile::tempdir().unwrap();
+    // In any order.
+    let shuffled = vec![paths[2].clone(), paths[0].clone(), paths[1].clone()];
+    merge_shards(&shuffled)
+        .unwrap()
+        .write(merged.path())
+        .unwrap();
+    for f in ["study.md", "study.csv", "study.json"] {
+        assert!(
+            std::fs::read(whole.path().join(f)).unwrap()
+                == std::fs::read(merged.path().join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
+    let err = merge_shards(&paths[..2]).unwrap_err().to_string();
+    assert!(err.contains("missing shard 3/3"), "{err}");
+    let err = merge_shards(&[paths[0].clone(), paths[0].clone(), paths[1].clone()])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("are both shard 1/3"), "{err}");
+    let mut other = cfg.clone();
+    other.seeds = vec![5, 6];
+    let foreign = StudyShard::run(&other, Shard { index: 3, count: 3 }, |_, _, _| {})
+        .unwrap()
+        .write(&shards.path().join("other"))
+        .unwrap();
+    let err = merge_shards(&[paths[0].clone(), paths[1].clone(), foreign])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("different settings"), "{err}");
+    let not_json = shards.path().join("broken.json");
+    std::fs::write(&not_json, "{").unwrap();
+    let err = merge_shards(&[not_json]).unwrap_err().to_string();
+    assert!(
+        err.contains("broken.json") && err.contains("not a study shard"),
+        "{err}"
+    );
+}

@@ -53,7 +53,7 @@ pub fn spearman(x: &[f64], y: &[f64]) -> Option<f64> {
 }
 
 /// Mean selection rate per bin of a motion quantity.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct BinnedCurve {
     /// Bin lower edges.
     pub bin_lo: Vec<f64>,
@@ -64,7 +64,7 @@ pub struct BinnedCurve {
 }
 
 /// Correlations and curves of one model's selection rates against motion.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct MotionCorrelation {
     /// Modality names in rate order.
     pub modalities: Vec<String>,
@@ -141,13 +141,19 @@ pub fn motion_correlation(
 }
 
 /// Mean selection rates over a set of pairs (JSON: `[rates, pairs]`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-#[serde(into = "(Vec<f64>, usize)")]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+#[serde(into = "(Vec<f64>, usize)", from = "(Vec<f64>, usize)")]
 pub struct PairRates {
     /// Mean rate per modality, in rate order.
     pub rates: Vec<f64>,
     /// Pairs averaged.
     pub pairs: usize,
+}
+
+impl From<(Vec<f64>, usize)> for PairRates {
+    fn from((rates, pairs): (Vec<f64>, usize)) -> Self {
+        Self { rates, pairs }
+    }
 }
 
 impl From<PairRates> for (Vec<f64>, usize) {
@@ -347,7 +353,7 @@ pub fn errors_inside_outside(results: &[FrameResult], i: usize) -> SplitErrors {
 }
 
 /// How quickly a model's selection rates follow one degradation window.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct MaskResponse {
     /// Degradation type.
     pub degradation: String,

@@ -13,7 +13,7 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 
 /// The errors of one model: odometry drift or relocalization accuracy.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, serde::Deserialize)]
 #[serde(untagged)]
 pub enum TaskErrors {
     /// Odometry (VIO, LVO).
@@ -36,13 +36,22 @@ pub enum TaskErrors {
 }
 
 /// Median relocalization errors (JSON: `[position_m, orientation_deg]`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-#[serde(into = "(f64, f64)")]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+#[serde(into = "(f64, f64)", from = "(f64, f64)")]
 pub struct RelocMedians {
     /// Median position error, metres.
     pub position_m: f64,
     /// Median orientation error, degrees.
     pub orientation_deg: f64,
+}
+
+impl From<(f64, f64)> for RelocMedians {
+    fn from((position_m, orientation_deg): (f64, f64)) -> Self {
+        Self {
+            position_m,
+            orientation_deg,
+        }
+    }
 }
 
 impl From<RelocMedians> for (f64, f64) {
@@ -52,7 +61,7 @@ impl From<RelocMedians> for (f64, f64) {
 }
 
 /// Metrics of one model on one run (the shape of `run --metrics`).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct ModelMetrics {
     /// Model name.
     pub name: String,
@@ -60,7 +69,11 @@ pub struct ModelMetrics {
     pub task: Task,
     /// Fusion or single modality; JSON key `fusion`, its name (`direct`, `soft`, `hard`,
     /// `vision`, `imu`, `lidar`, `rgb`, `depth`).
-    #[serde(rename = "fusion", serialize_with = "serialize_kind_name")]
+    #[serde(
+        rename = "fusion",
+        serialize_with = "serialize_kind_name",
+        deserialize_with = "deserialize_kind_name"
+    )]
     pub kind: ModelKind,
     /// Errors (their keys sit at the top level of the JSON object).
     #[serde(flatten)]
@@ -77,6 +90,28 @@ pub fn serialize_kind_name<S: serde::Serializer>(
     s: S,
 ) -> Result<S::Ok, S::Error> {
     s.serialize_str(kind.name())
+}
+
+/// Reads a model kind from its name, as [`serialize_kind_name`] writes it.
+pub fn deserialize_kind_name<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<ModelKind, D::Error> {
+    use crate::model::{Fusion, Modality};
+    let name = <String as serde::Deserialize>::deserialize(d)?;
+    let fusions = [Fusion::Direct, Fusion::Soft, Fusion::Hard].map(ModelKind::Fused);
+    let singles = [
+        Modality::Visual,
+        Modality::Inertial,
+        Modality::Lidar,
+        Modality::Rgb,
+        Modality::Depth,
+    ]
+    .map(ModelKind::Single);
+    fusions
+        .into_iter()
+        .chain(singles)
+        .find(|k| k.name() == name)
+        .ok_or_else(|| serde::de::Error::custom(format!("unknown model kind {name:?}")))
 }
 
 impl ModelMetrics {

@@ -2,17 +2,23 @@
 
 use super::args::SequenceArgs;
 use super::progress::styled;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use selectfusion::model::Task;
 use selectfusion::shipped;
-use selectfusion::study::{StudyConfig, TestSet, run_study, task_test_sets};
+use selectfusion::study::{
+    Shard, StudyConfig, StudyShard, TestSet, merge_shards, run_study, task_test_sets,
+};
 use std::path::PathBuf;
 
 /// The paper's study: models x held-out sequences x test sets (clean, vision, all, each
 /// type at 30%, each type as one window for the mask response), written as Markdown, CSV
-/// and JSON tables with every seed and model hash.
+/// and JSON tables with every seed and model hash. `--shard I/N` runs one shard of the cells
+/// (seed x sequence x test set); `study merge` combines the shards into the same tables.
 #[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct StudyArgs {
+    #[command(subcommand)]
+    action: Option<StudyAction>,
     /// Shipped model set and default held-out sequences: vio (vision, imu, direct, soft,
     /// hard on driving towns 101-102), lvo (vision, lidar, direct, soft, hard), reloc (rgb,
     /// depth, direct, soft, hard on room 1, takes 100-101).
@@ -47,12 +53,66 @@ pub struct StudyArgs {
     /// Where the models run: cpu, cuda, cuda:N, metal (GPU backends are cargo features).
     #[arg(long, default_value = "cpu")]
     device: selectfusion::device::DeviceSpec,
+    /// Run only shard I of N (1-based): every N-th cell (seed x sequence x test set),
+    /// written to <out-dir>/shard-I-of-N.json for `study merge`.
+    #[arg(long)]
+    shard: Option<Shard>,
+}
+
+#[derive(clap::Subcommand)]
+enum StudyAction {
+    /// Combine the shards of a study (`study --shard I/N`) into study.md, study.csv and
+    /// study.json, the same as one unsharded run.
+    Merge(MergeArgs),
+}
+
+#[derive(clap::Args)]
+struct MergeArgs {
+    /// Shard files, or folders holding them (every shard-*-of-*.json inside).
+    #[arg(required = true)]
+    shards: Vec<PathBuf>,
+    /// Output folder for study.md, study.csv, study.json.
+    #[arg(long, default_value = "recordings/study")]
+    out_dir: PathBuf,
+}
+
+impl MergeArgs {
+    fn run(self) -> Result<()> {
+        let mut files = Vec::new();
+        for p in &self.shards {
+            if p.is_dir() {
+                let mut inside: Vec<PathBuf> = std::fs::read_dir(p)
+                    .with_context(|| format!("reading {}", p.display()))?
+                    .filter_map(|e| e.ok().map(|e| e.path()))
+                    .filter(|f| {
+                        f.file_name()
+                            .and_then(|n| n.to_str())
+                            .is_some_and(|n| n.starts_with("shard-") && n.ends_with(".json"))
+                    })
+                    .collect();
+                if inside.is_empty() {
+                    anyhow::bail!("{}: no shard-*-of-*.json files", p.display());
+                }
+                inside.sort();
+                files.extend(inside);
+            } else {
+                files.push(p.clone());
+            }
+        }
+        let result = merge_shards(&files)?;
+        let paths = result.write(&self.out_dir)?;
+        print!("{}", result.markdown());
+        let paths: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+        println!("\nmerged {} shards into {}", files.len(), paths.join(", "));
+        Ok(())
+    }
 }
 
 impl StudyArgs {
     /// Runs the study, writes its files and prints the tables.
     pub fn run(self) -> Result<()> {
         let Self {
+            action,
             task,
             models,
             sequences,
@@ -63,7 +123,11 @@ impl StudyArgs {
             out_dir,
             open,
             device,
+            shard,
         } = self;
+        if let Some(StudyAction::Merge(merge)) = action {
+            return merge.run();
+        }
         let cfg = StudyConfig {
             models: if models.is_empty() {
                 shipped::task_models(task)
@@ -85,12 +149,35 @@ impl StudyArgs {
             open: open.options(),
             device,
         };
-        let total = cfg.seeds.len() * cfg.sequences.len() * cfg.test_sets.len();
+        let start = std::time::Instant::now();
+        if let Some(shard) = shard {
+            let total = (0..selectfusion::study::cell_count(&cfg))
+                .filter(|&k| shard.owns(k))
+                .count();
+            let pb = styled(
+                total as u64,
+                "study shard {bar:40} {pos}/{len} runs, ETA {eta} {msg}",
+            );
+            let part = StudyShard::run(&cfg, shard, |done, _, label| {
+                pb.set_position(done as u64);
+                pb.set_message(label.to_string());
+            })?;
+            pb.finish_and_clear();
+            let path = part.write(&out_dir)?;
+            println!(
+                "shard {shard}: {} of {} cells, wrote {} in {:.0} s",
+                part.runs.len(),
+                part.cells,
+                path.display(),
+                start.elapsed().as_secs_f64()
+            );
+            return Ok(());
+        }
+        let total = selectfusion::study::cell_count(&cfg);
         let pb = styled(
             total as u64,
             "study {bar:40} {pos}/{len} runs, ETA {eta} {msg}",
         );
-        let start = std::time::Instant::now();
         let result = run_study(&cfg, |done, _, label| {
             pb.set_position(done as u64);
             pb.set_message(label.to_string());

@@ -17,9 +17,12 @@ use crate::data::{OpenOptions, open_sequence};
 use crate::degrade::{Degradation, DegradationSpec, DegradeConfig, Preset, SeverityMode};
 use crate::model::Task;
 use crate::pipeline::{ModelRunner, PipelineError, run};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+pub mod shard;
+pub use shard::{Shard, StudyShard, merge_shards};
 
 /// A study error.
 #[derive(Debug, thiserror::Error)]
@@ -39,6 +42,14 @@ pub enum StudyError {
     /// A degradation preset failed.
     #[error(transparent)]
     Degrade(#[from] crate::degrade::DegradeError),
+    /// A shard file could not be read.
+    #[error("reading {path}: {message}", path = path.display())]
+    Read {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
     /// Writing an output failed.
     #[error("writing {path}: {source}", path = path.display())]
     Write {
@@ -51,7 +62,7 @@ pub enum StudyError {
 }
 
 /// One test condition.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub enum TestSet {
     /// A degradation preset (`clean`, `vision`, `all` or a type at 30%).
     Preset(Preset),
@@ -129,7 +140,7 @@ pub fn task_test_sets(task: Task) -> Vec<TestSet> {
 }
 
 /// What to run.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StudyConfig {
     /// Model weights files (config JSON beside each).
     pub models: Vec<PathBuf>,
@@ -148,7 +159,7 @@ pub struct StudyConfig {
 }
 
 /// One model on one run.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ModelRun {
     /// Metrics (errors and mean selection rates).
     pub metrics: ModelMetrics,
@@ -162,7 +173,7 @@ pub struct ModelRun {
 
 /// A trivial baseline on one run (odometry: zero motion, constant velocity; relocalization:
 /// first pose, mean pose).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BaselineRun {
     /// Name.
     pub name: String,
@@ -177,7 +188,7 @@ pub struct BaselineRun {
 }
 
 /// One (seed, sequence, test set) run.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StudyRun {
     /// Seed.
     pub seed: u64,
@@ -196,7 +207,7 @@ pub struct StudyRun {
 }
 
 /// A model of the study, as recorded.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StudyModel {
     /// Name, hash, task, kind, modalities.
     #[serde(flatten)]
@@ -206,7 +217,7 @@ pub struct StudyModel {
 }
 
 /// Everything a study produced.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StudyResult {
     /// Settings.
     pub config: StudyConfig,
@@ -223,8 +234,38 @@ pub struct StudyResult {
 /// Runs the study; `progress(done, total, label)` after each run.
 pub fn run_study(
     cfg: &StudyConfig,
-    mut progress: impl FnMut(usize, usize, &str),
+    progress: impl FnMut(usize, usize, &str),
 ) -> Result<StudyResult, StudyError> {
+    let cells = run_cells(cfg, |_| true, progress)?;
+    Ok(StudyResult {
+        config: cfg.clone(),
+        task: cells.task,
+        models: cells.models,
+        runs: cells.runs.into_iter().map(|(_, r)| r).collect(),
+        tool_version: env!("CARGO_PKG_VERSION").into(),
+    })
+}
+
+/// The cells of a study that were run: (cell index, run) in cell order.
+pub(crate) struct Cells {
+    pub task: Task,
+    pub models: Vec<StudyModel>,
+    pub runs: Vec<(usize, StudyRun)>,
+}
+
+/// The number of cells (seed x sequence x test set) of `cfg`.
+pub fn cell_count(cfg: &StudyConfig) -> usize {
+    cfg.seeds.len() * cfg.sequences.len() * cfg.test_sets.len()
+}
+
+/// Runs the cells whose index `keep` accepts, in cell order (seeds, then sequences, then test
+/// sets); `progress(done, total, label)` after each. Every cell starts the models afresh
+/// (`reset` to the seed), so a cell's result does not depend on which cells ran before it.
+pub(crate) fn run_cells(
+    cfg: &StudyConfig,
+    keep: impl Fn(usize) -> bool,
+    mut progress: impl FnMut(usize, usize, &str),
+) -> Result<Cells, StudyError> {
     if cfg.models.is_empty() || cfg.sequences.is_empty() || cfg.seeds.is_empty() {
         return Err(StudyError::Config(
             "a study needs at least one model, one sequence and one seed".into(),
@@ -239,16 +280,22 @@ pub fn run_study(
             path: p.clone(),
         })
         .collect();
-    let total = cfg.seeds.len() * cfg.sequences.len() * cfg.test_sets.len();
+    let total = (0..cell_count(cfg)).filter(|&k| keep(k)).count();
     let mut kitti = crate::eval::KittiConfig::default();
     if let Some(l) = &cfg.kitti_lengths_m {
         kitti.lengths_m = l.clone();
     }
     let mut runs = Vec::with_capacity(total);
     let sequences = open_sequences(cfg)?;
+    let mut cell = 0;
     for &seed in &cfg.seeds {
         for (spec, seq) in cfg.sequences.iter().zip(&sequences) {
             for set in &cfg.test_sets {
+                let k = cell;
+                cell += 1;
+                if !keep(k) {
+                    continue;
+                }
                 let label = format!("seed {seed}, {spec}, {}", set.name());
                 let degradation = set.config(seed, seq.frame_count())?;
                 for r in runners.iter_mut() {
@@ -264,26 +311,23 @@ pub fn run_study(
                     })?;
                 let per_model = model_runs(&results, &runners, set, &kitti);
                 let baselines = baseline_runs(task, &results, &kitti);
-                runs.push(StudyRun {
-                    baselines,
-                    seed,
-                    sequence: spec.clone(),
-                    test_set: set.name(),
-                    degradation,
-                    pairs: results.len(),
-                    models: per_model,
-                });
+                runs.push((
+                    k,
+                    StudyRun {
+                        baselines,
+                        seed,
+                        sequence: spec.clone(),
+                        test_set: set.name(),
+                        degradation,
+                        pairs: results.len(),
+                        models: per_model,
+                    },
+                ));
                 progress(runs.len(), total, &label);
             }
         }
     }
-    Ok(StudyResult {
-        config: cfg.clone(),
-        task,
-        models,
-        runs,
-        tool_version: env!("CARGO_PKG_VERSION").into(),
-    })
+    Ok(Cells { task, models, runs })
 }
 
 /// The study's models, loaded once (every run starts them afresh with `reset`: zero state, the
