@@ -231,3 +231,79 @@ fn sharded_study_merges_into_the_unsharded_files_bit_for_bit() {
         "{err}"
     );
 }
+
+/// The verdict table: the paper's orderings between the study's strategies, each with an
+/// interval whose side decides the outcome; under three runs, no interval.
+#[test]
+fn verdicts_test_the_papers_orderings_with_bootstrap_intervals() {
+    use selectfusion::study::verdicts::Outcome;
+    let mut cfg = config();
+    cfg.seeds = vec![0, 1, 2];
+    cfg.test_sets.truncate(2);
+    let result = run_study(&cfg, |_, _, _| {}).unwrap();
+    assert_eq!(
+        result.strategies(),
+        vec![
+            ("vision".to_string(), vec![0]),
+            ("hard".to_string(), vec![1])
+        ]
+    );
+    let verdicts = result.verdicts();
+    let claims: Vec<(&str, &str)> = verdicts
+        .iter()
+        .map(|v| (v.test_set.as_str(), v.claim.as_str()))
+        .collect();
+    for want in [
+        ("clean", "hard < vision in t_rel"),
+        ("clean", "hard < vision in r_rel"),
+        ("clean", "hard < vision in ATE"),
+        ("missing-image", "hard < vision in t_rel"),
+        (
+            "missing-image",
+            "inertial share > 90% on pairs with a missing image",
+        ),
+    ] {
+        assert!(claims.contains(&want), "{want:?} not in {claims:?}");
+    }
+    // No direct or soft model here: no claim about them.
+    assert!(
+        claims
+            .iter()
+            .all(|(_, c)| !c.contains("direct") && !c.contains("soft"))
+    );
+    for v in &verdicts {
+        // Correlations need enough motion per run; the rest has an interval from 3 runs.
+        if v.claim.contains("Pearson") && v.interval.is_none() {
+            assert_eq!(v.outcome, Outcome::TooFewRuns);
+            continue;
+        }
+        let i = v
+            .interval
+            .unwrap_or_else(|| panic!("{}: no interval from 3 runs", v.claim));
+        assert!(i.lo <= i.estimate && i.estimate <= i.hi, "{v:?}");
+        if v.claim.contains(" < ") && v.claim.contains(" in ") {
+            let expected = if i.hi < 0.0 {
+                Outcome::Holds
+            } else if i.lo > 0.0 {
+                Outcome::DoesNotHold
+            } else {
+                Outcome::Undecided
+            };
+            assert_eq!(v.outcome, expected, "{v:?}");
+            assert_eq!(v.support, "3 runs x 1/1 models");
+        }
+    }
+    assert!(
+        result
+            .markdown()
+            .contains("## Verdicts on the paper's claims")
+    );
+    // Two runs per set: every verdict undecided for want of runs.
+    cfg.seeds = vec![0, 1];
+    let two = run_study(&cfg, |_, _, _| {}).unwrap();
+    assert!(
+        two.verdicts()
+            .iter()
+            .all(|v| v.outcome == Outcome::TooFewRuns && v.interval.is_none())
+    );
+}

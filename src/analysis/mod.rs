@@ -1,6 +1,7 @@
 //! Analysis of pipeline results: per-model odometry metrics, selection rates, trivial
 //! baselines.
 
+pub mod bootstrap;
 pub mod evaluation;
 pub mod masks;
 pub mod report;

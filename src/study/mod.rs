@@ -22,6 +22,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 pub mod shard;
+pub mod verdicts;
 pub use shard::{Shard, StudyShard, merge_shards};
 
 /// A study error.
@@ -805,6 +806,11 @@ impl StudyResult {
             crate::analysis::masks::RESPONSE_MIN_BAND
         ));
         s.push_str(&self.response_table().to_markdown());
+        s.push_str(&format!(
+            "\n## Verdicts on the paper's claims (PAPER.md section 5; 95% percentile bootstrap over runs, and over training seeds where a strategy has several models; {} resamples; holds / does not hold where the interval lies on one side)\n\n",
+            crate::analysis::bootstrap::RESAMPLES
+        ));
+        s.push_str(&self.verdict_table().to_markdown());
         s.push_str("\n## Runs\n\n");
         let mut models = Table::new(&["model", "fusion", "hash", "file"]);
         for m in &self.models {
