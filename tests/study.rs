@@ -233,12 +233,15 @@ fn sharded_study_merges_into_the_unsharded_files_bit_for_bit() {
 }
 
 /// The verdict table: the paper's orderings between the study's strategies, each with an
-/// interval whose side decides the outcome; under three runs, no interval.
+/// interval whose side decides the outcome; under three held-out sequences, no interval.
 #[test]
 fn verdicts_test_the_papers_orderings_with_bootstrap_intervals() {
     use selectfusion::study::verdicts::Outcome;
     let mut cfg = config();
-    cfg.seeds = vec![0, 1, 2];
+    cfg.sequences = (103..106)
+        .map(|s| format!("synthetic:driving?seed={s}&frames=60&width=192&height=64&lidar=0"))
+        .collect();
+    cfg.seeds = vec![0];
     cfg.test_sets.truncate(2);
     let result = run_study(&cfg, |_, _, _| {}).unwrap();
     assert_eq!(
@@ -272,7 +275,7 @@ fn verdicts_test_the_papers_orderings_with_bootstrap_intervals() {
             .all(|(_, c)| !c.contains("direct") && !c.contains("soft"))
     );
     for v in &verdicts {
-        // Correlations need enough motion per run; the rest has an interval from 3 runs.
+        // Correlations need enough motion per run; the rest has an interval from 3 sequences.
         if v.claim.contains("Pearson") && v.interval.is_none() {
             assert_eq!(v.outcome, Outcome::TooFewRuns);
             continue;
@@ -290,7 +293,7 @@ fn verdicts_test_the_papers_orderings_with_bootstrap_intervals() {
                 Outcome::Undecided
             };
             assert_eq!(v.outcome, expected, "{v:?}");
-            assert_eq!(v.support, "3 runs x 1/1 models");
+            assert_eq!(v.support, "3 sequences x 1/1 models");
         }
     }
     assert!(
@@ -298,7 +301,8 @@ fn verdicts_test_the_papers_orderings_with_bootstrap_intervals() {
             .markdown()
             .contains("## Verdicts on the paper's claims")
     );
-    // Two runs per set: every verdict undecided for want of runs.
+    // Two sequences, however many seeds: every verdict undecided for want of sequences.
+    cfg.sequences.truncate(2);
     cfg.seeds = vec![0, 1];
     let two = run_study(&cfg, |_, _, _| {}).unwrap();
     assert!(

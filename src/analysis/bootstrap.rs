@@ -1,5 +1,5 @@
-//! Bootstrap confidence intervals for study comparisons: values per unit (a held-out drive
-//! under one degradation seed) and replica (a training seed of the same strategy), resampled
+//! Bootstrap confidence intervals for study comparisons: values per unit (a held-out drive,
+//! averaged over the study's seeds) and replica (a training seed of the same strategy), resampled
 //! hierarchically (units with replacement, then each strategy's replicas with replacement), so
 //! the interval carries both the spread over drives and the spread over training seeds.
 //! Seeded: the same values give the same interval.

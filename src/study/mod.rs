@@ -807,7 +807,7 @@ impl StudyResult {
         ));
         s.push_str(&self.response_table().to_markdown());
         s.push_str(&format!(
-            "\n## Verdicts on the paper's claims (PAPER.md section 5; 95% percentile bootstrap over runs, and over training seeds where a strategy has several models; {} resamples; holds / does not hold where the interval lies on one side)\n\n",
+            "\n## Verdicts on the paper's claims (PAPER.md section 5; 95% percentile bootstrap over the held-out sequences (each the mean over the seeds), and over training seeds where a strategy has several models; {} resamples; holds / does not hold where the interval lies on one side)\n\n",
             crate::analysis::bootstrap::RESAMPLES
         ));
         s.push_str(&self.verdict_table().to_markdown());

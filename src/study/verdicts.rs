@@ -267,7 +267,7 @@ pub enum Outcome {
     DoesNotHold,
     /// The interval straddles the boundary.
     Undecided,
-    /// Too few units (drives x degradation seeds) for an interval.
+    /// Too few units (held-out sequences) for an interval.
     TooFewRuns,
 }
 
@@ -278,7 +278,7 @@ impl Outcome {
             Self::DoesNotHold => "does not hold".into(),
             Self::Undecided => "undecided".into(),
             Self::TooFewRuns => format!(
-                "undecided (fewer than {} runs)",
+                "undecided (fewer than {} sequences)",
                 crate::analysis::bootstrap::MIN_UNITS
             ),
         }
@@ -343,21 +343,37 @@ impl StudyResult {
         groups
     }
 
-    /// `value(run, model)` for each run of `test_set` (a unit) and each model of `models`;
-    /// units where a value is missing are left out.
+    /// `value(run, model)` per held-out sequence (a unit) and model of `models`, averaged over
+    /// the study's seeds on that sequence (degradation schedules and hard-mask noise vary with
+    /// the seed, the drive does not: counting each seed as a unit would overstate the
+    /// evidence); sequences where a value is missing are left out.
     fn samples(
         &self,
         test_set: &str,
         models: &[usize],
         value: &dyn Fn(&super::StudyRun, usize) -> Option<f64>,
     ) -> Samples {
-        self.runs
+        self.config
+            .sequences
             .iter()
-            .filter(|r| r.test_set == test_set)
-            .filter_map(|r| {
+            .filter_map(|seq| {
+                let runs: Vec<&super::StudyRun> = self
+                    .runs
+                    .iter()
+                    .filter(|r| r.test_set == test_set && &r.sequence == seq)
+                    .collect();
+                if runs.is_empty() {
+                    return None;
+                }
                 models
                     .iter()
-                    .map(|&i| value(r, i))
+                    .map(|&i| {
+                        let v = runs
+                            .iter()
+                            .map(|r| value(r, i))
+                            .collect::<Option<Vec<_>>>()?;
+                        Some(v.iter().sum::<f64>() / v.len() as f64)
+                    })
                     .collect::<Option<Vec<_>>>()
             })
             .collect()
@@ -405,7 +421,12 @@ impl StudyResult {
                         paper: format!("{va} < {vb} ({})", row.source),
                         test_set: row.test_set.into(),
                         interval,
-                        support: format!("{} runs x {}/{} models", sa.len(), ga.len(), gb.len()),
+                        support: format!(
+                            "{} sequences x {}/{} models",
+                            sa.len(),
+                            ga.len(),
+                            gb.len()
+                        ),
                         outcome: Outcome::of(interval, 0.0, true),
                     });
                 }
@@ -430,7 +451,7 @@ impl StudyResult {
                     .and_then(|p| p.rates.get(modality).copied())
             }
         };
-        let support = |s: &Samples| format!("{} runs x {} models", s.len(), hard.len());
+        let support = |s: &Samples| format!("{} sequences x {} models", s.len(), hard.len());
         // `bound`: the claim is "value > bound" (`Some(false)`), "value < bound" (`Some(true)`)
         // or "|value| < bound" (`None`).
         let mut push = |claim: &str, paper: &str, set: &str, s: Samples, bound: f64, below| {
