@@ -3,7 +3,9 @@
 
 The README shows, per task, the first table of `recordings/study-<task>/study.md` (the one
 `selectfusion study --task <task> --out-dir recordings/study-<task>` writes) restricted to the
-headline test sets; docs/results.md holds the three study.md files whole. Nothing in either is
+headline test sets, and the verdict counts with the claims that do not hold from
+`recordings/verdicts-<task>/study.md`;
+docs/results.md holds the three study.md files whole. Nothing in either is
 typed by hand: rerun the studies, then this script (tests/readme.rs checks they agree).
 
 Usage: python3 scripts/readme_results.py   (from the project root)
@@ -13,6 +15,9 @@ import re
 import sys
 
 TASKS = {"vio": ["clean", "vision", "all"], "lvo": ["clean", "vision", "all"], "reloc": ["clean", "vision"]}
+# Verdict studies: the shipped models on ten held-out towns (see recordings/README.md), whose
+# verdict counts and failing claims the README shows.
+VERDICT_TASKS = ["vio", "lvo"]
 
 
 def first_table(study_md):
@@ -32,6 +37,34 @@ def headline(task):
     return "\n".join([f"{title}; from `recordings/study-{task}/study.md`:", ""] + rows[:2] + body)
 
 
+def verdict_rows(task):
+    """The title and the rows (header, separator, rows) of the Verdicts section of
+    recordings/verdicts-<task>/study.md."""
+    with open(f"recordings/verdicts-{task}/study.md", encoding="utf-8") as f:
+        lines = f.read().splitlines()
+    start = next(i for i, l in enumerate(lines) if l.startswith("## Verdicts"))
+    first = next(i for i in range(start, len(lines)) if lines[i].startswith("| "))
+    end = next((i for i in range(first, len(lines)) if not lines[i].startswith("|")), len(lines))
+    return lines[first:end]
+
+
+def verdict_of(row):
+    return row.rstrip(" |").rsplit("|", 1)[-1].strip()
+
+
+def verdict_summary(task):
+    """The counts of each verdict and the rows of the claims that do not hold."""
+    rows = verdict_rows(task)
+    verdicts = [verdict_of(r) for r in rows[2:]]
+    counts = {v: sum(1 for x in verdicts if x == v) for v in ["holds", "does not hold", "undecided"]}
+    failing = [r for r in rows[2:] if verdict_of(r) == "does not hold"]
+    head = (f"{task.upper()}, from `recordings/verdicts-{task}/study.md`: {len(verdicts)} claims, "
+            f"{counts['holds']} hold, {counts['does not hold']} do not, {counts['undecided']} undecided.")
+    if not failing:
+        return head
+    return "\n".join([head + " Those that do not hold:", ""] + rows[:2] + failing)
+
+
 def replace_block(text, name, content):
     pattern = re.compile(rf"(<!-- {name}:begin -->\n).*?(\n<!-- {name}:end -->)", re.S)
     if not pattern.search(text):
@@ -45,6 +78,8 @@ def main():
         readme = f.read()
     for task in TASKS:
         readme = replace_block(readme, f"results:{task}", headline(task))
+    for task in VERDICT_TASKS:
+        readme = replace_block(readme, f"verdicts:{task}", verdict_summary(task))
     with open("README.md.tmp", "w", encoding="utf-8") as f:
         f.write(readme)
     os.replace("README.md.tmp", "README.md")

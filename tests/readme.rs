@@ -46,6 +46,57 @@ fn readme_tables_are_rows_of_the_committed_study_tables() {
 }
 
 #[test]
+fn readme_verdicts_are_the_committed_verdict_studies() {
+    let readme = read("README.md");
+    for task in ["vio", "lvo"] {
+        let begin = format!("<!-- verdicts:{task}:begin -->");
+        let end = format!("<!-- verdicts:{task}:end -->");
+        let block = readme
+            .split_once(&begin)
+            .and_then(|(_, rest)| rest.split_once(&end))
+            .map(|(block, _)| block)
+            .unwrap_or_else(|| panic!("README has no {begin} ... {end} block"));
+        let study = read(&format!("recordings/verdicts-{task}/study.md"));
+        let section = study
+            .split_once("## Verdicts")
+            .map(|(_, rest)| rest)
+            .unwrap_or_else(|| panic!("{task}: the verdict study has no Verdicts section"));
+        let rows = first_table(section);
+        let verdict = |row: &str| {
+            row.trim_end_matches([' ', '|'])
+                .rsplit('|')
+                .next()
+                .unwrap_or_default()
+                .trim()
+                .to_string()
+        };
+        let count = |v: &str| rows[2..].iter().filter(|r| verdict(r) == v).count();
+        let sentence = format!(
+            "{} claims, {} hold, {} do not, {} undecided.",
+            rows.len() - 2,
+            count("holds"),
+            count("does not hold"),
+            count("undecided")
+        );
+        assert!(
+            block.contains(&sentence),
+            "{task}: README verdict counts differ from the study, want {sentence:?} (run scripts/readme_results.py)"
+        );
+        let failing: Vec<&str> = rows[2..]
+            .iter()
+            .copied()
+            .filter(|r| verdict(r) == "does not hold")
+            .collect();
+        let shown = first_table(block);
+        let shown_rows: Vec<&str> = shown.iter().skip(2).copied().collect();
+        assert_eq!(
+            shown_rows, failing,
+            "{task}: README lists other failing claims than the study (run scripts/readme_results.py)"
+        );
+    }
+}
+
+#[test]
 fn readme_links_point_at_files_that_exist() {
     let readme = read("README.md");
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
