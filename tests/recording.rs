@@ -75,6 +75,10 @@ impl Run {
             degrade: &self.cfg,
             inference_seed: 0,
             images,
+            kitti: selectfusion::eval::KittiConfig {
+                lengths_m: vec![10.0],
+                ..Default::default()
+            },
         };
         let mut recorder = record::RunRecorder::start(&sink, &ctx, &runners)?;
         let results = run_into(
@@ -139,6 +143,19 @@ fn recording_verifies_and_holds_what_the_pipeline_computed() {
     assert_eq!(expect(&format!("/{}", record::WORLD_GROUND_TRUTH_POSE)), 30);
     for m in ["vio-vision", "vio-hard"] {
         assert_eq!(expect(&format!("/{}", record::strategy_trajectory(m))), 1);
+        // Static: the error-coloured trajectory and the KITTI errors per segment length.
+        assert_eq!(
+            expect(&format!("/{}", record::local_error_trajectory(m))),
+            1
+        );
+        assert_eq!(
+            expect(&format!("/{}", record::segment_errors(m, "t_rel"))),
+            1
+        );
+        assert_eq!(
+            expect(&format!("/{}", record::segment_errors(m, "r_rel"))),
+            1
+        );
         assert_eq!(expect(&format!("/{}", record::strategy_pose(m))), 30);
         assert_eq!(
             expect(&format!("/{}", record::error_series(m, "translation"))),

@@ -455,6 +455,7 @@ fn record(
         degrade,
         inference_seed: seed,
         images: ImageOptions::default(),
+        kitti: Default::default(),
     };
     let written = RunRecorder::start(&sink, &ctx, runners).and_then(|mut recorder| {
         for (r, image) in results.iter().zip(images) {

@@ -178,6 +178,7 @@ pub fn run_and_record(job: RunJob) -> Result<()> {
         degrade: &degrade,
         inference_seed: seed,
         images,
+        kitti: KittiConfig::default(),
     };
     let mut sink_and_bar = RecordingProgress {
         recorder: RunRecorder::start(sink, &ctx, &runners)?,

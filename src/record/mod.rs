@@ -53,6 +53,19 @@ pub fn strategy_pose(name: &str) -> String {
 pub fn mask_rate(name: &str, modality: &str) -> String {
     format!("masks/{name}/{modality}")
 }
+/// `local_error/<strategy>/trajectory`: the trajectory, each step coloured by the KITTI
+/// translation error of the segments starting there (green: none, red: the recording's 95th
+/// percentile or more).
+pub fn local_error_trajectory(name: &str) -> String {
+    format!("{LOCAL_ERROR}/{name}/trajectory")
+}
+/// Root of the error-coloured trajectories (its own 3D view).
+pub const LOCAL_ERROR: &str = "local_error";
+/// `segment_errors/<strategy>/t_rel` or `/r_rel`: KITTI errors per segment length (bar chart,
+/// abscissa the lengths in metres).
+pub fn segment_errors(name: &str, kind: &str) -> String {
+    format!("segment_errors/{name}/{kind}")
+}
 /// `errors/<strategy>/translation` or `/rotation`.
 pub fn error_series(name: &str, kind: &str) -> String {
     format!("errors/{name}/{kind}")
@@ -158,6 +171,12 @@ pub fn default_blueprint(masked_models: &[String]) -> rerun::blueprint::Blueprin
     let mut tabs: Vec<rerun::blueprint::ContainerLike> = vec![
         TextDocumentView::new("metrics")
             .with_origin(format!("/{ANALYSIS_METRICS}"))
+            .into(),
+        Spatial3DView::new("trajectories by local KITTI error (green low, red high)")
+            .with_origin(format!("/{LOCAL_ERROR}"))
+            .into(),
+        BarChartView::new("KITTI t_rel (%) and r_rel (deg/100 m) per segment length (m)")
+            .with_origin("/segment_errors")
             .into(),
         TextLogView::new("events")
             .with_origin(format!("/{DEGRADATION_EVENTS}"))
@@ -331,6 +350,98 @@ fn log_trajectories_and_series(
                 )?;
             }
         }
+    }
+    Ok(())
+}
+
+/// Per model: the KITTI errors per segment length as bar charts, and the trajectory coloured by
+/// the local error (each step by the mean translation error of the segments that start at the
+/// last segment start before it). Nothing where no segment of `kitti`'s lengths fits.
+pub(crate) fn log_segment_errors(
+    rec: &rerun::RecordingStream,
+    results: &[FrameResult],
+    models: &[ModelRunner],
+    kitti: &crate::eval::KittiConfig,
+) -> LogResult {
+    let Some(reference) = crate::analysis::reference_poses(results) else {
+        return Ok(());
+    };
+    let mut local: Vec<(usize, Vec<f64>)> = Vec::new();
+    for (i, m) in models.iter().enumerate() {
+        let estimate: Vec<Pose> = results
+            .iter()
+            .map(|r| r.models[i].world_from_body)
+            .collect();
+        let Some(errors) = crate::eval::kitti_errors(&reference, &estimate, kitti) else {
+            continue;
+        };
+        let lengths: Vec<f64> = errors.per_length.iter().map(|p| p.0).collect();
+        let c = COLOURS[i % COLOURS.len()];
+        for (kind, values) in [
+            (
+                "t_rel",
+                errors.per_length.iter().map(|p| p.1).collect::<Vec<_>>(),
+            ),
+            ("r_rel", errors.per_length.iter().map(|p| p.2).collect()),
+        ] {
+            rec.log_static(
+                segment_errors(&m.name, kind),
+                &rerun::BarChart::new(values)
+                    .with_abscissa(lengths.clone())
+                    .with_color(rerun::Color::from_rgb(c[0], c[1], c[2])),
+            )?;
+        }
+        // Mean translation error (percent) of the segments starting at each frame.
+        let mut by_start: std::collections::BTreeMap<usize, (f64, usize)> = Default::default();
+        for s in &errors.all {
+            let e = by_start.entry(s.first_frame).or_default();
+            e.0 += 100.0 * s.t_err_per_m;
+            e.1 += 1;
+        }
+        let mut per_frame = vec![f64::NAN; estimate.len()];
+        let mut current = f64::NAN;
+        for (k, v) in per_frame.iter_mut().enumerate() {
+            if let Some((sum, n)) = by_start.get(&k) {
+                current = sum / *n as f64;
+            }
+            *v = current;
+        }
+        local.push((i, per_frame));
+    }
+    let mut all: Vec<f64> = local
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .filter(|v| v.is_finite())
+        .collect();
+    if all.is_empty() {
+        return Ok(());
+    }
+    all.sort_by(f64::total_cmp);
+    let top = all[(all.len() * 95 / 100).min(all.len() - 1)].max(1e-9);
+    rec.log_static(LOCAL_ERROR, &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
+    for (i, per_frame) in local {
+        let points: Vec<[f32; 3]> = results
+            .iter()
+            .map(|r| p3(&r.models[i].world_from_body))
+            .collect();
+        let (mut steps, mut colours) = (Vec::new(), Vec::new());
+        for (k, w) in points.windows(2).enumerate() {
+            let e = per_frame[k];
+            if !e.is_finite() {
+                continue;
+            }
+            let t = (e / top).clamp(0.0, 1.0) as f32;
+            steps.push([w[0], w[1]]);
+            colours.push(rerun::Color::from_rgb(
+                (255.0 * t) as u8,
+                (255.0 * (1.0 - t)) as u8,
+                60,
+            ));
+        }
+        rec.log_static(
+            local_error_trajectory(&models[i].name),
+            &rerun::LineStrips3D::new(steps).with_colors(colours),
+        )?;
     }
     Ok(())
 }

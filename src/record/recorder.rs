@@ -38,6 +38,9 @@ pub struct RunContext<'a> {
     pub inference_seed: u64,
     /// How camera and depth images are recorded.
     pub images: ImageOptions,
+    /// Segment lengths of the KITTI errors per segment length and of the local errors that
+    /// colour the trajectories (the run's metrics use the same).
+    pub kitti: crate::eval::KittiConfig,
 }
 
 /// A recording being written frame by frame. A file sink writes `<path>.tmp`, renamed to the
@@ -49,6 +52,7 @@ pub struct RunRecorder {
     tmp: Option<PathBuf>,
     calibration: Calibration,
     images: ImageOptions,
+    kitti: crate::eval::KittiConfig,
     model_names: Vec<String>,
     clock: Clock,
     t0_ns: Option<i64>,
@@ -102,6 +106,7 @@ impl RunRecorder {
             tmp,
             calibration: ctx.calibration.clone(),
             images: ctx.images,
+            kitti: ctx.kitti.clone(),
             model_names: models.iter().map(|m| m.name.clone()).collect(),
             clock: Clock::default(),
             t0_ns: None,
@@ -248,6 +253,7 @@ impl RunRecorder {
             return Ok(());
         }
         super::log_trajectories_and_series(&self.rec, results, models, &self.clock)?;
+        super::log_segment_errors(&self.rec, results, models, &self.kitti)?;
         super::log_masks(&self.rec, results, models)?;
         super::log_degradation_lanes(&self.rec, results, &self.clock)?;
         let doc = crate::analysis::metrics_table(metrics).to_markdown();
