@@ -366,12 +366,11 @@ pub(crate) fn log_segment_errors(
     let Some(reference) = crate::analysis::reference_poses(results) else {
         return Ok(());
     };
-    let mut local: Vec<(usize, Vec<f64>)> = Vec::new();
+    let mut local: Vec<(usize, Vec<Pose>, Vec<f64>)> = Vec::new();
     for (i, m) in models.iter().enumerate() {
-        let estimate: Vec<Pose> = results
-            .iter()
-            .map(|r| r.models[i].world_from_body)
-            .collect();
+        // As the metrics pair them: the estimate starts at the reference's first pose.
+        let mut estimate = vec![reference[0]];
+        estimate.extend(results.iter().map(|r| r.models[i].world_from_body));
         let Some(errors) = crate::eval::kitti_errors(&reference, &estimate, kitti) else {
             continue;
         };
@@ -406,11 +405,11 @@ pub(crate) fn log_segment_errors(
             }
             *v = current;
         }
-        local.push((i, per_frame));
+        local.push((i, estimate, per_frame));
     }
     let mut all: Vec<f64> = local
         .iter()
-        .flat_map(|(_, v)| v.iter().copied())
+        .flat_map(|(_, _, v)| v.iter().copied())
         .filter(|v| v.is_finite())
         .collect();
     if all.is_empty() {
@@ -419,11 +418,8 @@ pub(crate) fn log_segment_errors(
     all.sort_by(f64::total_cmp);
     let top = all[(all.len() * 95 / 100).min(all.len() - 1)].max(1e-9);
     rec.log_static(LOCAL_ERROR, &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
-    for (i, per_frame) in local {
-        let points: Vec<[f32; 3]> = results
-            .iter()
-            .map(|r| p3(&r.models[i].world_from_body))
-            .collect();
+    for (i, estimate, per_frame) in local {
+        let points: Vec<[f32; 3]> = estimate.iter().map(p3).collect();
         let (mut steps, mut colours) = (Vec::new(), Vec::new());
         for (k, w) in points.windows(2).enumerate() {
             let e = per_frame[k];
