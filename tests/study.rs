@@ -311,3 +311,60 @@ fn verdicts_test_the_papers_orderings_with_bootstrap_intervals() {
             .all(|v| v.outcome == Outcome::TooFewRuns && v.interval.is_none())
     );
 }
+
+/// The study's figures: each decodes as a PNG of the stated size and is not blank (its plotted
+/// lines and labels cover part of it in several colours).
+#[test]
+fn study_figures_decode_and_are_not_blank() {
+    let mut cfg = config();
+    cfg.models.insert(
+        1,
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models/vio-soft.safetensors"),
+    );
+    cfg.seeds = vec![0];
+    cfg.test_sets.truncate(2);
+    let result = run_study(&cfg, |_, _, _| {}).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let written = result.write_figures(dir.path()).unwrap();
+    let names: Vec<String> = written
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "segment_errors.png",
+            "rates_vs_motion.png",
+            "rates_by_degradation.png",
+            "trajectories.png"
+        ]
+    );
+    for path in &written {
+        let img = image::open(path)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+            .to_rgb8();
+        assert!(
+            img.width() >= 800 && img.height() >= 500,
+            "{}",
+            path.display()
+        );
+        let pixels = img.pixels().count();
+        let inked = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+        let colours: std::collections::BTreeSet<[u8; 3]> = img.pixels().map(|p| p.0).collect();
+        assert!(
+            inked * 50 > pixels && colours.len() > 10,
+            "{}: {inked} of {pixels} pixels drawn, {} colours",
+            path.display(),
+            colours.len()
+        );
+    }
+    // Only the clean runs keep trajectories for the figure.
+    for r in &result.runs {
+        assert_eq!(
+            r.ground_truth_xy.is_empty(),
+            r.test_set != "clean",
+            "{}",
+            r.test_set
+        );
+    }
+}

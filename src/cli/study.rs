@@ -100,7 +100,8 @@ impl MergeArgs {
             }
         }
         let result = merge_shards(&files)?;
-        let paths = result.write(&self.out_dir)?;
+        let mut paths = result.write(&self.out_dir)?.to_vec();
+        paths.extend(result.write_figures(&self.out_dir.join("figures"))?);
         print!("{}", result.markdown());
         let paths: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
         println!("\nmerged {} shards into {}", files.len(), paths.join(", "));
@@ -183,7 +184,8 @@ impl StudyArgs {
             pb.set_message(label.to_string());
         })?;
         pb.finish_and_clear();
-        let paths = result.write(&out_dir)?;
+        let mut paths = result.write(&out_dir)?.to_vec();
+        paths.extend(result.write_figures(&out_dir.join("figures"))?);
         print!("{}", result.markdown());
         let paths: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
         println!(

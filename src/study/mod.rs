@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+pub mod figures;
 pub mod shard;
 pub mod verdicts;
 pub use shard::{Shard, StudyShard, merge_shards};
@@ -43,6 +44,14 @@ pub enum StudyError {
     /// A degradation preset failed.
     #[error(transparent)]
     Degrade(#[from] crate::degrade::DegradeError),
+    /// A figure could not be drawn.
+    #[error("drawing {path}: {message}", path = path.display())]
+    Figure {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
     /// A shard file could not be read.
     #[error("reading {path}: {message}", path = path.display())]
     Read {
@@ -170,6 +179,37 @@ pub struct ModelRun {
     pub motion: Option<MotionCorrelation>,
     /// Mask response per window (window sets only).
     pub response: Vec<MaskResponse>,
+    /// KITTI errors per segment length, `(length_m, t_rel_percent, r_rel_deg_per_100m)`
+    /// (odometry, where segments fit).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub segment_errors: Vec<(f64, f64, f64)>,
+    /// The estimated trajectory seen from above, x and y in metres, at most
+    /// [`TRAJECTORY_POINTS`] points (clean set only, for the figures).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub trajectory_xy: Vec<[f32; 2]>,
+}
+
+/// Points kept of each trajectory for the study's figures.
+pub const TRAJECTORY_POINTS: usize = 400;
+
+/// Every `stride`-th pose's x and y, the last one included, so that at most
+/// [`TRAJECTORY_POINTS`] remain.
+fn top_down(poses: &[crate::geometry::Pose]) -> Vec<[f32; 2]> {
+    let stride = poses.len().div_ceil(TRAJECTORY_POINTS).max(1);
+    let mut xy: Vec<[f32; 2]> = poses
+        .iter()
+        .step_by(stride)
+        .map(|p| [p.translation.vector.x as f32, p.translation.vector.y as f32])
+        .collect();
+    if let Some(last) = poses.last()
+        && !(poses.len() - 1).is_multiple_of(stride)
+    {
+        xy.push([
+            last.translation.vector.x as f32,
+            last.translation.vector.y as f32,
+        ]);
+    }
+    xy
 }
 
 /// A trivial baseline on one run (odometry: zero motion, constant velocity; relocalization:
@@ -205,6 +245,9 @@ pub struct StudyRun {
     pub models: Vec<ModelRun>,
     /// Trivial baselines on the same run.
     pub baselines: Vec<BaselineRun>,
+    /// The true trajectory seen from above (clean set only), as [`ModelRun::trajectory_xy`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ground_truth_xy: Vec<[f32; 2]>,
 }
 
 /// A model of the study, as recorded.
@@ -310,8 +353,26 @@ pub(crate) fn run_cells(
                         context: label.clone(),
                         source: e,
                     })?;
-                let per_model = model_runs(&results, &runners, set, &kitti);
+                let mut per_model = model_runs(&results, &runners, set, &kitti);
                 let baselines = baseline_runs(task, &results, &kitti);
+                let clean = *set == TestSet::Preset(Preset::Clean);
+                let reference = crate::analysis::reference_poses(&results).unwrap_or_default();
+                if !reference.is_empty() {
+                    for (i, m) in per_model.iter_mut().enumerate() {
+                        // As the metrics pair them: the estimate starts at the first true pose.
+                        let mut est = vec![reference[0]];
+                        est.extend(results.iter().map(|r| r.models[i].world_from_body));
+                        if task != Task::Reloc
+                            && let Some(e) = crate::eval::kitti_errors(&reference, &est, &kitti)
+                        {
+                            m.segment_errors =
+                                e.per_length.iter().map(|p| (p.0, p.1, p.2)).collect();
+                        }
+                        if clean {
+                            m.trajectory_xy = top_down(&est);
+                        }
+                    }
+                }
                 runs.push((
                     k,
                     StudyRun {
@@ -322,6 +383,11 @@ pub(crate) fn run_cells(
                         degradation,
                         pairs: results.len(),
                         models: per_model,
+                        ground_truth_xy: if clean {
+                            top_down(&reference)
+                        } else {
+                            Vec::new()
+                        },
                     },
                 ));
                 progress(runs.len(), total, &label);
@@ -403,6 +469,8 @@ fn model_runs(
                     TestSet::Window(kind) if masked => mask_response(results, i, *kind, &names),
                     _ => Vec::new(),
                 },
+                segment_errors: Vec::new(),
+                trajectory_xy: Vec::new(),
             }
         })
         .collect()
