@@ -17,7 +17,7 @@ import sys
 TASKS = {"vio": ["clean", "vision", "all"], "lvo": ["clean", "vision", "all"], "reloc": ["clean", "vision"]}
 # Verdict studies: the shipped models on ten held-out towns (see recordings/README.md), whose
 # verdict counts and failing claims the README shows.
-VERDICT_TASKS = ["vio", "lvo"]
+VERDICT_TASKS = {"vio": "VIO, ten towns", "lvo": "LVO, ten towns", "vio-kitti": "VIO, drives shaped by KITTI 05, 07, 10"}
 
 
 def first_table(study_md):
@@ -58,7 +58,7 @@ def verdict_summary(task):
     verdicts = [verdict_of(r) for r in rows[2:]]
     counts = {v: sum(1 for x in verdicts if x == v) for v in ["holds", "does not hold", "undecided"]}
     failing = [r for r in rows[2:] if verdict_of(r) == "does not hold"]
-    head = (f"{task.upper()}, from `recordings/verdicts-{task}/study.md`: {len(verdicts)} claims, "
+    head = (f"{VERDICT_TASKS[task]}, from `recordings/verdicts-{task}/study.md`: {len(verdicts)} claims, "
             f"{counts['holds']} hold, {counts['does not hold']} do not, {counts['undecided']} undecided.")
     if not failing:
         return head

@@ -2,8 +2,8 @@
 # The verdict studies: the shipped VIO and LVO models on ten held-out towns (seeds 101-110,
 # never seen in training or validation), so the bootstrap over held-out sequences has enough
 # of them (study.md's Verdicts section; the default studies have two towns). Writes
-# recordings/verdicts-vio and recordings/verdicts-lvo (about 10 minutes on 2 cores) and
-# recordings/verdicts-vio-kitti (KITTI-shaped drives, about 15 minutes), then
+# recordings/verdicts-vio and recordings/verdicts-lvo (about 8 minutes on 2 cores) and
+# recordings/verdicts-vio-kitti (KITTI-shaped drives, about 9 minutes), then
 # `python3 scripts/readme_results.py` copies their verdict tables into the README.
 #   scripts/verdict_studies.sh
 set -euo pipefail

@@ -48,7 +48,7 @@ fn readme_tables_are_rows_of_the_committed_study_tables() {
 #[test]
 fn readme_verdicts_are_the_committed_verdict_studies() {
     let readme = read("README.md");
-    for task in ["vio", "lvo"] {
+    for task in ["vio", "lvo", "vio-kitti"] {
         let begin = format!("<!-- verdicts:{task}:begin -->");
         let end = format!("<!-- verdicts:{task}:end -->");
         let block = readme

@@ -301,6 +301,26 @@ fn verdicts_test_the_papers_orderings_with_bootstrap_intervals() {
             .markdown()
             .contains("## Verdicts on the paper's claims")
     );
+    // Strategies are paired by sequence: vio-vision without t_rel on the first sequence and
+    // vio-hard without it on the second leave one sequence both have, too few for an interval.
+    let mut holes = result.clone();
+    for (seq, model) in [(0, 0), (1, 1)] {
+        let spec = holes.config.sequences[seq].clone();
+        for run in holes.runs.iter_mut().filter(|r| r.sequence == spec) {
+            if let selectfusion::analysis::TaskErrors::Odometry { t_rel_percent, .. } =
+                &mut run.models[model].metrics.errors
+            {
+                *t_rel_percent = None;
+            }
+        }
+    }
+    let v = holes
+        .verdicts()
+        .into_iter()
+        .find(|v| v.test_set == "clean" && v.claim == "hard < vision in t_rel")
+        .unwrap();
+    assert_eq!(v.support, "1 sequences x 1/1 models");
+    assert_eq!(v.outcome, Outcome::TooFewRuns);
     // Two sequences, however many seeds: every verdict undecided for want of sequences.
     cfg.sequences.truncate(2);
     cfg.seeds = vec![0, 1];

@@ -190,7 +190,7 @@ pub struct ModelRun {
 }
 
 /// Points kept of each trajectory for the study's figures.
-pub const TRAJECTORY_POINTS: usize = 400;
+pub const TRAJECTORY_POINTS: usize = 150;
 
 /// Every `stride`-th pose's x and y, the last one included, so that at most
 /// [`TRAJECTORY_POINTS`] remain.

@@ -346,17 +346,17 @@ impl StudyResult {
     /// `value(run, model)` per held-out sequence (a unit) and model of `models`, averaged over
     /// the study's seeds on that sequence (degradation schedules and hard-mask noise vary with
     /// the seed, the drive does not: counting each seed as a unit would overstate the
-    /// evidence); sequences where a value is missing are left out.
-    fn samples(
+    /// evidence), in the study's sequence order; `None` where a value is missing.
+    fn per_sequence(
         &self,
         test_set: &str,
         models: &[usize],
         value: &dyn Fn(&super::StudyRun, usize) -> Option<f64>,
-    ) -> Samples {
+    ) -> Vec<Option<Vec<f64>>> {
         self.config
             .sequences
             .iter()
-            .filter_map(|seq| {
+            .map(|seq| {
                 let runs: Vec<&super::StudyRun> = self
                     .runs
                     .iter()
@@ -377,6 +377,33 @@ impl StudyResult {
                     .collect::<Option<Vec<_>>>()
             })
             .collect()
+    }
+
+    /// [`Self::per_sequence`] without the sequences that lack a value.
+    fn samples(
+        &self,
+        test_set: &str,
+        models: &[usize],
+        value: &dyn Fn(&super::StudyRun, usize) -> Option<f64>,
+    ) -> Samples {
+        self.per_sequence(test_set, models, value)
+            .into_iter()
+            .flatten()
+            .collect()
+    }
+
+    /// Two strategies' values on the sequences where both have them, paired by sequence.
+    fn paired(
+        &self,
+        test_set: &str,
+        (a, b): (&[usize], &[usize]),
+        value: &dyn Fn(&super::StudyRun, usize) -> Option<f64>,
+    ) -> (Samples, Samples) {
+        self.per_sequence(test_set, a, value)
+            .into_iter()
+            .zip(self.per_sequence(test_set, b, value))
+            .filter_map(|(x, y)| Some((x?, y?)))
+            .unzip()
     }
 
     fn paper_value(run: &super::StudyRun, i: usize, metric: PaperMetric) -> Option<f64> {
@@ -411,11 +438,8 @@ impl StudyResult {
                         continue;
                     };
                     let value = |r: &super::StudyRun, i: usize| Self::paper_value(r, i, row.metric);
-                    let sa = self.samples(row.test_set, ga, &value);
-                    let sb = self.samples(row.test_set, gb, &value);
-                    let interval = (sa.len() == sb.len())
-                        .then(|| mean_difference(&sa, Some(&sb), SEED))
-                        .flatten();
+                    let (sa, sb) = self.paired(row.test_set, (ga, gb), &value);
+                    let interval = mean_difference(&sa, Some(&sb), SEED);
                     out.push(Verdict {
                         claim: format!("{a} < {b} in {}", row.metric.name()),
                         paper: format!("{va} < {vb} ({})", row.source),
@@ -505,26 +529,24 @@ impl StudyResult {
             );
         }
         if sets.iter().any(|s| s == "blur") && sets.iter().any(|s| s == "clean") {
-            // Blurred pairs in the blur set against clean pairs of the clean set, per unit.
-            let blurred = self.samples("blur", hard, &rate("blur", 0));
-            let clean = self.samples("clean", hard, &|r, i| {
+            // Blurred pairs in the blur set against clean pairs of the clean set, per sequence.
+            let visual = |r: &super::StudyRun, i: usize| {
                 r.models[i].metrics.selection_rate.get("visual").copied()
-            });
-            if blurred.len() == clean.len() {
-                let d: Samples = blurred
-                    .iter()
-                    .zip(&clean)
-                    .map(|(b, c)| b.iter().zip(c).map(|(x, y)| x - y).collect())
-                    .collect();
-                push(
-                    "blurred pairs: |visual rate - clean visual rate| < 0.05",
-                    "barely changes the rates",
-                    "blur",
-                    d,
-                    0.05,
-                    None,
-                );
-            }
+            };
+            let d: Samples = self
+                .per_sequence("blur", hard, &rate("blur", 0))
+                .into_iter()
+                .zip(self.per_sequence("clean", hard, &visual))
+                .filter_map(|(b, c)| Some(b?.iter().zip(c?).map(|(x, y)| x - y).collect()))
+                .collect();
+            push(
+                "blurred pairs: |visual rate - clean visual rate| < 0.05",
+                "barely changes the rates",
+                "blur",
+                d,
+                0.05,
+                None,
+            );
         }
         if sets.iter().any(|s| s == "clean") {
             let corr = |which: Correlations, modality: usize| {
