@@ -1,5 +1,7 @@
 //! The command line: the same sequence options on every command that opens a sequence.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -35,13 +37,7 @@ fn kitti_folder_with_poses_elsewhere(root: &Path, frames: usize) -> (PathBuf, Pa
         .map(|i| format!("{:.6e}\n", i as f64 * 0.103672))
         .collect();
     std::fs::write(seq.join("times.txt"), times).unwrap();
-    std::fs::write(
-        seq.join("calib.txt"),
-        "P0: 7.070912e+02 0.000000e+00 6.018873e+02 0.000000e+00 0.000000e+00 7.070912e+02 1.831104e+02 0.000000e+00 0.000000e+00 0.000000e+00 1.000000e+00 0.000000e+00\n\
-         P2: 7.070912e+02 0.000000e+00 6.018873e+02 4.688783e+01 0.000000e+00 7.070912e+02 1.831104e+02 1.178601e-01 0.000000e+00 0.000000e+00 1.000000e+00 6.203223e-03\n\
-         Tr: -1.857739e-03 -9.999659e-01 -8.039975e-03 -4.784029e-03 -6.481465e-03 8.051860e-03 -9.999466e-01 -7.337429e-02 9.999773e-01 -1.805528e-03 -6.496203e-03 -3.339968e-01\n",
-    )
-    .unwrap();
+    std::fs::write(seq.join("calib.txt"), common::KITTI_07_CALIB).unwrap();
     for i in 0..frames {
         let img = image::RgbImage::from_fn(124, 38, |x, y| {
             image::Rgb([

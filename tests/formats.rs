@@ -2,6 +2,8 @@
 //! those datasets are (file names, column layouts, calibration keys), built in a temporary
 //! folder with real poses from ../shared/data where they exist.
 
+mod common;
+
 use selectfusion::data::kitti::read_kitti_poses;
 use selectfusion::data::{FramePairs, OpenOptions, PairingConfig, SourceFormat, open_sequence};
 use std::path::{Path, PathBuf};
@@ -45,13 +47,7 @@ fn kitti_odometry_folder_with_real_poses() {
     )
     .unwrap();
     // calib.txt of KITTI 07 (P2 and Tr as in the odometry devkit release).
-    std::fs::write(
-        seq_dir.join("calib.txt"),
-        "P0: 7.070912e+02 0.000000e+00 6.018873e+02 0.000000e+00 0.000000e+00 7.070912e+02 1.831104e+02 0.000000e+00 0.000000e+00 0.000000e+00 1.000000e+00 0.000000e+00\n\
-         P2: 7.070912e+02 0.000000e+00 6.018873e+02 4.688783e+01 0.000000e+00 7.070912e+02 1.831104e+02 1.178601e-01 0.000000e+00 0.000000e+00 1.000000e+00 6.203223e-03\n\
-         Tr: -1.857739e-03 -9.999659e-01 -8.039975e-03 -4.784029e-03 -6.481465e-03 8.051860e-03 -9.999466e-01 -7.337429e-02 9.999773e-01 -1.805528e-03 -6.496203e-03 -3.339968e-01\n",
-    )
-    .unwrap();
+    std::fs::write(seq_dir.join("calib.txt"), common::KITTI_07_CALIB).unwrap();
     for i in 0..5 {
         write_png_rgb(
             &seq_dir.join(format!("image_2/{i:06}.png")),
