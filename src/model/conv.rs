@@ -615,18 +615,7 @@ impl ConvGemm {
         let cols = self.group_columns(x, n);
         let mut prod = GROUP_PRODUCT.take();
         prod.resize(self.c_out * ld, 0.0);
-        // SAFETY: prod holds c_out * ld values written at co * ld + j (j < ld); w holds
-        // c_out * kk values read at co * kk + i; cols holds kk * ld values read at i * ld + j.
-        unsafe {
-            gemm_f32(
-                (self.c_out, ld, kk),
-                (prod.as_mut_ptr(), ld as isize, 1),
-                false,
-                (w.as_ptr(), kk as isize, 1),
-                (cols.as_ptr(), ld as isize, 1),
-                false,
-            );
-        }
+        self.product(w, &cols[..kk * ld], ld, (&mut prod, ld), false);
         let slope = self.leaky_slope.unwrap_or(1.0);
         for (i, image_out) in out.chunks_mut(self.c_out * l).enumerate() {
             for (co, channel) in image_out.chunks_mut(l).enumerate() {
@@ -640,6 +629,101 @@ impl ConvGemm {
         }
         GROUP_PRODUCT.set(prod);
         COLUMNS.set(cols);
+    }
+
+    /// `dst (c_out x lc, rows ld apart) = w (c_out x kk) * cols (kk x lc)`: the forward gemm.
+    fn product(
+        &self,
+        w: &[f32],
+        cols: &[f32],
+        lc: usize,
+        (dst, ld): (&mut [f32], usize),
+        parallel: bool,
+    ) {
+        let kk = self.geo.c * self.geo.k * self.geo.k;
+        assert!(
+            w.len() >= self.c_out * kk
+                && cols.len() >= kk * lc
+                && lc <= ld
+                && dst.len() >= (self.c_out - 1) * ld + lc,
+            "conv product: operands too short"
+        );
+        // SAFETY: the assert bounds every index: dst at co * ld + j (co < c_out, j < lc), w at
+        // co * kk + i, cols at i * lc + j (i < kk).
+        unsafe {
+            gemm_f32(
+                (self.c_out, lc, kk),
+                (dst.as_mut_ptr(), ld as isize, 1),
+                false,
+                (w.as_ptr(), kk as isize, 1),
+                (cols.as_ptr(), lc as isize, 1),
+                parallel,
+            );
+        }
+    }
+
+    /// `dw (c_out x kk) += gy (c_out x lc, rows ld apart) * cols^T (lc x kk)`: the weight
+    /// gradient of one chunk of columns `(kk x lc)`.
+    fn add_weight_gradient(
+        &self,
+        (gy, ld): (&[f32], usize),
+        cols: &[f32],
+        lc: usize,
+        dw: &mut [f32],
+        parallel: bool,
+    ) {
+        let kk = self.geo.c * self.geo.k * self.geo.k;
+        assert!(
+            gy.len() >= (self.c_out - 1) * ld + lc
+                && lc <= ld
+                && cols.len() >= kk * lc
+                && dw.len() >= self.c_out * kk,
+            "conv weight gradient: operands too short"
+        );
+        // SAFETY: the assert bounds every index: gy at co * ld + j (co < c_out, j < lc), cols
+        // at i * lc + j (i < kk), dw at co * kk + i.
+        unsafe {
+            gemm_f32(
+                (self.c_out, kk, lc),
+                (dw.as_mut_ptr(), kk as isize, 1),
+                true,
+                (gy.as_ptr(), ld as isize, 1),
+                (cols.as_ptr(), 1, lc as isize),
+                parallel,
+            );
+        }
+    }
+
+    /// `dcols (kk x lc) = w^T (kk x c_out) * gy (c_out x lc, rows ld apart)`: the column
+    /// gradients that col2im adds onto the input gradient.
+    fn column_gradient(
+        &self,
+        w: &[f32],
+        (gy, ld): (&[f32], usize),
+        lc: usize,
+        dcols: &mut [f32],
+        parallel: bool,
+    ) {
+        let kk = self.geo.c * self.geo.k * self.geo.k;
+        assert!(
+            w.len() >= self.c_out * kk
+                && gy.len() >= (self.c_out - 1) * ld + lc
+                && lc <= ld
+                && dcols.len() >= kk * lc,
+            "conv column gradient: operands too short"
+        );
+        // SAFETY: the assert bounds every index: dcols at i * lc + j (i < kk, j < lc), w at
+        // co * kk + i, gy at co * ld + j.
+        unsafe {
+            gemm_f32(
+                (kk, lc, self.c_out),
+                (dcols.as_mut_ptr(), lc as isize, 1),
+                false,
+                (w.as_ptr(), 1, kk as isize),
+                (gy.as_ptr(), ld as isize, 1),
+                parallel,
+            );
+        }
     }
 
     /// The columns of `n` images `x` `(n, C, H, W)` side by side, `(C * k * k, n * oh * ow)`,
@@ -672,24 +756,10 @@ impl ConvGemm {
         parallel: bool,
     ) {
         let (oh, ow) = self.geo.out_hw();
-        let (l, kk) = (oh * ow, self.geo.c * self.geo.k * self.geo.k);
+        let l = oh * ow;
         self.column_chunks(x, parallel, |r0, r1, cols| {
             let lc = (r1 - r0) * ow;
-            let dst = &mut out[r0 * ow..];
-            // dst (c_out x lc, row stride l) = w (c_out x kk) * cols (kk x lc).
-            // SAFETY: every index the gemm touches is inside `dst`, `w` and `cols`:
-            // rows < c_out with stride l (dst holds (c_out - 1) * l + lc from its start),
-            // w is c_out * kk, cols is kk * lc.
-            unsafe {
-                gemm_f32(
-                    (self.c_out, lc, kk),
-                    (dst.as_mut_ptr(), l as isize, 1),
-                    false,
-                    (w.as_ptr(), kk as isize, 1),
-                    (cols.as_ptr(), lc as isize, 1),
-                    parallel,
-                );
-            }
+            self.product(w, cols, lc, (&mut out[r0 * ow..], l), parallel);
             // Epilogue while the chunk is in cache: bias, then the activation (slope 1:
             // none). Sequential: measured 0.7-0.9 ms for conv1's 2 M values where a rayon
             // pass right after the gemm took 4.4 ms.
@@ -853,35 +923,10 @@ impl ConvGemm {
         }
         self.column_chunks(x, parallel, |r0, r1, cols| {
             let lc = (r1 - r0) * ow;
-            let gy_rows = &gy[r0 * ow..];
-            // SAFETY (both gemms): gy_rows is read at co * l + j for co < c_out, j < lc
-            // (lc <= l - r0 * ow, so inside its (c_out - 1) * l + l - r0 * ow values); cols holds
-            // kk * lc values and dcols at least as many, read / written at i * lc + j (i < kk,
-            // j < lc); dw and w hold c_out * kk values at co * kk + i.
-            unsafe {
-                // dw (c_out x kk) += gy_rows (c_out x lc, row stride l) * cols^T (lc x kk).
-                gemm_f32(
-                    (self.c_out, kk, lc),
-                    (dw.as_mut_ptr(), kk as isize, 1),
-                    true,
-                    (gy_rows.as_ptr(), l as isize, 1),
-                    (cols.as_ptr(), 1, lc as isize),
-                    parallel,
-                );
-            }
+            let gy_rows = (&gy[r0 * ow..], l);
+            self.add_weight_gradient(gy_rows, cols, lc, dw, parallel);
             if let Some(dx) = dx.as_deref_mut() {
-                // SAFETY: as above.
-                unsafe {
-                    // dcols (kk x lc) = w^T (kk x c_out) * gy_rows (c_out x lc).
-                    gemm_f32(
-                        (kk, lc, self.c_out),
-                        (dcols.as_mut_ptr(), lc as isize, 1),
-                        false,
-                        (w.as_ptr(), 1, kk as isize),
-                        (gy_rows.as_ptr(), l as isize, 1),
-                        parallel,
-                    );
-                }
+                self.column_gradient(w, gy_rows, lc, &mut dcols, parallel);
                 g.col2im_rows(&dcols[..kk * lc], r0, r1, dx, parallel);
             }
         });
@@ -913,36 +958,14 @@ impl ConvGemm {
                 gy_side[co * ld + i * l..co * ld + (i + 1) * l].copy_from_slice(channel);
             }
         }
-        // SAFETY (both gemms): gy_side holds c_out * ld values at co * ld + j, cols and dcols
-        // kk * ld values at i * ld + j, dw and w c_out * kk values at co * kk + i.
-        unsafe {
-            // dw (c_out x kk) += gy_side (c_out x ld) * cols^T (ld x kk).
-            gemm_f32(
-                (self.c_out, kk, ld),
-                (dw.as_mut_ptr(), kk as isize, 1),
-                true,
-                (gy_side.as_ptr(), ld as isize, 1),
-                (cols.as_ptr(), 1, ld as isize),
-                false,
-            );
-        }
+        let gy_run = (&gy_side[..self.c_out * ld], ld);
+        self.add_weight_gradient(gy_run, &cols[..kk * ld], ld, dw, false);
         if let Some(dx) = dx {
             let mut dcols = COLUMN_GRADIENTS.take();
             if dcols.len() < kk * ld {
                 dcols.resize(kk * ld, 0.0);
             }
-            // SAFETY: as above.
-            unsafe {
-                // dcols (kk x ld) = w^T (kk x c_out) * gy_side (c_out x ld).
-                gemm_f32(
-                    (kk, ld, self.c_out),
-                    (dcols.as_mut_ptr(), ld as isize, 1),
-                    false,
-                    (w.as_ptr(), 1, kk as isize),
-                    (gy_side.as_ptr(), ld as isize, 1),
-                    false,
-                );
-            }
+            self.column_gradient(w, gy_run, ld, &mut dcols, false);
             for (i, dx_image) in dx.chunks_mut(plane).enumerate() {
                 g.col2im_block((&dcols[..kk * ld], ld, i * l), 0, oh, dx_image, false);
             }
