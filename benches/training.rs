@@ -75,8 +75,8 @@ impl Case {
         case
     }
 
-    fn step(&mut self) {
-        let start = Instant::now();
+    /// The forward pass over the batch and its loss.
+    fn loss(&mut self) -> Tensor {
         let mut ctx = ForwardContext {
             train: true,
             temperature: 1.0,
@@ -87,7 +87,12 @@ impl Case {
             .model
             .forward_window(&self.inputs, BATCH, STEPS, &state, &mut ctx)
             .expect("forward");
-        let loss = odometry_loss(&out.pose, &self.target, 100.0).expect("loss");
+        odometry_loss(&out.pose, &self.target, 100.0).expect("loss")
+    }
+
+    fn step(&mut self) {
+        let start = Instant::now();
+        let loss = self.loss();
         self.opt.backward_step(&loss).expect("step");
         self.step_ms.push(start.elapsed().as_secs_f64() * 1e3);
     }
@@ -193,17 +198,7 @@ fn profile() -> Vec<(String, f64, f64)> {
     let (mut fwd, mut bwd, mut opt) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..ROUNDS {
         let t = Instant::now();
-        let mut ctx = ForwardContext {
-            train: true,
-            temperature: 1.0,
-            rng: &mut case.rng,
-        };
-        let state = case.model.zero_state(BATCH).expect("state");
-        let out = case
-            .model
-            .forward_window(&case.inputs, BATCH, STEPS, &state, &mut ctx)
-            .expect("forward");
-        let loss = odometry_loss(&out.pose, &case.target, 100.0).expect("loss");
+        let loss = case.loss();
         fwd.push(ms_since(t));
         let t = Instant::now();
         let grads = loss.backward().expect("backward");

@@ -16,17 +16,25 @@ fn first_table(text: &str) -> Vec<&str> {
         .collect()
 }
 
+/// The text between `<!-- name:begin -->` and `<!-- name:end -->` (what
+/// scripts/readme_results.py writes there).
+fn block<'a>(readme: &'a str, name: &str) -> &'a str {
+    let (begin, end) = (
+        format!("<!-- {name}:begin -->"),
+        format!("<!-- {name}:end -->"),
+    );
+    readme
+        .split_once(&begin)
+        .and_then(|(_, rest)| rest.split_once(&end))
+        .map(|(block, _)| block)
+        .unwrap_or_else(|| panic!("README has no {begin} ... {end} block"))
+}
+
 #[test]
 fn readme_tables_are_rows_of_the_committed_study_tables() {
     let readme = read("README.md");
     for task in ["vio", "lvo", "reloc"] {
-        let begin = format!("<!-- results:{task}:begin -->");
-        let end = format!("<!-- results:{task}:end -->");
-        let block = readme
-            .split_once(&begin)
-            .and_then(|(_, rest)| rest.split_once(&end))
-            .map(|(block, _)| block)
-            .unwrap_or_else(|| panic!("README has no {begin} ... {end} block"));
+        let block = block(&readme, &format!("results:{task}"));
         let shown = first_table(block);
         let study = read(&format!("recordings/study-{task}/study.md"));
         let full = first_table(&study);
@@ -49,13 +57,7 @@ fn readme_tables_are_rows_of_the_committed_study_tables() {
 fn readme_verdicts_are_the_committed_verdict_studies() {
     let readme = read("README.md");
     for task in ["vio", "lvo", "vio-kitti"] {
-        let begin = format!("<!-- verdicts:{task}:begin -->");
-        let end = format!("<!-- verdicts:{task}:end -->");
-        let block = readme
-            .split_once(&begin)
-            .and_then(|(_, rest)| rest.split_once(&end))
-            .map(|(block, _)| block)
-            .unwrap_or_else(|| panic!("README has no {begin} ... {end} block"));
+        let block = block(&readme, &format!("verdicts:{task}"));
         let study = read(&format!("recordings/verdicts-{task}/study.md"));
         let section = study
             .split_once("## Verdicts")

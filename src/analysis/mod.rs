@@ -201,6 +201,15 @@ pub fn reference_poses(results: &[FrameResult]) -> Option<Vec<Pose>> {
     Some(v)
 }
 
+/// Model `i`'s trajectory over a run, starting at `start` (the reference's first pose, as the
+/// metrics pair an estimate with the reference), then the estimate after each pair.
+pub fn estimate_poses(results: &[FrameResult], i: usize, start: Pose) -> Vec<Pose> {
+    let mut poses = Vec::with_capacity(results.len() + 1);
+    poses.push(start);
+    poses.extend(results.iter().map(|r| r.models[i].world_from_body));
+    poses
+}
+
 /// The trajectories of a run as files hold them, frame times attached: the ground truth
 /// (named `groundtruth`, when the sequence has one), then every model's estimate under its name
 /// (models of equal names get `-<position>` appended). Estimates start at the ground-truth
@@ -226,8 +235,7 @@ pub fn run_trajectories(
         out.push(("groundtruth".to_string(), traj(reference)));
     }
     for (i, m) in models.iter().enumerate() {
-        let mut poses = vec![start];
-        poses.extend(results.iter().map(|r| r.models[i].world_from_body));
+        let poses = estimate_poses(results, i, start);
         let name = if models.iter().filter(|o| o.name == m.name).count() > 1 {
             format!("{}-{i}", m.name)
         } else {
@@ -266,8 +274,7 @@ pub fn model_metrics(
         .iter()
         .enumerate()
         .map(|(i, m)| {
-            let mut est = vec![reference[0]];
-            est.extend(results.iter().map(|r| r.models[i].world_from_body));
+            let est = estimate_poses(results, i, reference[0]);
             let errors = match m.config().task {
                 crate::model::Task::Reloc => {
                     let e = crate::eval::relocalization_errors(&reference[1..], &est[1..]);

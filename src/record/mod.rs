@@ -368,9 +368,7 @@ pub(crate) fn log_segment_errors(
     };
     let mut local: Vec<(usize, Vec<Pose>, Vec<f64>)> = Vec::new();
     for (i, m) in models.iter().enumerate() {
-        // As the metrics pair them: the estimate starts at the reference's first pose.
-        let mut estimate = vec![reference[0]];
-        estimate.extend(results.iter().map(|r| r.models[i].world_from_body));
+        let estimate = crate::analysis::estimate_poses(results, i, reference[0]);
         let Some(errors) = crate::eval::kitti_errors(&reference, &estimate, kitti) else {
             continue;
         };

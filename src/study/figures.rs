@@ -63,6 +63,40 @@ fn png(
     })
 }
 
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// A labelled line (with its points marked when `points`), and its legend entry.
+fn labelled_line<'a, 'b: 'a>(
+    chart: &mut Chart<'a, 'b>,
+    pts: Vec<(f64, f64)>,
+    style: ShapeStyle,
+    label: String,
+    points: bool,
+) -> DrawResult {
+    chart
+        .draw_series(LineSeries::new(pts.clone(), style))?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+    if points {
+        chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, style.color.filled())))?;
+    }
+    Ok(())
+}
+
+/// The legend box of a chart's labelled series.
+fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> DrawResult {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    Ok(())
+}
+
 /// Range of `values` with a margin, `(lo, hi)`; `(0, 1)` for none.
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = values
@@ -78,12 +112,6 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 impl StudyResult {
     fn clean_runs(&self) -> impl Iterator<Item = &StudyRun> {
         self.runs.iter().filter(|r| r.test_set == "clean")
-    }
-
-    fn masked_models(&self) -> Vec<usize> {
-        (0..self.models.len())
-            .filter(|&i| self.models[i].model.masked)
-            .collect()
     }
 
     /// Writes the figures this study has data for into `dir`; returns their paths.
@@ -108,7 +136,7 @@ impl StudyResult {
                 self.draw_segment_errors(a)
             })?;
         }
-        let masked = self.masked_models();
+        let masked = self.masked();
         if !masked.is_empty()
             && self
                 .clean_runs()
@@ -174,21 +202,10 @@ impl StudyResult {
             .y_desc("t_rel (%)")
             .draw()?;
         for (i, pts) in series {
-            let c = colour(i);
-            chart
-                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))?
-                .label(self.models[i].model.name.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                });
-            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
+            let name = self.models[i].model.name.clone();
+            labelled_line(&mut chart, pts, colour(i).stroke_width(2), name, true)?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()?;
-        Ok(())
+        legend(&mut chart)
     }
 
     /// Selection rate per bin of rotation and of translation per frame, per masked model and
@@ -250,20 +267,10 @@ impl StudyResult {
                 .y_desc("selection rate")
                 .draw()?;
             for (k, md, label, pts) in series {
-                let c = colour(k * 2 + md);
-                chart
-                    .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))?
-                    .label(label)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
-                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
+                let style = colour(k * 2 + md).stroke_width(2);
+                labelled_line(&mut chart, pts, style, label, true)?;
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()?;
+            legend(&mut chart)?;
         }
         Ok(())
     }
@@ -339,12 +346,7 @@ impl StudyResult {
                 chart.draw_series(LineSeries::new(pts, c.mix(0.4)))?;
             }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()?;
-        Ok(())
+        legend(&mut chart)
     }
 
     /// The first clean run's trajectories from above against the ground truth.
@@ -381,30 +383,21 @@ impl StudyResult {
                 .map(|p| (p[0] as f64, p[1] as f64))
                 .collect::<Vec<_>>()
         };
-        chart
-            .draw_series(LineSeries::new(
-                xy(&run.ground_truth_xy),
-                BLACK.stroke_width(3),
-            ))?
-            .label("ground truth")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(3)));
+        let truth = xy(&run.ground_truth_xy);
+        labelled_line(
+            &mut chart,
+            truth,
+            BLACK.stroke_width(3),
+            "ground truth".into(),
+            false,
+        )?;
         for (i, m) in run.models.iter().enumerate() {
             if m.trajectory_xy.is_empty() {
                 continue;
             }
-            let c = colour(i);
-            chart
-                .draw_series(LineSeries::new(xy(&m.trajectory_xy), c.stroke_width(2)))?
-                .label(self.models[i].model.name.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                });
+            let (pts, name) = (xy(&m.trajectory_xy), self.models[i].model.name.clone());
+            labelled_line(&mut chart, pts, colour(i).stroke_width(2), name, false)?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()?;
-        Ok(())
+        legend(&mut chart)
     }
 }

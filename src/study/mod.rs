@@ -359,9 +359,7 @@ pub(crate) fn run_cells(
                 let reference = crate::analysis::reference_poses(&results).unwrap_or_default();
                 if !reference.is_empty() {
                     for (i, m) in per_model.iter_mut().enumerate() {
-                        // As the metrics pair them: the estimate starts at the first true pose.
-                        let mut est = vec![reference[0]];
-                        est.extend(results.iter().map(|r| r.models[i].world_from_body));
+                        let est = crate::analysis::estimate_poses(&results, i, reference[0]);
                         if task != Task::Reloc
                             && let Some(e) = crate::eval::kitti_errors(&reference, &est, &kitti)
                         {

@@ -135,26 +135,17 @@ mod tests {
         assert!(ours.is_fused());
         let mut theirs = candle_nn::AdamW::new(vec![b.clone()], params).unwrap();
         let target = Tensor::randn(0f32, 1.0, (3, 5), &d).unwrap();
+        let loss = |v: &Var| {
+            (v.as_tensor() - &target)
+                .unwrap()
+                .sqr()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+        };
         for _ in 0..5 {
-            ours.backward_step(
-                &(a.as_tensor() - &target)
-                    .unwrap()
-                    .sqr()
-                    .unwrap()
-                    .sum_all()
-                    .unwrap(),
-            )
-            .unwrap();
-            theirs
-                .backward_step(
-                    &(b.as_tensor() - &target)
-                        .unwrap()
-                        .sqr()
-                        .unwrap()
-                        .sum_all()
-                        .unwrap(),
-                )
-                .unwrap();
+            ours.backward_step(&loss(&a)).unwrap();
+            theirs.backward_step(&loss(&b)).unwrap();
         }
         let diff = crate::model::max_abs_diff(a.as_tensor(), b.as_tensor()).unwrap();
         assert!(diff < 1e-6, "{diff}");
