@@ -3,9 +3,8 @@
 
 The README shows, per task, the first table of `recordings/study-<task>/study.md` (the one
 `selectfusion study --task <task> --out-dir recordings/study-<task>` writes) restricted to the
-headline test sets, and the verdict counts with the claims that do not hold from
-`recordings/verdicts-<task>/study.md`;
-docs/results.md holds the three study.md files whole. Nothing in either is
+headline test sets, and the verdict counts of `recordings/verdicts-<task>/study.md`;
+docs/results.md holds the three study.md files whole and the claims that do not hold. Nothing in either is
 typed by hand: rerun the studies, then this script (tests/readme.rs checks they agree).
 
 Usage: python3 scripts/readme_results.py   (from the project root)
@@ -52,14 +51,21 @@ def verdict_of(row):
     return row.rstrip(" |").rsplit("|", 1)[-1].strip()
 
 
+def verdict_counts(task):
+    """The sentence with the counts of each verdict (the README's)."""
+    verdicts = [verdict_of(r) for r in verdict_rows(task)[2:]]
+    counts = {v: sum(1 for x in verdicts if x == v) for v in ["holds", "does not hold", "undecided"]}
+    return (f"{VERDICT_TASKS[task]}, from `recordings/verdicts-{task}/study.md`: {len(verdicts)} claims, "
+            f"{counts['holds']} hold, {counts['does not hold']} do not, {counts['undecided']} undecided.")
+
+
 def verdict_summary(task):
-    """The counts of each verdict and the rows of the claims that do not hold."""
+    """The counts of each verdict and the rows of the claims that do not hold (docs/results.md)."""
     rows = verdict_rows(task)
     verdicts = [verdict_of(r) for r in rows[2:]]
     counts = {v: sum(1 for x in verdicts if x == v) for v in ["holds", "does not hold", "undecided"]}
     failing = [r for r in rows[2:] if verdict_of(r) == "does not hold"]
-    head = (f"{VERDICT_TASKS[task]}, from `recordings/verdicts-{task}/study.md`: {len(verdicts)} claims, "
-            f"{counts['holds']} hold, {counts['does not hold']} do not, {counts['undecided']} undecided.")
+    head = verdict_counts(task)
     if not failing:
         return head
     return "\n".join([head + " Those that do not hold:", ""] + rows[:2] + failing)
@@ -79,7 +85,7 @@ def main():
     for task in TASKS:
         readme = replace_block(readme, f"results:{task}", headline(task))
     for task in VERDICT_TASKS:
-        readme = replace_block(readme, f"verdicts:{task}", verdict_summary(task))
+        readme = replace_block(readme, f"verdicts:{task}", verdict_counts(task))
     with open("README.md.tmp", "w", encoding="utf-8") as f:
         f.write(readme)
     os.replace("README.md.tmp", "README.md")
@@ -92,6 +98,11 @@ def main():
         with open(f"recordings/study-{task}/study.md", encoding="utf-8") as f:
             study = f.read()
         parts.append(re.sub(r"^(#+) ", r"\1# ", study, flags=re.M))
+    parts.append("## Verdicts on the paper's claims: the claims that do not hold\n")
+    parts.append("From the verdict studies (`scripts/verdict_studies.sh`); every verdict is in each study's "
+                 "`Verdicts` section.\n")
+    for task in VERDICT_TASKS:
+        parts.append(f"<!-- verdicts:{task}:begin -->\n{verdict_summary(task)}\n<!-- verdicts:{task}:end -->\n")
     with open("docs/results.md.tmp", "w", encoding="utf-8") as f:
         f.write("\n".join(parts))
     os.replace("docs/results.md.tmp", "docs/results.md")

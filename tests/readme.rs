@@ -57,7 +57,7 @@ fn readme_tables_are_rows_of_the_committed_study_tables() {
 fn readme_verdicts_are_the_committed_verdict_studies() {
     let readme = read("README.md");
     for task in ["vio", "lvo", "vio-kitti"] {
-        let block = block(&readme, &format!("verdicts:{task}"));
+        let shown_counts = block(&readme, &format!("verdicts:{task}"));
         let study = read(&format!("recordings/verdicts-{task}/study.md"));
         let section = study
             .split_once("## Verdicts")
@@ -81,7 +81,7 @@ fn readme_verdicts_are_the_committed_verdict_studies() {
             count("undecided")
         );
         assert!(
-            block.contains(&sentence),
+            shown_counts.contains(&sentence),
             "{task}: README verdict counts differ from the study, want {sentence:?} (run scripts/readme_results.py)"
         );
         let failing: Vec<&str> = rows[2..]
@@ -89,11 +89,18 @@ fn readme_verdicts_are_the_committed_verdict_studies() {
             .copied()
             .filter(|r| verdict(r) == "does not hold")
             .collect();
-        let shown = first_table(block);
+        // The failing claims themselves are listed in docs/results.md, with the same counts.
+        let results = read("docs/results.md");
+        let listed = block(&results, &format!("verdicts:{task}"));
+        assert!(
+            listed.contains(&sentence),
+            "{task}: docs/results.md verdict counts differ (run scripts/readme_results.py)"
+        );
+        let shown = first_table(listed);
         let shown_rows: Vec<&str> = shown.iter().skip(2).copied().collect();
         assert_eq!(
             shown_rows, failing,
-            "{task}: README lists other failing claims than the study (run scripts/readme_results.py)"
+            "{task}: docs/results.md lists other failing claims than the study (run scripts/readme_results.py)"
         );
     }
 }
