@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Regenerates the README's headline tables and docs/results.md from the study outputs.
 
-The README shows, per task, the first table of `recordings/study-<task>/study.md` (the one
-`selectfusion study --task <task> --out-dir recordings/study-<task>` writes) restricted to the
-headline test sets, and the verdict counts of `recordings/verdicts-<task>/study.md`;
+The README shows, per task, a table of `recordings/study-<task>/study.md` (VIO and LVO: the
+per-drive table of the KITTI-shaped drives beside the paper; relocalization: the first table) restricted to
+the headline test sets, and the verdict counts of the protocol studies;
 docs/results.md holds the three study.md files whole and the claims that do not hold. Nothing in either is
 typed by hand: rerun the studies, then this script (tests/readme.rs checks they agree).
 
@@ -14,23 +14,31 @@ import re
 import sys
 
 TASKS = {"vio": ["clean", "vision", "all"], "lvo": ["clean", "vision", "all"], "reloc": ["clean", "vision"]}
-# Verdict studies: the shipped models on ten held-out towns (see recordings/README.md), whose
-# verdict counts and failing claims the README shows.
-VERDICT_TASKS = {"vio": "VIO, ten towns", "lvo": "LVO, ten towns", "vio-kitti": "VIO, drives shaped by KITTI 05, 07, 10"}
+# The section whose table the README shows (None: the first section).
+SECTION = {task: "t_rel (%) / r_rel (deg/100 m) per test drive" for task in ["vio", "lvo"]}
+# Verdict studies of the protocol (scripts/protocol_studies.sh), whose verdict counts and
+# failing claims the README shows: name -> (folder, words).
+VERDICT_TASKS = {
+    "vio-kitti": ("recordings/study-vio", "VIO, drives shaped by KITTI 05, 07, 10"),
+    "vio": ("recordings/verdicts-vio", "VIO, ten towns"),
+    "lvo": ("recordings/verdicts-lvo", "LVO, ten towns"),
+}
 
 
-def first_table(study_md):
-    """The title of the first section and its table rows (header, separator, rows)."""
+def section_table(study_md, section=None):
+    """The title of the section starting with `section` (None: the first) and its table rows
+    (header, separator, rows)."""
     lines = study_md.splitlines()
-    title = next(l[3:] for l in lines if l.startswith("## "))
-    start = next(i for i, l in enumerate(lines) if l.startswith("| "))
+    head = next(i for i, l in enumerate(lines) if l.startswith("## ") and (section is None or l[3:].startswith(section)))
+    title = lines[head][3:]
+    start = next(i for i in range(head, len(lines)) if lines[i].startswith("| "))
     end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
     return title, lines[start:end]
 
 
 def headline(task):
     with open(f"recordings/study-{task}/study.md", encoding="utf-8") as f:
-        title, rows = first_table(f.read())
+        title, rows = section_table(f.read(), SECTION.get(task))
     keep = TASKS[task]
     body = [r for r in rows[2:] if r.split("|")[1].strip() in keep]
     return "\n".join([f"{title}; from `recordings/study-{task}/study.md`:", ""] + rows[:2] + body)
@@ -38,8 +46,8 @@ def headline(task):
 
 def verdict_rows(task):
     """The title and the rows (header, separator, rows) of the Verdicts section of
-    recordings/verdicts-<task>/study.md."""
-    with open(f"recordings/verdicts-{task}/study.md", encoding="utf-8") as f:
+    the task's verdict study."""
+    with open(f"{VERDICT_TASKS[task][0]}/study.md", encoding="utf-8") as f:
         lines = f.read().splitlines()
     start = next(i for i, l in enumerate(lines) if l.startswith("## Verdicts"))
     first = next(i for i in range(start, len(lines)) if lines[i].startswith("| "))
@@ -55,7 +63,8 @@ def verdict_counts(task):
     """The sentence with the counts of each verdict (the README's)."""
     verdicts = [verdict_of(r) for r in verdict_rows(task)[2:]]
     counts = {v: sum(1 for x in verdicts if x == v) for v in ["holds", "does not hold", "undecided"]}
-    return (f"{VERDICT_TASKS[task]}, from `recordings/verdicts-{task}/study.md`: {len(verdicts)} claims, "
+    folder, words = VERDICT_TASKS[task]
+    return (f"{words}, from `{folder}/study.md`: {len(verdicts)} claims, "
             f"{counts['holds']} hold, {counts['does not hold']} do not, {counts['undecided']} undecided.")
 
 
@@ -99,7 +108,7 @@ def main():
             study = f.read()
         parts.append(re.sub(r"^(#+) ", r"\1# ", study, flags=re.M))
     parts.append("## Verdicts on the paper's claims: the claims that do not hold\n")
-    parts.append("From the verdict studies (`scripts/verdict_studies.sh`); every verdict is in each study's "
+    parts.append("From the verdict studies (`scripts/protocol_studies.sh`); every verdict is in each study's "
                  "`Verdicts` section.\n")
     for task in VERDICT_TASKS:
         parts.append(f"<!-- verdicts:{task}:begin -->\n{verdict_summary(task)}\n<!-- verdicts:{task}:end -->\n")

@@ -40,30 +40,99 @@ pub fn model_kinds(task: Task) -> [&'static str; 5] {
     }
 }
 
-/// The shipped model files of a task, in [`model_kinds`] order.
-pub fn task_models(task: Task) -> Vec<PathBuf> {
-    model_kinds(task)
-        .iter()
-        .map(|k| model_path(&format!("{}-{k}", task.name())))
-        .collect()
+/// Training seeds of the shipped replicas of a task's fusion models beside seed 0
+/// (`vio-hard-seed1`, ...): the study's intervals take the spread over training seeds from them.
+pub fn replica_seeds(task: Task) -> &'static [u64] {
+    match task {
+        Task::Vio => &[1, 2],
+        Task::Lvo | Task::Reloc => &[],
+    }
 }
 
-/// Held-out test sequences of a task, `frames` long (never used in training or validation):
-/// driving towns 101 and 102 (VIO without LIDAR), room 1 takes 100 and 101 (relocalization).
-pub fn held_out_sequences(task: Task, frames: usize) -> Vec<String> {
-    match task {
-        Task::Vio => [101, 102]
-            .map(|s| {
-                format!("synthetic:driving?seed={s}&frames={frames}&width=192&height=64&lidar=0")
-            })
-            .to_vec(),
-        Task::Lvo => [101, 102]
-            .map(|s| format!("synthetic:driving?seed={s}&frames={frames}&width=192&height=64"))
-            .to_vec(),
-        Task::Reloc => [100, 101]
-            .map(|t| format!("synthetic:room?seed=1&take={t}&frames={frames}&width=64&height=64"))
-            .to_vec(),
+/// The shipped model files of a task, in [`model_kinds`] order, each fusion model followed
+/// by its [`replica_seeds`] replicas.
+pub fn task_models(task: Task) -> Vec<PathBuf> {
+    let mut v = Vec::new();
+    for kind in model_kinds(task) {
+        let name = format!("{}-{kind}", task.name());
+        v.push(model_path(&name));
+        if matches!(kind, "direct" | "soft" | "hard") {
+            for seed in replica_seeds(task) {
+                v.push(model_path(&format!("{name}-seed{seed}")));
+            }
+        }
     }
+    v
+}
+
+/// The KITTI pose files the driving world can follow (sequences 00-10, real ground truth).
+pub const KITTI_POSES_DIR: &str = "assets/kitti_poses";
+
+/// The paper's test drives (KITTI 05, 07, 10) with their frame counts.
+pub const KITTI_TEST_DRIVES: [(&str, usize); 3] = [("05", 2761), ("07", 1101), ("10", 1201)];
+
+/// World seeds each KITTI-shaped test drive is drawn through (towns, textures, IMU noise;
+/// the training drives use other seeds).
+pub const KITTI_TEST_WORLD_SEEDS: [u64; 3] = [201, 202, 203];
+
+/// Held-out random towns of the protocol: seeds from 101 (never used in training or
+/// validation, which use towns 1-18).
+pub const FIRST_HELD_OUT_TOWN: u64 = 101;
+
+/// Which held-out drives an odometry study runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TestDrives {
+    /// The paper's protocol: drives shaped by KITTI 05, 07, 10 (full length, each through
+    /// three world seeds) and the held-out random towns.
+    Protocol,
+    /// Only the KITTI-shaped drives.
+    Kitti,
+    /// Only the held-out random towns.
+    Towns,
+}
+
+/// A driving-world drive following KITTI sequence `kitti` (`"07"`), `frames` long, drawn
+/// through world seed `seed`; `lidar` adds the LIDAR.
+pub fn kitti_shaped_drive(kitti: &str, seed: u64, frames: usize, lidar: bool) -> String {
+    let lidar = if lidar { "" } else { "&lidar=0" };
+    format!(
+        "synthetic:driving?seed={seed}&trajectory={KITTI_POSES_DIR}/{kitti}.txt&frames={frames}&width=192&height=64{lidar}"
+    )
+}
+
+/// A random town of the driving world, `frames` long.
+pub fn town_drive(seed: u64, frames: usize, lidar: bool) -> String {
+    let lidar = if lidar { "" } else { "&lidar=0" };
+    format!("synthetic:driving?seed={seed}&frames={frames}&width=192&height=64{lidar}")
+}
+
+/// Held-out test sequences of a task (never used in training or validation). Odometry:
+/// `drives` picks the KITTI-shaped drives (full length) and/or `towns` random towns of
+/// `frames` frames; relocalization: room 1, takes 100 and 101, `frames` long.
+pub fn held_out_sequences(
+    task: Task,
+    drives: TestDrives,
+    towns: usize,
+    frames: usize,
+) -> Vec<String> {
+    if task == Task::Reloc {
+        return [100, 101]
+            .map(|t| format!("synthetic:room?seed=1&take={t}&frames={frames}&width=64&height=64"))
+            .to_vec();
+    }
+    let lidar = task == Task::Lvo;
+    let mut v = Vec::new();
+    if drives != TestDrives::Towns {
+        for (kitti, n) in KITTI_TEST_DRIVES {
+            for seed in KITTI_TEST_WORLD_SEEDS {
+                v.push(kitti_shaped_drive(kitti, seed, n, lidar));
+            }
+        }
+    }
+    if drives != TestDrives::Kitti {
+        v.extend((0..towns as u64).map(|k| town_drive(FIRST_HELD_OUT_TOWN + k, frames, lidar)));
+    }
+    v
 }
 
 /// Every model file in [`MODELS_DIR`] (not the `.last.` checkpoints), sorted.

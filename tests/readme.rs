@@ -37,7 +37,15 @@ fn readme_tables_are_rows_of_the_committed_study_tables() {
         let block = block(&readme, &format!("results:{task}"));
         let shown = first_table(block);
         let study = read(&format!("recordings/study-{task}/study.md"));
-        let full = first_table(&study);
+        // Odometry shows the per-drive table (KITTI-shaped drives beside the paper).
+        let section = match task {
+            "vio" | "lvo" => study
+                .split_once("per test drive")
+                .map(|(_, rest)| rest)
+                .unwrap_or_else(|| panic!("{task}: the study has no per-drive table")),
+            _ => study.as_str(),
+        };
+        let full = first_table(section);
         assert!(shown.len() > 2, "{task}: README table has no rows");
         assert_eq!(
             shown[..2],
@@ -56,9 +64,13 @@ fn readme_tables_are_rows_of_the_committed_study_tables() {
 #[test]
 fn readme_verdicts_are_the_committed_verdict_studies() {
     let readme = read("README.md");
-    for task in ["vio", "lvo", "vio-kitti"] {
+    for (task, folder) in [
+        ("vio-kitti", "study-vio"),
+        ("vio", "verdicts-vio"),
+        ("lvo", "verdicts-lvo"),
+    ] {
         let shown_counts = block(&readme, &format!("verdicts:{task}"));
-        let study = read(&format!("recordings/verdicts-{task}/study.md"));
+        let study = read(&format!("recordings/{folder}/study.md"));
         let section = study
             .split_once("## Verdicts")
             .map(|(_, rest)| rest)

@@ -179,10 +179,14 @@ fn sharded_study_merges_into_the_unsharded_files_bit_for_bit() {
     let mut cfg = config();
     cfg.test_sets.truncate(2);
     let whole = tempfile::tempdir().unwrap();
-    run_study(&cfg, |_, _, _| {})
-        .unwrap()
-        .write(whole.path())
-        .unwrap();
+    let result = run_study(&cfg, |_, _, _| {}).unwrap();
+    result.write(whole.path()).unwrap();
+    // study.json renders the same tables again (`study render`).
+    let read = selectfusion::study::StudyResult::read(&whole.path().join("study.json")).unwrap();
+    assert_eq!(
+        read.markdown(),
+        std::fs::read_to_string(whole.path().join("study.md")).unwrap()
+    );
     let shards = tempfile::tempdir().unwrap();
     let paths: Vec<_> = (1..=3)
         .map(|index| {
@@ -387,4 +391,72 @@ fn study_figures_decode_and_are_not_blank() {
             r.test_set
         );
     }
+}
+
+#[test]
+#[ignore = "slow tier (several seconds): .ci/test runs it"]
+fn drive_table_groups_kitti_shapes_and_sets_the_paper_beside() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let kitti = |seq: &str, seed: u64| {
+        format!(
+            "synthetic:driving?seed={seed}&trajectory={}/assets/kitti_poses/{seq}.txt&frames=100&width=192&height=64&lidar=0",
+            root.display()
+        )
+    };
+    let mut cfg = config();
+    cfg.models = ["vio-direct", "vio-direct-seed1", "vio-hard"]
+        .iter()
+        .map(|m| root.join(format!("assets/models/{m}.safetensors")))
+        .collect();
+    cfg.sequences = vec![
+        kitti("07", 201),
+        kitti("07", 202),
+        kitti("10", 201),
+        "synthetic:driving?seed=103&frames=60&width=192&height=64&lidar=0".into(),
+    ];
+    cfg.seeds = vec![0];
+    // Segments that fit the first 100 frames of KITTI 07 (about 50 m).
+    cfg.kitti_lengths_m = Some(vec![10.0, 20.0]);
+    cfg.test_sets = vec![TestSet::Preset(Preset::Clean)];
+    let result = run_study(&cfg, |_, _, _| {}).unwrap();
+    let t = result.drive_table();
+    assert_eq!(t.header, vec!["test set", "drive", "direct", "hard"]);
+    let drives: Vec<&str> = t.rows.iter().map(|r| r[1].as_str()).collect();
+    assert_eq!(
+        drives,
+        vec![
+            "KITTI 07",
+            "KITTI 10",
+            "KITTI 07/10 mean",
+            "paper (KITTI raw 05/07/10)",
+            "held-out towns"
+        ]
+    );
+    // The paper's clean KITTI raw averages (PAPER.md section 5).
+    assert_eq!(t.rows[3][2], "3.45 / 1.69");
+    assert_eq!(t.rows[3][3], "3.02 / 1.42");
+    // Two direct replicas: a spread over training seeds; one hard model: none.
+    assert!(t.rows[0][2].contains('±'), "{:?}", t.rows[0]);
+    assert!(!t.rows[0][3].contains('±'), "{:?}", t.rows[0]);
+    // KITTI 07 is the mean over its two world seeds; the mean row weighs 07 and 10 alike.
+    let t_rel = |seq: usize| {
+        result.runs[seq].models[2]
+            .metrics
+            .t_rel_percent()
+            .expect("t_rel")
+    };
+    let hard_07 = (t_rel(0) + t_rel(1)) / 2.0;
+    let hard_mean = (hard_07 + t_rel(2)) / 2.0;
+    let first = |cell: &str| cell.split(" / ").next().unwrap().parse::<f64>().unwrap();
+    assert!(
+        (first(&t.rows[0][3]) - hard_07).abs() < 0.006,
+        "{:?}",
+        t.rows[0]
+    );
+    assert!(
+        (first(&t.rows[2][3]) - hard_mean).abs() < 0.006,
+        "{:?}",
+        t.rows[2]
+    );
+    assert!(result.markdown().contains("per test drive"));
 }

@@ -20,8 +20,9 @@ pub struct StudyArgs {
     #[command(subcommand)]
     action: Option<StudyAction>,
     /// Shipped model set and default held-out sequences: vio (vision, imu, direct, soft,
-    /// hard on driving towns 101-102), lvo (vision, lidar, direct, soft, hard), reloc (rgb,
-    /// depth, direct, soft, hard on room 1, takes 100-101).
+    /// hard, with their training-seed replicas) and lvo (vision, lidar, direct, soft, hard)
+    /// on the drives `--drives` picks, reloc (rgb, depth, direct, soft, hard) on room 1,
+    /// takes 100-101.
     #[arg(long, value_enum, default_value_t = Task::Vio)]
     task: Task,
     /// Model weights instead of the shipped set, repeatable (all of one task).
@@ -30,7 +31,15 @@ pub struct StudyArgs {
     /// Sequences instead of the defaults, repeatable.
     #[arg(long = "sequence")]
     sequences: Vec<String>,
-    /// Frames per default sequence.
+    /// Default held-out drives of an odometry task: the paper's protocol (KITTI-shaped
+    /// 05, 07, 10, each through world seeds 201-203, and the held-out towns), only the
+    /// KITTI-shaped drives, or only the towns.
+    #[arg(long, value_enum, default_value_t = shipped::TestDrives::Protocol)]
+    drives: shipped::TestDrives,
+    /// Held-out random towns (seeds 101, 102, ...) among the default drives.
+    #[arg(long, default_value_t = 10)]
+    towns: usize,
+    /// Frames per default town or room sequence (the KITTI-shaped drives keep their length).
     #[arg(long, default_value_t = 800)]
     frames: usize,
     /// Seeds (degradation schedules and hard-mask noise), comma-separated; several give
@@ -64,6 +73,39 @@ enum StudyAction {
     /// Combine the shards of a study (`study --shard I/N`) into study.md, study.csv and
     /// study.json, the same as one unsharded run.
     Merge(MergeArgs),
+    /// Write study.md, study.csv and the figures again from a study's study.json (after a
+    /// change to the tables), without running anything.
+    Render(RenderArgs),
+}
+
+#[derive(clap::Args)]
+struct RenderArgs {
+    /// The study's study.json.
+    study: PathBuf,
+    /// Output folder (default: the folder of study.json).
+    #[arg(long)]
+    out_dir: Option<PathBuf>,
+}
+
+impl RenderArgs {
+    fn run(self) -> Result<()> {
+        let result = selectfusion::study::StudyResult::read(&self.study)?;
+        let out_dir = self.out_dir.unwrap_or_else(|| {
+            self.study
+                .parent()
+                .map(PathBuf::from)
+                .unwrap_or_else(|| PathBuf::from("."))
+        });
+        let mut paths = result.write(&out_dir)?.to_vec();
+        paths.extend(result.write_figures(&out_dir.join("figures"))?);
+        let paths: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+        println!(
+            "rendered {} into {}",
+            self.study.display(),
+            paths.join(", ")
+        );
+        Ok(())
+    }
 }
 
 #[derive(clap::Args)]
@@ -117,6 +159,8 @@ impl StudyArgs {
             task,
             models,
             sequences,
+            drives,
+            towns,
             frames,
             seeds,
             test_sets,
@@ -126,8 +170,10 @@ impl StudyArgs {
             device,
             shard,
         } = self;
-        if let Some(StudyAction::Merge(merge)) = action {
-            return merge.run();
+        match action {
+            Some(StudyAction::Merge(merge)) => return merge.run(),
+            Some(StudyAction::Render(render)) => return render.run(),
+            None => {}
         }
         let cfg = StudyConfig {
             models: if models.is_empty() {
@@ -136,7 +182,7 @@ impl StudyArgs {
                 models
             },
             sequences: if sequences.is_empty() {
-                shipped::held_out_sequences(task, frames)
+                shipped::held_out_sequences(task, drives, towns, frames)
             } else {
                 sequences
             },

@@ -16,6 +16,12 @@ fn colour(i: usize) -> RGBColor {
     RGBColor(c[0], c[1], c[2])
 }
 
+/// `c` moved towards white by `amount` (0: `c`, 1: white).
+fn lighter(c: RGBColor, amount: f64) -> RGBColor {
+    let up = |v: u8| (v as f64 + (255.0 - v as f64) * amount).round() as u8;
+    RGBColor(up(c.0), up(c.1), up(c.2))
+}
+
 /// The font plotters draws text with: egui's Ubuntu Light, registered once.
 fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -203,7 +209,8 @@ impl StudyResult {
             .draw()?;
         for (i, pts) in series {
             let name = self.models[i].model.name.clone();
-            labelled_line(&mut chart, pts, colour(i).stroke_width(2), name, true)?;
+            let style = self.model_colour(i).stroke_width(2);
+            labelled_line(&mut chart, pts, style, name, true)?;
         }
         legend(&mut chart)
     }
@@ -267,7 +274,7 @@ impl StudyResult {
                 .y_desc("selection rate")
                 .draw()?;
             for (k, md, label, pts) in series {
-                let style = colour(k * 2 + md).stroke_width(2);
+                let style = self.masked_colour(masked[k], md).stroke_width(2);
                 labelled_line(&mut chart, pts, style, label, true)?;
             }
             legend(&mut chart)?;
@@ -316,9 +323,9 @@ impl StudyResult {
             })
             .y_desc("selection rate")
             .draw()?;
-        for (k, &i) in masked.iter().enumerate() {
+        for &i in masked {
             for (md, name) in self.models[i].model.modalities.iter().enumerate() {
-                let c = colour(k * 2 + md);
+                let c = self.masked_colour(i, md);
                 let pts: Vec<(f64, f64)> = keys
                     .iter()
                     .enumerate()
@@ -349,6 +356,37 @@ impl StudyResult {
         legend(&mut chart)
     }
 
+    /// Model `i`'s line colour: one colour per strategy, its training-seed replicas lighter.
+    fn model_colour(&self, i: usize) -> RGBColor {
+        let strategies = self.strategies();
+        strategies
+            .iter()
+            .enumerate()
+            .find_map(|(s, (_, models))| {
+                let rank = models.iter().position(|&m| m == i)?;
+                Some(lighter(colour(s), 0.3 * rank as f64))
+            })
+            .unwrap_or_else(|| colour(i))
+    }
+
+    /// Masked model `i`'s colour for modality `md`: a colour per masked strategy and
+    /// modality, the strategy's training-seed replicas lighter.
+    fn masked_colour(&self, i: usize, md: usize) -> RGBColor {
+        let masked: Vec<(String, Vec<usize>)> = self
+            .strategies()
+            .into_iter()
+            .filter(|(_, models)| models.iter().all(|&m| self.models[m].model.masked))
+            .collect();
+        masked
+            .iter()
+            .enumerate()
+            .find_map(|(s, (_, models))| {
+                let rank = models.iter().position(|&m| m == i)?;
+                Some(lighter(colour(s * 2 + md), 0.3 * rank as f64))
+            })
+            .unwrap_or_else(|| colour(i * 2 + md))
+    }
+
     /// The first clean run's trajectories from above against the ground truth.
     fn draw_trajectories(&self, root: &Area) -> DrawResult {
         let Some(run) = self.clean_runs().find(|r| !r.ground_truth_xy.is_empty()) else {
@@ -366,7 +404,10 @@ impl StudyResult {
         let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
         let mut chart = ChartBuilder::on(root)
             .caption(
-                format!("trajectories from above (clean): {}", run.sequence),
+                format!(
+                    "trajectories from above (clean): {}",
+                    super::drives::drive_label(&run.sequence)
+                ),
                 ("sans-serif", 16),
             )
             .margin(15)
@@ -396,7 +437,8 @@ impl StudyResult {
                 continue;
             }
             let (pts, name) = (xy(&m.trajectory_xy), self.models[i].model.name.clone());
-            labelled_line(&mut chart, pts, colour(i).stroke_width(2), name, false)?;
+            let style = self.model_colour(i).stroke_width(2);
+            labelled_line(&mut chart, pts, style, name, false)?;
         }
         legend(&mut chart)
     }

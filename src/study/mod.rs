@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+pub mod drives;
 pub mod figures;
 pub mod shard;
 pub mod verdicts;
@@ -861,6 +862,11 @@ impl StudyResult {
             s.push_str(&self.error_table().to_markdown());
             s.push_str("\n## ATE RMSE (m), no alignment, estimate started at the true pose\n\n");
             s.push_str(&self.ate_table().to_markdown());
+            let groups = self.drive_groups();
+            if groups.len() > 1 || groups.iter().any(|(g, _)| g.starts_with("KITTI ")) {
+                s.push_str("\n## t_rel (%) / r_rel (deg/100 m) per test drive (mean ± spread over training seeds where a strategy has several models; each drive the mean over its world seeds and the study's seeds)\n\n");
+                s.push_str(&self.drive_table().to_markdown());
+            }
         }
         s.push_str("\n## Selection rate per degradation (soft: mean mask weight; hard: share of kept features)\n\n");
         s.push_str(&self.selection_table().to_markdown());

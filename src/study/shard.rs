@@ -119,6 +119,20 @@ impl StudyShard {
     }
 }
 
+impl StudyResult {
+    /// Reads a study's `study.json` (to render its tables and figures again).
+    pub fn read(path: &Path) -> Result<Self, StudyError> {
+        let text = std::fs::read_to_string(path).map_err(|source| StudyError::Read {
+            path: path.to_path_buf(),
+            message: source.to_string(),
+        })?;
+        serde_json::from_str(&text).map_err(|e| StudyError::Read {
+            path: path.to_path_buf(),
+            message: format!("not a study.json: {e}"),
+        })
+    }
+}
+
 /// Whether two values serialise alike.
 fn same<T: Serialize>(a: &T, b: &T) -> bool {
     serde_json::to_string(a).ok() == serde_json::to_string(b).ok()

@@ -347,7 +347,7 @@ impl StudyResult {
     /// the study's seeds on that sequence (degradation schedules and hard-mask noise vary with
     /// the seed, the drive does not: counting each seed as a unit would overstate the
     /// evidence), in the study's sequence order; `None` where a value is missing.
-    fn per_sequence(
+    pub(super) fn per_sequence(
         &self,
         test_set: &str,
         models: &[usize],
@@ -406,7 +406,7 @@ impl StudyResult {
             .unzip()
     }
 
-    fn paper_value(run: &super::StudyRun, i: usize, metric: PaperMetric) -> Option<f64> {
+    pub(super) fn paper_value(run: &super::StudyRun, i: usize, metric: PaperMetric) -> Option<f64> {
         let m = &run.models[i].metrics;
         match metric {
             PaperMetric::TRel => m.t_rel_percent(),

@@ -1,0 +1,235 @@
+//! Errors per test drive: the paper reports KITTI sequences 05, 07 and 10 one by one and their
+//! average, so the study groups its held-out sequences by the drive they follow (a synthetic
+//! drive shaped by a KITTI pose file belongs to that KITTI sequence, whatever its world seed;
+//! random towns form one group) and sets the paper's averages beside the KITTI rows.
+
+use super::StudyResult;
+use super::verdicts::{PAPER_ROWS, PaperMetric};
+use crate::analysis::report::Table;
+use crate::model::Task;
+
+/// The random towns' group name.
+pub const TOWNS: &str = "held-out towns";
+
+/// The drive `sequence` follows: `KITTI 07` for a synthetic drive on
+/// `trajectory=.../07.txt`, [`TOWNS`] for the driving world's own routes, the sequence itself
+/// otherwise (a real recording is its own drive).
+pub fn drive_group(sequence: &str) -> String {
+    let Some(query) = sequence.strip_prefix("synthetic:driving") else {
+        return sequence.to_string();
+    };
+    let trajectory = query
+        .trim_start_matches('?')
+        .split('&')
+        .find_map(|kv| kv.strip_prefix("trajectory="));
+    match trajectory {
+        Some(path) => {
+            let stem = std::path::Path::new(path)
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| path.to_string());
+            format!("KITTI {stem}")
+        }
+        None => TOWNS.to_string(),
+    }
+}
+
+/// A short name of `sequence` for captions: its drive group with the world seed (`KITTI 05,
+/// world seed 201`, `town 101`), the sequence itself where it is no synthetic drive.
+pub fn drive_label(sequence: &str) -> String {
+    let group = drive_group(sequence);
+    let seed = sequence
+        .split_once('?')
+        .and_then(|(_, q)| q.split('&').find_map(|kv| kv.strip_prefix("seed=")));
+    match seed {
+        Some(seed) if group == TOWNS => format!("town {seed}"),
+        Some(seed) if group.starts_with("KITTI ") => format!("{group}, world seed {seed}"),
+        _ => group,
+    }
+}
+
+/// Mean and sample standard deviation (`None` below two values) of `v`.
+fn mean_spread(v: &[f64]) -> Option<(f64, Option<f64>)> {
+    super::mean_std(v)
+}
+
+impl StudyResult {
+    /// The study's drive groups in first-appearance order, each with its sequences' indices.
+    pub fn drive_groups(&self) -> Vec<(String, Vec<usize>)> {
+        let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
+        for (i, seq) in self.config.sequences.iter().enumerate() {
+            let key = drive_group(seq);
+            match groups.iter_mut().find(|(k, _)| *k == key) {
+                Some((_, v)) => v.push(i),
+                None => groups.push((key, vec![i])),
+            }
+        }
+        groups
+    }
+
+    /// Per replica of `models`, the mean of `metric` over the sequences `seqs` (each the mean
+    /// over the study's seeds); then mean and spread over the replicas (training seeds).
+    fn over_replicas(
+        &self,
+        test_set: &str,
+        models: &[usize],
+        seqs: &[usize],
+        metric: PaperMetric,
+    ) -> Option<(f64, Option<f64>)> {
+        let per_seq = self.per_sequence(test_set, models, &|r, i| Self::paper_value(r, i, metric));
+        let per_replica: Vec<f64> = (0..models.len())
+            .map(|k| {
+                let v: Vec<f64> = seqs
+                    .iter()
+                    .filter_map(|&s| per_seq.get(s)?.as_ref().map(|m| m[k]))
+                    .collect();
+                (v.len() == seqs.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+            })
+            .collect::<Option<Vec<_>>>()?;
+        mean_spread(&per_replica)
+    }
+
+    /// t_rel / r_rel per test set (clean, vision, all, the degradation types), drive group
+    /// and strategy (columns; mean ± spread over training seeds where a strategy has several
+    /// models), with a row for the mean over the KITTI drives (each drive weighs the same, as
+    /// in the paper's averages) and the paper's row beside it. Odometry studies only.
+    pub fn drive_table(&self) -> Table {
+        let strategies = self.strategies();
+        let mut header = vec!["test set".to_string(), "drive".to_string()];
+        header.extend(strategies.iter().map(|(k, _)| k.clone()));
+        let mut t = Table::new(&header.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+        if self.task == Task::Reloc {
+            return t;
+        }
+        let groups = self.drive_groups();
+        let kitti: Vec<usize> = groups
+            .iter()
+            .filter(|(k, _)| k.starts_with("KITTI "))
+            .flat_map(|(_, v)| v.iter().copied())
+            .collect();
+        let cell = |set: &str, models: &[usize], seqs: &[usize]| {
+            let t = self.over_replicas(set, models, seqs, PaperMetric::TRel);
+            let r = self.over_replicas(set, models, seqs, PaperMetric::RRel);
+            format!("{} / {}", super::fmt(t, 2), super::fmt(r, 2))
+        };
+        for set in self
+            .test_set_names()
+            .iter()
+            .filter(|s| !s.ends_with("@window"))
+        {
+            let row = |drive: String, seqs: &[usize]| {
+                let mut row = vec![set.clone(), drive];
+                row.extend(strategies.iter().map(|(_, m)| cell(set, m, seqs)));
+                row
+            };
+            for (name, seqs) in groups.iter().filter(|(k, _)| k.starts_with("KITTI ")) {
+                t.push(row(name.clone(), seqs));
+            }
+            let kitti_groups = groups
+                .iter()
+                .filter(|(k, _)| k.starts_with("KITTI "))
+                .count();
+            if kitti_groups > 1 {
+                // Each drive weighs the same: the mean of the drives' means, per replica.
+                let label = format!(
+                    "KITTI {} mean",
+                    groups
+                        .iter()
+                        .filter_map(|(k, _)| k.strip_prefix("KITTI "))
+                        .collect::<Vec<_>>()
+                        .join("/")
+                );
+                let mut row = vec![set.clone(), label];
+                row.extend(strategies.iter().map(|(_, m)| {
+                    let metric = |metric| {
+                        let per_replica: Option<Vec<f64>> = (0..m.len())
+                            .map(|k| {
+                                let means: Vec<f64> = groups
+                                    .iter()
+                                    .filter(|(g, _)| g.starts_with("KITTI "))
+                                    .map(|(_, seqs)| {
+                                        self.over_replicas(set, &m[k..=k], seqs, metric)
+                                            .map(|x| x.0)
+                                    })
+                                    .collect::<Option<Vec<_>>>()?;
+                                Some(means.iter().sum::<f64>() / means.len() as f64)
+                            })
+                            .collect();
+                        per_replica.and_then(|v| mean_spread(&v))
+                    };
+                    format!(
+                        "{} / {}",
+                        super::fmt(metric(PaperMetric::TRel), 2),
+                        super::fmt(metric(PaperMetric::RRel), 2)
+                    )
+                }));
+                t.push(row);
+            }
+            if !kitti.is_empty() {
+                let paper = |metric: PaperMetric| {
+                    PAPER_ROWS
+                        .iter()
+                        .find(|p| p.task == self.task && p.test_set == set && p.metric == metric)
+                };
+                if let Some(source) = paper(PaperMetric::TRel).map(|p| p.source) {
+                    let value = |metric, kind: &str| {
+                        paper(metric).and_then(|p| {
+                            p.values.iter().find(|(k, _)| *k == kind).map(|(_, v)| *v)
+                        })
+                    };
+                    let mut row = vec![set.clone(), format!("paper ({source})")];
+                    row.extend(strategies.iter().map(|(kind, _)| {
+                        match (
+                            value(PaperMetric::TRel, kind),
+                            value(PaperMetric::RRel, kind),
+                        ) {
+                            (None, None) => "-".to_string(),
+                            (t, r) => format!(
+                                "{} / {}",
+                                t.map_or("-".into(), |v| format!("{v:.2}")),
+                                r.map_or("-".into(), |v| format!("{v:.2}"))
+                            ),
+                        }
+                    }));
+                    t.push(row);
+                }
+            }
+            for (name, seqs) in groups.iter().filter(|(k, _)| !k.starts_with("KITTI ")) {
+                t.push(row(name.clone(), seqs));
+            }
+        }
+        t
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn drives_group_by_their_kitti_pose_file() {
+        assert_eq!(
+            drive_group(
+                "synthetic:driving?seed=202&trajectory=assets/kitti_poses/07.txt&frames=1101"
+            ),
+            "KITTI 07"
+        );
+        assert_eq!(
+            drive_group("synthetic:driving?seed=101&frames=800&width=192&height=64"),
+            TOWNS
+        );
+        assert_eq!(drive_group("data/kitti/05"), "data/kitti/05");
+        assert_eq!(
+            drive_label("synthetic:driving?seed=201&trajectory=assets/kitti_poses/05.txt"),
+            "KITTI 05, world seed 201"
+        );
+        assert_eq!(
+            drive_label("synthetic:driving?seed=101&frames=800"),
+            "town 101"
+        );
+        assert_eq!(
+            drive_group("synthetic:room?seed=1&take=100"),
+            "synthetic:room?seed=1&take=100"
+        );
+    }
+}
