@@ -41,6 +41,9 @@ def headline(task):
         title, rows = section_table(f.read(), SECTION.get(task))
     keep = TASKS[task]
     body = [r for r in rows[2:] if r.split("|")[1].strip() in keep]
+    if task in SECTION:
+        # The mean over the KITTI-shaped drives and the paper's row (each drive: docs/results.md).
+        body = [r for r in body if r.split("|")[2].strip().endswith("mean") or r.split("|")[2].strip().startswith("paper")]
     return "\n".join([f"{title}; from `recordings/study-{task}/study.md`:", ""] + rows[:2] + body)
 
 
