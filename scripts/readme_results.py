@@ -44,6 +44,7 @@ def headline(task):
     if task in SECTION:
         # The mean over the KITTI-shaped drives and the paper's row (each drive: docs/results.md).
         body = [r for r in body if r.split("|")[2].strip().endswith("mean") or r.split("|")[2].strip().startswith("paper")]
+        title = "t_rel (%) / r_rel (deg/100 m), mean of the KITTI-shaped drives (± over training seeds)"
     return "\n".join([f"{title}; from `recordings/study-{task}/study.md`:", ""] + rows[:2] + body)
 
 

@@ -9,7 +9,7 @@ pub const MODELS_DIR: &str = "assets/models";
 
 /// The main job's held-out drive (town seed 101, never seen in training), `frames` long.
 pub fn demo_sequence(frames: usize) -> String {
-    format!("synthetic:driving?seed=101&frames={frames}&width=192&height=64&lidar=0")
+    town_drive(FIRST_HELD_OUT_TOWN, frames, false)
 }
 
 /// Frames of the main job's drive.

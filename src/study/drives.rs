@@ -43,50 +43,41 @@ pub fn drive_label(sequence: &str) -> String {
         .and_then(|(_, q)| q.split('&').find_map(|kv| kv.strip_prefix("seed=")));
     match seed {
         Some(seed) if group == TOWNS => format!("town {seed}"),
-        Some(seed) if group.starts_with("KITTI ") => format!("{group}, world seed {seed}"),
+        Some(seed) if is_kitti(&group) => format!("{group}, world seed {seed}"),
         _ => group,
     }
 }
 
-/// Mean and sample standard deviation (`None` below two values) of `v`.
-fn mean_spread(v: &[f64]) -> Option<(f64, Option<f64>)> {
-    super::mean_std(v)
+/// Whether `group` is a KITTI-shaped drive's.
+pub fn is_kitti(group: &str) -> bool {
+    group.starts_with("KITTI ")
 }
 
 impl StudyResult {
     /// The study's drive groups in first-appearance order, each with its sequences' indices.
     pub fn drive_groups(&self) -> Vec<(String, Vec<usize>)> {
-        let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
-        for (i, seq) in self.config.sequences.iter().enumerate() {
-            let key = drive_group(seq);
-            match groups.iter_mut().find(|(k, _)| *k == key) {
-                Some((_, v)) => v.push(i),
-                None => groups.push((key, vec![i])),
-            }
-        }
-        groups
+        super::groups_in_order(self.config.sequences.iter().map(|s| drive_group(s)))
     }
 
-    /// Per replica of `models`, the mean of `metric` over the sequences `seqs` (each the mean
-    /// over the study's seeds); then mean and spread over the replicas (training seeds).
-    fn over_replicas(
+    /// Per replica of `models` (training seeds), the mean of `metric` on `test_set` over the
+    /// sequences `seqs` (each the mean over the study's seeds); `None` where one is missing.
+    fn replica_means(
         &self,
         test_set: &str,
         models: &[usize],
         seqs: &[usize],
         metric: PaperMetric,
-    ) -> Option<(f64, Option<f64>)> {
+    ) -> Option<Vec<f64>> {
         let per_seq = self.per_sequence(test_set, models, &|r, i| Self::paper_value(r, i, metric));
-        let per_replica: Vec<f64> = (0..models.len())
+        (0..models.len())
             .map(|k| {
-                let v: Vec<f64> = seqs
+                let v = seqs
                     .iter()
-                    .filter_map(|&s| per_seq.get(s)?.as_ref().map(|m| m[k]))
-                    .collect();
-                (v.len() == seqs.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+                    .map(|&s| per_seq.get(s)?.as_ref().map(|m| m[k]))
+                    .collect::<Option<Vec<f64>>>()?;
+                Some(v.iter().sum::<f64>() / v.len() as f64)
             })
-            .collect::<Option<Vec<_>>>()?;
-        mean_spread(&per_replica)
+            .collect()
     }
 
     /// t_rel / r_rel per test set (clean, vision, all, the degradation types), drive group
@@ -101,16 +92,16 @@ impl StudyResult {
         if self.task == Task::Reloc {
             return t;
         }
-        let groups = self.drive_groups();
-        let kitti: Vec<usize> = groups
-            .iter()
-            .filter(|(k, _)| k.starts_with("KITTI "))
-            .flat_map(|(_, v)| v.iter().copied())
-            .collect();
-        let cell = |set: &str, models: &[usize], seqs: &[usize]| {
-            let t = self.over_replicas(set, models, seqs, PaperMetric::TRel);
-            let r = self.over_replicas(set, models, seqs, PaperMetric::RRel);
-            format!("{} / {}", super::fmt(t, 2), super::fmt(r, 2))
+        let (kitti, others): (Vec<_>, Vec<_>) = self
+            .drive_groups()
+            .into_iter()
+            .partition(|(g, _)| is_kitti(g));
+        let both = |value: &dyn Fn(PaperMetric) -> Option<(f64, Option<f64>)>| {
+            format!(
+                "{} / {}",
+                super::fmt(value(PaperMetric::TRel), 2),
+                super::fmt(value(PaperMetric::RRel), 2)
+            )
         };
         for set in self
             .test_set_names()
@@ -119,49 +110,34 @@ impl StudyResult {
         {
             let row = |drive: String, seqs: &[usize]| {
                 let mut row = vec![set.clone(), drive];
-                row.extend(strategies.iter().map(|(_, m)| cell(set, m, seqs)));
+                row.extend(strategies.iter().map(|(_, m)| {
+                    both(&|metric| super::mean_std(&self.replica_means(set, m, seqs, metric)?))
+                }));
                 row
             };
-            for (name, seqs) in groups.iter().filter(|(k, _)| k.starts_with("KITTI ")) {
+            for (name, seqs) in &kitti {
                 t.push(row(name.clone(), seqs));
             }
-            let kitti_groups = groups
-                .iter()
-                .filter(|(k, _)| k.starts_with("KITTI "))
-                .count();
-            if kitti_groups > 1 {
-                // Each drive weighs the same: the mean of the drives' means, per replica.
-                let label = format!(
-                    "KITTI {} mean",
-                    groups
-                        .iter()
-                        .filter_map(|(k, _)| k.strip_prefix("KITTI "))
-                        .collect::<Vec<_>>()
-                        .join("/")
-                );
-                let mut row = vec![set.clone(), label];
+            if kitti.len() > 1 {
+                // Each drive weighs the same: per replica, the mean of the drives' means.
+                let names: Vec<&str> = kitti
+                    .iter()
+                    .filter_map(|(g, _)| g.strip_prefix("KITTI "))
+                    .collect();
+                let mut row = vec![set.clone(), format!("KITTI {} mean", names.join("/"))];
                 row.extend(strategies.iter().map(|(_, m)| {
-                    let metric = |metric| {
-                        let per_replica: Option<Vec<f64>> = (0..m.len())
+                    both(&|metric| {
+                        let per_drive = kitti
+                            .iter()
+                            .map(|(_, seqs)| self.replica_means(set, m, seqs, metric))
+                            .collect::<Option<Vec<Vec<f64>>>>()?;
+                        let per_replica: Vec<f64> = (0..m.len())
                             .map(|k| {
-                                let means: Vec<f64> = groups
-                                    .iter()
-                                    .filter(|(g, _)| g.starts_with("KITTI "))
-                                    .map(|(_, seqs)| {
-                                        self.over_replicas(set, &m[k..=k], seqs, metric)
-                                            .map(|x| x.0)
-                                    })
-                                    .collect::<Option<Vec<_>>>()?;
-                                Some(means.iter().sum::<f64>() / means.len() as f64)
+                                per_drive.iter().map(|d| d[k]).sum::<f64>() / per_drive.len() as f64
                             })
                             .collect();
-                        per_replica.and_then(|v| mean_spread(&v))
-                    };
-                    format!(
-                        "{} / {}",
-                        super::fmt(metric(PaperMetric::TRel), 2),
-                        super::fmt(metric(PaperMetric::RRel), 2)
-                    )
+                        super::mean_std(&per_replica)
+                    })
                 }));
                 t.push(row);
             }
@@ -194,7 +170,7 @@ impl StudyResult {
                     t.push(row);
                 }
             }
-            for (name, seqs) in groups.iter().filter(|(k, _)| !k.starts_with("KITTI ")) {
+            for (name, seqs) in &others {
                 t.push(row(name.clone(), seqs));
             }
         }

@@ -22,6 +22,14 @@ fn lighter(c: RGBColor, amount: f64) -> RGBColor {
     RGBColor(up(c.0), up(c.1), up(c.2))
 }
 
+/// Which of `groups` holds model `i`, and its place in that group (the replica's rank).
+fn rank_in(groups: &[(String, Vec<usize>)], i: usize) -> Option<(usize, usize)> {
+    groups
+        .iter()
+        .enumerate()
+        .find_map(|(g, (_, models))| Some((g, models.iter().position(|&m| m == i)?)))
+}
+
 /// The font plotters draws text with: egui's Ubuntu Light, registered once.
 fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -358,15 +366,10 @@ impl StudyResult {
 
     /// Model `i`'s line colour: one colour per strategy, its training-seed replicas lighter.
     fn model_colour(&self, i: usize) -> RGBColor {
-        let strategies = self.strategies();
-        strategies
-            .iter()
-            .enumerate()
-            .find_map(|(s, (_, models))| {
-                let rank = models.iter().position(|&m| m == i)?;
-                Some(lighter(colour(s), 0.3 * rank as f64))
-            })
-            .unwrap_or_else(|| colour(i))
+        match rank_in(&self.strategies(), i) {
+            Some((s, replica)) => lighter(colour(s), 0.3 * replica as f64),
+            None => colour(i),
+        }
     }
 
     /// Masked model `i`'s colour for modality `md`: a colour per masked strategy and
@@ -377,14 +380,10 @@ impl StudyResult {
             .into_iter()
             .filter(|(_, models)| models.iter().all(|&m| self.models[m].model.masked))
             .collect();
-        masked
-            .iter()
-            .enumerate()
-            .find_map(|(s, (_, models))| {
-                let rank = models.iter().position(|&m| m == i)?;
-                Some(lighter(colour(s * 2 + md), 0.3 * rank as f64))
-            })
-            .unwrap_or_else(|| colour(i * 2 + md))
+        match rank_in(&masked, i) {
+            Some((s, replica)) => lighter(colour(s * 2 + md), 0.3 * replica as f64),
+            None => colour(i * 2 + md),
+        }
     }
 
     /// The first clean run's trajectories from above against the ground truth.

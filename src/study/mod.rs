@@ -509,6 +509,19 @@ fn baseline_runs(
     }
 }
 
+/// The indices of `keys` grouped by key, groups in first-appearance order (strategies of the
+/// models, drives of the sequences).
+pub(crate) fn groups_in_order(keys: impl IntoIterator<Item = String>) -> Vec<(String, Vec<usize>)> {
+    let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
+    for (i, key) in keys.into_iter().enumerate() {
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, v)) => v.push(i),
+            None => groups.push((key, vec![i])),
+        }
+    }
+    groups
+}
+
 /// Mean and sample standard deviation (`None` for fewer than two values).
 pub fn mean_std(values: &[f64]) -> Option<(f64, Option<f64>)> {
     if values.is_empty() {
@@ -863,7 +876,7 @@ impl StudyResult {
             s.push_str("\n## ATE RMSE (m), no alignment, estimate started at the true pose\n\n");
             s.push_str(&self.ate_table().to_markdown());
             let groups = self.drive_groups();
-            if groups.len() > 1 || groups.iter().any(|(g, _)| g.starts_with("KITTI ")) {
+            if groups.len() > 1 || groups.iter().any(|(g, _)| drives::is_kitti(g)) {
                 s.push_str("\n## t_rel (%) / r_rel (deg/100 m) per test drive (mean ± spread over training seeds where a strategy has several models; each drive the mean over its world seeds and the study's seeds)\n\n");
                 s.push_str(&self.drive_table().to_markdown());
             }

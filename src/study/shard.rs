@@ -108,29 +108,27 @@ impl StudyShard {
 
     /// Reads a shard file.
     pub fn read(path: &Path) -> Result<Self, StudyError> {
-        let text = std::fs::read_to_string(path).map_err(|source| StudyError::Read {
-            path: path.to_path_buf(),
-            message: source.to_string(),
-        })?;
-        serde_json::from_str(&text).map_err(|e| StudyError::Read {
-            path: path.to_path_buf(),
-            message: format!("not a study shard: {e}"),
-        })
+        read_json(path, "a study shard")
     }
 }
 
 impl StudyResult {
     /// Reads a study's `study.json` (to render its tables and figures again).
     pub fn read(path: &Path) -> Result<Self, StudyError> {
-        let text = std::fs::read_to_string(path).map_err(|source| StudyError::Read {
-            path: path.to_path_buf(),
-            message: source.to_string(),
-        })?;
-        serde_json::from_str(&text).map_err(|e| StudyError::Read {
-            path: path.to_path_buf(),
-            message: format!("not a study.json: {e}"),
-        })
+        read_json(path, "a study.json")
     }
+}
+
+/// Reads `path` as JSON of `T`; an error names the file and says it is not `what`.
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T, StudyError> {
+    let text = std::fs::read_to_string(path).map_err(|source| StudyError::Read {
+        path: path.to_path_buf(),
+        message: source.to_string(),
+    })?;
+    serde_json::from_str(&text).map_err(|e| StudyError::Read {
+        path: path.to_path_buf(),
+        message: format!("not {what}: {e}"),
+    })
 }
 
 /// Whether two values serialise alike.

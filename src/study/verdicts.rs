@@ -332,15 +332,7 @@ const SEED: u64 = 0x5e1ec7;
 impl StudyResult {
     /// The study's models grouped by strategy (model kind name), in first-appearance order.
     pub fn strategies(&self) -> Vec<(String, Vec<usize>)> {
-        let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
-        for (i, m) in self.models.iter().enumerate() {
-            let key = m.model.kind.name().to_string();
-            match groups.iter_mut().find(|(k, _)| *k == key) {
-                Some((_, v)) => v.push(i),
-                None => groups.push((key, vec![i])),
-            }
-        }
-        groups
+        super::groups_in_order(self.models.iter().map(|m| m.model.kind.name().to_string()))
     }
 
     /// `value(run, model)` per held-out sequence (a unit) and model of `models`, averaged over
