@@ -243,8 +243,16 @@ pub struct ModelFrame {
     pub world_from_body: Pose,
     /// Selection rate per modality (concatenation order), fused models only.
     pub selection_rates: Option<Vec<f32>>,
-    /// The whole mask `[a1; a2]`, fused models only.
-    pub mask: Option<Vec<f32>>,
+    /// The whole mask `[a1; a2]`, fused models only, in 256 levels ([`mask_levels`]): what
+    /// the heatmap and the panel draw, a quarter of the floats' memory over a long run.
+    pub mask: Option<Vec<u8>>,
+}
+
+/// A mask's values in `[0, 1]` as levels 0-255 (rounded; a hard mask's 0 and 1 stay exact).
+pub fn mask_levels(mask: &[f32]) -> Vec<u8> {
+    mask.iter()
+        .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .collect()
 }
 
 /// One frame pair through every model.
@@ -262,7 +270,14 @@ impl FrameResult {
     /// The result without its sensor data: both frames keep their index and time but drop
     /// image, depth and LIDAR, and the IMU window is emptied. Everything the analysis reads
     /// (ground truth, degradations, model outputs) stays.
-    pub fn without_sensor_data(mut self) -> Self {
+    pub fn without_sensor_data(self) -> Self {
+        self.without_sensor_data_after(None)
+    }
+
+    /// As [`Self::without_sensor_data`], with the earlier frame shared with `previous`'s later
+    /// frame where they are the same frame (consecutive pairs), so a run's results hold one
+    /// light frame per frame.
+    pub fn without_sensor_data_after(mut self, previous: Option<&FrameResult>) -> Self {
         let light = |f: &crate::data::Frame| {
             std::sync::Arc::new(crate::data::Frame {
                 index: f.index,
@@ -272,7 +287,12 @@ impl FrameResult {
                 lidar: None,
             })
         };
-        self.pair.prev = light(&self.pair.prev);
+        self.pair.prev = match previous.map(|p| &p.pair.curr) {
+            Some(c) if c.index == self.pair.prev.index && c.t_ns == self.pair.prev.t_ns => {
+                c.clone()
+            }
+            _ => light(&self.pair.prev),
+        };
         self.pair.curr = light(&self.pair.curr);
         self.pair.imu_window = Vec::new();
         self
@@ -469,7 +489,8 @@ pub fn run_into(
             frame: r.pair.curr.index,
             source,
         })?;
-        out.push(r.without_sensor_data());
+        let light = r.without_sensor_data_after(out.last());
+        out.push(light);
     }
     Ok(out)
 }
@@ -529,7 +550,7 @@ fn step_models(
         let (selection_rates, mask) = match &step.masks {
             Some(masks) => (
                 masks.selection_rates()?.into_iter().next(),
-                Some(masks.full.flatten_all()?.to_vec1()?),
+                Some(mask_levels(&masks.full.flatten_all()?.to_vec1()?)),
             ),
             None => (None, None),
         };

@@ -51,6 +51,37 @@ fn a_model_alone_matches_itself_beside_models_sharing_its_encoders() {
     }
 }
 
+#[test]
+fn run_results_keep_one_light_frame_per_frame_and_masks_in_levels() {
+    let seq = open_sequence(SEQUENCE, &Default::default()).unwrap();
+    let mut seen_mask = Vec::new();
+    let results = run(seq.as_ref(), &mut load(&["vio-hard", "vio-soft"]), degradation(), |r| {
+        seen_mask.push(r.models[1].mask.clone());
+    })
+    .unwrap();
+    assert!(results.len() > 20);
+    for w in results.windows(2) {
+        assert!(
+            std::sync::Arc::ptr_eq(&w[0].pair.curr, &w[1].pair.prev),
+            "pair {}: the earlier frame is shared with the pair before",
+            w[1].pair.index
+        );
+        assert!(w[1].pair.prev.image.is_none() && w[1].pair.curr.image.is_none());
+    }
+    for r in &results {
+        let hard = r.models[0].mask.as_ref().unwrap();
+        assert!(hard.iter().all(|&v| v == 0 || v == 255), "a hard mask is 0 or 1");
+        let soft = r.models[1].mask.as_ref().unwrap();
+        assert!(soft.iter().any(|&v| v != 0 && v != 255), "a soft mask has levels between");
+    }
+    let kept: Vec<_> = results.iter().map(|r| r.models[1].mask.clone()).collect();
+    assert_eq!(kept, seen_mask, "the results keep the masks the sinks saw");
+    assert_eq!(
+        selectfusion::pipeline::mask_levels(&[-0.5, 0.0, 0.1, 0.5, 0.999, 1.0, 2.0]),
+        vec![0, 0, 26, 128, 255, 255, 255]
+    );
+}
+
 fn outputs(results: &[FrameResult]) -> Vec<ModelFrame> {
     results.iter().map(|r| r.models[0].clone()).collect()
 }

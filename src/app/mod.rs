@@ -652,10 +652,9 @@ impl PanelApp {
                 .allocate_exact_size(egui::vec2(ui.available_width(), 10.0), egui::Sense::hover());
             let n = mask.len().max(1) as f32;
             let painter = ui.painter_at(rect);
-            for (k, v) in mask.iter().enumerate() {
+            for (k, &g) in mask.iter().enumerate() {
                 let x0 = rect.left() + rect.width() * k as f32 / n;
                 let x1 = rect.left() + rect.width() * (k + 1) as f32 / n;
-                let g = (v.clamp(0.0, 1.0) * 255.0) as u8;
                 painter.rect_filled(
                     egui::Rect::from_min_max(
                         egui::pos2(x0, rect.top()),

@@ -46,8 +46,8 @@ pub struct ModelView {
     pub position: [f64; 3],
     /// Selection rate per modality (masked models).
     pub rates: Option<Vec<f32>>,
-    /// The whole mask (masked models).
-    pub mask: Option<Vec<f32>>,
+    /// The whole mask in levels 0-255 (masked models).
+    pub mask: Option<Vec<u8>>,
     /// Position error against ground truth, metres.
     pub translation_error_m: f64,
     /// Orientation error, degrees.
@@ -409,7 +409,8 @@ impl<'a> WorkerState<'a> {
             None => None,
         };
         self.images.push(image);
-        self.results.push(r.without_sensor_data());
+        let light = r.without_sensor_data_after(self.results.last());
+        self.results.push(light);
         if let Some(b) = self.clean.as_mut() {
             match b.stepper.step(&mut b.runners) {
                 Some(c) => {

@@ -168,12 +168,8 @@ pub trait Sequence: Send + Sync {
     }
 
     /// Ground-truth body pose interpolated at `t_ns` (slerp), `None` outside the ground truth
-    /// or across a gap longer than `max_gap_ns`. For many lookups build one
-    /// [`PoseInterpolator`] instead (this copies the ground truth per call).
+    /// or across a gap longer than `max_gap_ns`.
     fn ground_truth_at(&self, t_ns: i64, max_gap_ns: i64) -> Option<Pose> {
-        let gt = self.ground_truth();
-        let times: Vec<i64> = gt.iter().map(|p| p.t_ns).collect();
-        let poses: Vec<Pose> = gt.iter().map(|p| p.world_from_body).collect();
-        PoseInterpolator::new(&times, &poses).at(t_ns, max_gap_ns)
+        PoseInterpolator::stamped(self.ground_truth()).at(t_ns, max_gap_ns)
     }
 }

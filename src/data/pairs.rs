@@ -80,8 +80,6 @@ pub struct FramePairs<'a> {
     cfg: PairingConfig,
     prev: Option<(Arc<Frame>, Option<Pose>)>,
     next_index: usize,
-    gt_times_ns: Vec<i64>,
-    gt_poses: Vec<Pose>,
 }
 
 impl<'a> FramePairs<'a> {
@@ -89,7 +87,6 @@ impl<'a> FramePairs<'a> {
     pub fn new(sequence: &'a dyn Sequence, cfg: PairingConfig) -> Self {
         let stride = cfg.frame_stride.max(1);
         let frames = Box::new(sequence.frames().step_by(stride));
-        let gt = sequence.ground_truth();
         Self {
             sequence,
             frames,
@@ -99,8 +96,6 @@ impl<'a> FramePairs<'a> {
             },
             prev: None,
             next_index: 0,
-            gt_times_ns: gt.iter().map(|p| p.t_ns).collect(),
-            gt_poses: gt.iter().map(|p| p.world_from_body).collect(),
         }
     }
 
@@ -111,7 +106,7 @@ impl<'a> FramePairs<'a> {
     }
 
     fn ground_truth_at(&self, t_ns: i64) -> Option<Pose> {
-        crate::geometry::PoseInterpolator::new(&self.gt_times_ns, &self.gt_poses)
+        crate::geometry::PoseInterpolator::stamped(self.sequence.ground_truth())
             .at(t_ns, self.cfg.ground_truth_max_gap_ns)
     }
 }

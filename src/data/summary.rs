@@ -81,9 +81,7 @@ impl SequenceSummary {
                     .norm()
             })
             .sum();
-        let gt_times: Vec<i64> = gt.iter().map(|p| p.t_ns).collect();
-        let gt_poses: Vec<_> = gt.iter().map(|p| p.world_from_body).collect();
-        let interpolator = crate::geometry::PoseInterpolator::new(&gt_times, &gt_poses);
+        let interpolator = crate::geometry::PoseInterpolator::stamped(gt);
         let frames_with_ground_truth = times
             .iter()
             .filter(|&&t| interpolator.at(t, 200_000_000).is_some())

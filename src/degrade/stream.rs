@@ -105,8 +105,6 @@ impl DegradedPair {
 pub struct Degrader<'a> {
     seq: &'a dyn Sequence,
     cfg: DegradeConfig,
-    gt_times: Vec<i64>,
-    gt_poses: Vec<Pose>,
     /// Beam layout used by `lidar-beam-dropout`: the sequence's, or the 32-beam layout where
     /// the sequence does not say.
     pub lidar_projection: RangeProjection,
@@ -131,12 +129,9 @@ fn unit_vector(rng: &mut impl Rng) -> Vector3<f64> {
 impl<'a> Degrader<'a> {
     /// A degrader for `seq` (the config must be valid: see [`DegradeConfig::validate`]).
     pub fn new(seq: &'a dyn Sequence, cfg: DegradeConfig) -> Self {
-        let gt = seq.ground_truth();
         let mut r = rng_for(cfg.seed, "imu-bias-drift/direction", 0);
         Self {
             seq,
-            gt_times: gt.iter().map(|p| p.t_ns).collect(),
-            gt_poses: gt.iter().map(|p| p.world_from_body).collect(),
             lidar_projection: seq.info().calibration.lidar_layout_or_default(),
             gyro_drift_dir: unit_vector(&mut r),
             accel_drift_dir: unit_vector(&mut r),
@@ -193,7 +188,7 @@ impl<'a> Degrader<'a> {
 
     fn camera_pose_at(&self, t_ns: i64) -> Option<Pose> {
         let world_from_body =
-            PoseInterpolator::new(&self.gt_times, &self.gt_poses).at(t_ns, 500_000_000)?;
+            PoseInterpolator::stamped(self.seq.ground_truth()).at(t_ns, 500_000_000)?;
         Some(world_from_body * self.seq.info().calibration.body_from_camera)
     }
 
@@ -659,7 +654,7 @@ impl Iterator for DegradedPairs<'_> {
             }
             let prev_image = self.prev.as_ref().and_then(|(p, _)| p.image.as_ref());
             let (degraded, mut applied) = d.degrade_frame(&frame, prev_image);
-            let gt = PoseInterpolator::new(&d.gt_times, &d.gt_poses)
+            let gt = PoseInterpolator::stamped(d.seq.ground_truth())
                 .at(frame.t_ns, self.pairing.ground_truth_max_gap_ns);
             let curr = Arc::new(degraded);
             let Some((prev, prev_gt)) = self.prev.replace((curr.clone(), gt)) else {

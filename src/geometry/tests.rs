@@ -168,6 +168,41 @@ fn interpolator_respects_range_and_gaps() {
 }
 
 #[test]
+fn interpolator_over_stamped_poses_matches_the_split_lists() {
+    let times = [0i64, 10, 1000, 1010];
+    let poses = [
+        Pose::identity(),
+        Pose::translation(1.0, 0.0, 0.0),
+        Pose::from_parts(
+            Pose::translation(2.0, 1.0, 0.0).translation,
+            so3_exp(&Vector3::new(0.0, 0.0, 0.5)),
+        ),
+        Pose::translation(3.0, 0.0, 0.0),
+    ];
+    let stamped: Vec<crate::sensors::PoseStamped> = times
+        .iter()
+        .zip(&poses)
+        .map(|(&t_ns, &world_from_body)| crate::sensors::PoseStamped {
+            t_ns,
+            world_from_body,
+        })
+        .collect();
+    let (a, b) = (
+        PoseInterpolator::new(&times, &poses),
+        PoseInterpolator::stamped(&stamped),
+    );
+    for t in [-1i64, 0, 3, 10, 11, 500, 999, 1000, 1005, 1010, 1011] {
+        for gap in [5i64, 100, 10_000] {
+            let (x, y) = (a.at(t, gap), b.at(t, gap));
+            assert_eq!(x.is_some(), y.is_some(), "t {t}, gap {gap}");
+            if let (Some(x), Some(y)) = (x, y) {
+                assert_eq!(x.to_homogeneous(), y.to_homogeneous(), "t {t}, gap {gap}");
+            }
+        }
+    }
+}
+
+#[test]
 fn body_from_camera_maps_optical_axis_forward() {
     let r = body_from_camera_forward_rotation();
     let z_cam_in_body = r * Vector3::z();

@@ -508,7 +508,7 @@ fn log_masks(
     models: &[ModelRunner],
 ) -> LogResult {
     for (i, m) in models.iter().enumerate() {
-        let masks: Vec<&Vec<f32>> = results
+        let masks: Vec<&Vec<u8>> = results
             .iter()
             .filter_map(|r| r.models[i].mask.as_ref())
             .collect();
@@ -518,8 +518,8 @@ fn log_masks(
         let (frames, features) = (masks.len(), masks[0].len());
         let mut pixels = vec![0u8; frames * features];
         for (x, mask) in masks.iter().enumerate() {
-            for (y, v) in mask.iter().enumerate().take(features) {
-                pixels[y * frames + x] = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+            for (y, &level) in mask.iter().enumerate().take(features) {
+                pixels[y * frames + x] = level;
             }
         }
         rec.log_static(

@@ -17,11 +17,16 @@ use crate::pipeline::{FrameResult, FrameSink, ModelRunner};
 use crate::sensors::Calibration;
 use std::path::PathBuf;
 
-/// How a file recording batches rows into chunks: the SDK's defaults, with back-pressure at
-/// 16 MiB in flight instead of 100 MiB, so a writer that falls behind the run loop holds the
-/// loop back before its queue holds much.
+/// How a file recording batches rows into chunks: by size alone (256 KiB, about three camera
+/// images at 1241x376 or nine at 192x64), not by the SDK's 200 ms tick, so a recording holds
+/// the same chunks however fast the run goes and the footer's chunk index stays small (a
+/// slower run on the tick wrote several chunks per frame pair, each kept in the index until
+/// the file closes); back-pressure at 4 MiB in flight instead of 100 MiB. Live viewers keep
+/// the SDK's defaults.
 pub const FILE_BATCHING: rerun::log::ChunkBatcherConfig = rerun::log::ChunkBatcherConfig {
-    max_bytes_in_flight: 16 * 1024 * 1024,
+    flush_tick: std::time::Duration::from_secs(3600),
+    flush_num_bytes: 256 * 1024,
+    max_bytes_in_flight: 4 * 1024 * 1024,
     ..rerun::log::ChunkBatcherConfig::DEFAULT
 };
 
