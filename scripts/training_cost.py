@@ -1,9 +1,11 @@
 #!/usr/bin/env python3
 """Training cost of the shipped models, from their logs (assets/models/*.log.json): per model
 the seconds spent building and caching the data plus every epoch (flow and scene-coordinate
-pre-training, pose epochs), per task family and in all. The pre-training's own dataset build
-is not logged, so the figures are a lower bound of the wall time (vio-vision: 423 s logged,
-486 s wall).
+pre-training, pose epochs), per task family and in all. A model trained after another with
+the same data in one process (`train --recipe A --recipe B`, scripts/train_shipped.sh) reused
+its sets: its data column names that model. The pre-training's own dataset build is not
+logged, so the figures are a lower bound of the wall time (vio-vision: 423 s logged, 486 s
+wall).
 
 Usage: python3 scripts/training_cost.py   (from the project root)
 """
@@ -28,7 +30,10 @@ def main():
         with open(path, encoding="utf-8") as f:
             log = json.load(f)
         total = seconds(log)
-        print(f"| {name} | {log['data'][2]:.0f} | {total - log['data'][2]:.0f} | {total:.0f} |")
+        data = f"{log['data'][2]:.0f}"
+        if log.get("data_from"):
+            data = f"{data} (sets of {log['data_from']})"
+        print(f"| {name} | {data} | {total - log['data'][2]:.0f} | {total:.0f} |")
         family = name.split("-")[0]
         families[family] = families.get(family, 0.0) + total
     print()

@@ -55,9 +55,14 @@ fn a_model_alone_matches_itself_beside_models_sharing_its_encoders() {
 fn run_results_keep_one_light_frame_per_frame_and_masks_in_levels() {
     let seq = open_sequence(SEQUENCE, &Default::default()).unwrap();
     let mut seen_mask = Vec::new();
-    let results = run(seq.as_ref(), &mut load(&["vio-hard", "vio-soft"]), degradation(), |r| {
-        seen_mask.push(r.models[1].mask.clone());
-    })
+    let results = run(
+        seq.as_ref(),
+        &mut load(&["vio-hard", "vio-soft"]),
+        degradation(),
+        |r| {
+            seen_mask.push(r.models[1].mask.clone());
+        },
+    )
     .unwrap();
     assert!(results.len() > 20);
     for w in results.windows(2) {
@@ -70,9 +75,15 @@ fn run_results_keep_one_light_frame_per_frame_and_masks_in_levels() {
     }
     for r in &results {
         let hard = r.models[0].mask.as_ref().unwrap();
-        assert!(hard.iter().all(|&v| v == 0 || v == 255), "a hard mask is 0 or 1");
+        assert!(
+            hard.iter().all(|&v| v == 0 || v == 255),
+            "a hard mask is 0 or 1"
+        );
         let soft = r.models[1].mask.as_ref().unwrap();
-        assert!(soft.iter().any(|&v| v != 0 && v != 255), "a soft mask has levels between");
+        assert!(
+            soft.iter().any(|&v| v != 0 && v != 255),
+            "a soft mask has levels between"
+        );
     }
     let kept: Vec<_> = results.iter().map(|r| r.models[1].mask.clone()).collect();
     assert_eq!(kept, seen_mask, "the results keep the masks the sinks saw");

@@ -615,3 +615,49 @@ fn recipe_data_carries_the_sequence_options() {
     let err = Recipe::from_file(&path).unwrap_err().to_string();
     assert!(err.contains("imagery") && err.contains("r.toml"), "{err}");
 }
+
+#[test]
+fn fusions_of_one_seed_share_their_training_data_and_train_the_same_weights() {
+    use selectfusion::train::{DataCache, Reporter, train_sharing_data};
+    let dir = tempfile::tempdir().unwrap();
+    let stop = AtomicBool::new(false);
+    let mut v = recipe(ModelKind::Single(Modality::Visual), dir.path(), 1);
+    v.name = "v".into();
+    let vision = train(&v, false, &stop).unwrap();
+    let fused = |fusion: Fusion, name: &str, out: &std::path::Path| {
+        let mut r = recipe(ModelKind::Fused(fusion), out, 1);
+        r.name = name.into();
+        r.init_from = Some(vision.weights.clone());
+        r.freeze = vec![Modality::Visual];
+        r.train_projection = true;
+        r
+    };
+    // Alone, each builds its own sets.
+    let alone = dir.path().join("alone");
+    let soft_alone = train(&fused(Fusion::Soft, "s", &alone), false, &stop).unwrap();
+    assert!(soft_alone.log.data_from.is_none());
+    // In one process, the second reuses the first's, and a third with another seed does not.
+    let shared = dir.path().join("shared");
+    let mut cache = DataCache::new();
+    let quiet = Reporter::silent;
+    let d = fused(Fusion::Direct, "d", &shared);
+    let direct = train_sharing_data(&d, false, &stop, quiet(), &mut cache).unwrap();
+    assert!(direct.log.data_from.is_none());
+    let s = fused(Fusion::Soft, "s", &shared);
+    let soft = train_sharing_data(&s, false, &stop, quiet(), &mut cache).unwrap();
+    assert_eq!(soft.log.data_from.as_deref(), Some("d"));
+    assert_eq!(soft.log.data.0, direct.log.data.0);
+    assert_eq!(soft.log.data.2, 0.0);
+    assert_eq!(
+        std::fs::read(&soft.weights).unwrap(),
+        std::fs::read(&soft_alone.weights).unwrap(),
+        "the shared sets train the same weights bit for bit"
+    );
+    let mut other = fused(Fusion::Hard, "h", &shared);
+    other.seed = 4;
+    let hard = train_sharing_data(&other, false, &stop, quiet(), &mut cache).unwrap();
+    assert!(
+        hard.log.data_from.is_none(),
+        "another seed augments differently"
+    );
+}

@@ -3,7 +3,7 @@
 use super::progress::styled;
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
-use selectfusion::train::{Recipe, Reporter, TrainEvent, train_reporting};
+use selectfusion::train::{DataCache, Recipe, Reporter, TrainEvent, train_sharing_data};
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -12,12 +12,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// length, optimiser, temperature schedule, augmentation, seed. Writes the best weights
 /// (by validation loss) to <out_dir>/<name>.safetensors with the config JSON and a training
 /// log beside them, and a last checkpoint every epoch; Ctrl-C stops after the current step
-/// with that checkpoint saved.
+/// with that checkpoint saved. Several recipes train one after another; one whose training data
+/// is the last one's (the fusions of one seed) reuses its built and cached sets.
 #[derive(clap::Args)]
 pub struct TrainArgs {
-    /// The recipe, e.g. assets/recipes/vio-hard.toml.
-    #[arg(long)]
-    recipe: PathBuf,
+    /// The recipe, e.g. assets/recipes/vio-hard.toml; repeat for several, trained in order
+    /// (a recipe with the same data as the one before reuses its training and validation sets).
+    #[arg(long, required = true)]
+    recipe: Vec<PathBuf>,
     /// Continue from <out_dir>/<name>.last.safetensors and its log.
     #[arg(long)]
     resume: bool,
@@ -45,43 +47,56 @@ impl TrainArgs {
     /// Trains and prints where the best weights went.
     pub fn run(self) -> Result<()> {
         let Self {
-            recipe,
+            recipe: paths,
             resume,
             epochs,
             out_dir,
             check,
             device,
         } = self;
-        let mut r = Recipe::from_file(&recipe)?;
-        if let Some(d) = device {
-            r.device = d;
+        let mut recipes = Vec::new();
+        for path in &paths {
+            let mut r = Recipe::from_file(path)?;
+            if let Some(d) = &device {
+                r.device = d.clone();
+            }
+            if let Some(e) = epochs {
+                r.epochs = e;
+            }
+            if let Some(d) = &out_dir {
+                r.out_dir = d.clone();
+            }
+            recipes.push((path, r));
         }
         if check {
-            return check_recipe(&recipe, &r);
-        }
-        if let Some(e) = epochs {
-            r.epochs = e;
-        }
-        if let Some(d) = out_dir {
-            r.out_dir = d;
+            for (path, r) in &recipes {
+                check_recipe(path, r)?;
+            }
+            return Ok(());
         }
         ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst))
             .context("installing the Ctrl-C handler")?;
-        let start = std::time::Instant::now();
-        let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
-        let render = |event: TrainEvent| render_event(&bar, event);
-        let out = train_reporting(&r, resume, &STOP, Reporter::new(&render))?;
-        let best = out
-            .log
-            .best
-            .map(|(e, l)| format!("epoch {} (validation loss {l:.5})", e + 1))
-            .unwrap_or_else(|| "none".into());
-        println!(
-            "{}: best {best}; weights {}; {:.0} s",
-            r.name,
-            out.weights.display(),
-            start.elapsed().as_secs_f64()
-        );
+        let mut cache = DataCache::new();
+        for (_, r) in &recipes {
+            if STOP.load(Ordering::SeqCst) {
+                break;
+            }
+            let start = std::time::Instant::now();
+            let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
+            let render = |event: TrainEvent| render_event(&bar, event);
+            let out = train_sharing_data(r, resume, &STOP, Reporter::new(&render), &mut cache)?;
+            let best = out
+                .log
+                .best
+                .map(|(e, l)| format!("epoch {} (validation loss {l:.5})", e + 1))
+                .unwrap_or_else(|| "none".into());
+            println!(
+                "{}: best {best}; weights {}; {:.0} s",
+                r.name,
+                out.weights.display(),
+                start.elapsed().as_secs_f64()
+            );
+        }
         Ok(())
     }
 }

@@ -18,7 +18,7 @@ pub use adam::Adam;
 pub use dataset::{CacheStage, Dataset, build_dataset, reversed_input};
 pub use progress::{Reporter, TrainEvent};
 pub use recipe::{Augment, ConvInit, DataSpec, Recipe, TemperatureSchedule};
-pub use trainer::{TrainOutcome, train, train_reporting};
+pub use trainer::{DataCache, TrainOutcome, train, train_reporting, train_sharing_data};
 
 use std::path::PathBuf;
 

@@ -50,6 +50,10 @@ pub struct TrainLog {
     pub best: Option<(usize, f64)>,
     /// Dataset sizes (train pairs, validation pairs) and seconds spent building and caching.
     pub data: (usize, usize, f64),
+    /// The recipe whose training and validation sets this run reused (trained before it in the
+    /// same process, with the same data key: [`DataCache`]); its seconds are in its own log.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data_from: Option<String>,
     /// Whether the run was interrupted (Ctrl-C) before its last epoch.
     pub interrupted: bool,
     /// Flow pre-training epochs of the visual encoder (recipe `flow_pretrain`), before the
@@ -354,6 +358,104 @@ pub fn train(recipe: &Recipe, resume: bool, stop: &AtomicBool) -> Result<TrainOu
     train_reporting(recipe, resume, stop, Reporter::silent())
 }
 
+/// The training and validation sets of the last recipe trained through it, kept so that the
+/// next recipe reuses them when its data key is the same: the sequences, augmentation, seed,
+/// windows, pre-training, frozen encoders (and the weights of the files they come from) and
+/// encoder configs, everything of a recipe but what only the fusion, head and optimiser read
+/// (name, fusion kind, epochs, batch, learning rate, temperature, output folder, mask and
+/// loss options). The fusions of one training seed (direct, soft, hard) share one build.
+#[derive(Default)]
+pub struct DataCache {
+    last: Option<CachedData>,
+}
+
+struct CachedData {
+    key: String,
+    recipe: String,
+    train: Dataset,
+    validation: Dataset,
+}
+
+impl DataCache {
+    /// An empty cache.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The sets of `key`: the held ones (and `true`) when they are, else built by `build` for
+    /// `recipe` (the held ones dropped first) and held.
+    fn sets(
+        &mut self,
+        key: String,
+        recipe: &str,
+        build: impl FnOnce() -> Result<(Dataset, Dataset)>,
+    ) -> Result<(&CachedData, bool)> {
+        let held = self.last.as_ref().is_some_and(|c| c.key == key);
+        match (held, &mut self.last) {
+            (true, Some(c)) => Ok((c, true)),
+            (_, slot) => {
+                *slot = None;
+                let (train, validation) = build()?;
+                let c = slot.insert(CachedData {
+                    key,
+                    recipe: recipe.to_owned(),
+                    train,
+                    validation,
+                });
+                Ok((c, false))
+            }
+        }
+    }
+}
+
+/// What a recipe's training and validation sets depend on, as canonical JSON.
+fn data_key(recipe: &Recipe, cfg: &ModelConfig) -> Result<String> {
+    let mut v = serde_json::to_value(recipe).map_err(|e| TrainError::Recipe {
+        name: recipe.name.clone(),
+        message: format!("cannot serialise the recipe: {e}"),
+    })?;
+    if let Some(map) = v.as_object_mut() {
+        for k in [
+            "name",
+            "kind",
+            "epochs",
+            "batch",
+            "learning_rate",
+            "learning_rate_end",
+            "temperature",
+            "out_dir",
+            "hard_logits",
+            "hard_keep_bias",
+            "mask_penalty",
+            "window_translation_weight",
+            "quaternion_loss",
+        ] {
+            map.remove(k);
+        }
+        let modalities: Vec<&str> = cfg.modalities().iter().map(|m| m.name()).collect();
+        map.insert("modalities".into(), serde_json::json!(modalities));
+        let encoders = serde_json::json!({
+            "flownet": cfg.flownet,
+            "lidar_flownet": cfg.lidar_flownet,
+            "imu": cfg.imu,
+            "rgb_resnet": cfg.rgb_resnet,
+            "depth_resnet": cfg.depth_resnet,
+            "lidar_layout": cfg.lidar_layout,
+        });
+        map.insert("encoders".into(), encoders);
+        let mut weights = Vec::new();
+        for init in recipe.init_from.iter().chain(&recipe.init_also) {
+            let hash = crate::model::model_hash(init).map_err(|e| TrainError::Recipe {
+                name: recipe.name.clone(),
+                message: format!("{}: {e}", init.display()),
+            })?;
+            weights.push(hash);
+        }
+        map.insert("init_weights".into(), serde_json::json!(weights));
+    }
+    Ok(v.to_string())
+}
+
 /// The files of a run: best weights, last checkpoint, log.
 struct RunFiles {
     best: PathBuf,
@@ -407,6 +509,7 @@ fn start_log(
         epochs: Vec::new(),
         best: None,
         data: (0, 0, 0.0),
+        data_from: None,
         interrupted: false,
         flow_epochs: Vec::new(),
         scene_coord_epochs: Vec::new(),
@@ -674,6 +777,18 @@ pub fn train_reporting(
     stop: &AtomicBool,
     report: Reporter<'_>,
 ) -> Result<TrainOutcome> {
+    train_sharing_data(recipe, resume, stop, report, &mut DataCache::new())
+}
+
+/// [`train_reporting`], reusing the training and validation sets in `cache` when they are
+/// this recipe's (same data key), and leaving this recipe's there for the next one.
+pub fn train_sharing_data(
+    recipe: &Recipe,
+    resume: bool,
+    stop: &AtomicBool,
+    report: Reporter<'_>,
+    cache: &mut DataCache,
+) -> Result<TrainOutcome> {
     let device = recipe.device.open()?;
     let mut cfg = ModelConfig::preset(recipe.preset, recipe.task, recipe.kind);
     cfg.hard_logits = recipe.hard_logits;
@@ -691,19 +806,31 @@ pub fn train_reporting(
         pretrain(recipe, &model, &varmap, &mut log, stop, report)?;
     }
     let t = recipe.sequence_length;
-    let (train_set, val_set) = training_data(recipe, &cfg, &model, &device, &mut log, report)?;
+    let key = data_key(recipe, &cfg)?;
+    let (cached, reused) = cache.sets(key, &recipe.name, || {
+        training_data(recipe, &cfg, &model, &device, &mut log, report)
+    })?;
+    if reused {
+        log.data = (cached.train.len, cached.validation.len, 0.0);
+        log.data_from = Some(cached.recipe.clone());
+        report.note(format!(
+            "{}: training and validation sets of {} reused",
+            recipe.name, cached.recipe
+        ));
+    }
+    let (train_set, val_set) = (&cached.train, &cached.validation);
     let mut opt = optimiser(recipe, &varmap)?;
     let mut best = log.best;
     for epoch in log.epochs.len()..recipe.epochs {
         let start = Instant::now();
         let sums = train_epoch(
-            recipe, &cfg, &model, &mut opt, &train_set, epoch, stop, report,
+            recipe, &cfg, &model, &mut opt, train_set, epoch, stop, report,
         )?;
         let interrupted = stop.load(Ordering::SeqCst);
         let val_loss = validate(
             &model,
             &cfg,
-            &val_set,
+            val_set,
             t,
             recipe.batch,
             recipe.carry_state.is_some(),

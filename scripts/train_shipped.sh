@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Trains every shipped model from its recipe, in the order their initialisations need (see
+# assets/README.md), each group of fusions that share one training seed in one process so they
+# build their training and validation sets once (`train --recipe A --recipe B ...`).
+#   scripts/train_shipped.sh [out_dir]     (default: the recipes' own, assets/models)
+# On the 2-core development machine this takes about an hour; `python3 scripts/training_cost.py`
+# sums the logs it writes.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bin="${CARGO_TARGET_DIR:-target}/release/selectfusion"
+[ -x "$bin" ] || cargo build --release
+out=()
+[ $# -gt 0 ] && out=(--out-dir "$1")
+groups=(
+    "vio-vision" "vio-imu"
+    "vio-direct vio-soft vio-hard"
+    "vio-direct-seed1 vio-soft-seed1 vio-hard-seed1"
+    "vio-direct-seed2 vio-soft-seed2 vio-hard-seed2"
+    "lvo-lidar" "lvo-vision" "lvo-direct lvo-soft lvo-hard"
+    "reloc-rgb-frames" "reloc-depth-frames" "reloc-rgb" "reloc-depth"
+    "reloc-direct reloc-soft reloc-hard"
+    "reloc7s-rgb-frames" "reloc7s-depth-frames" "reloc7s-rgb" "reloc7s-depth"
+    "reloc7s-direct reloc7s-soft reloc7s-hard"
+)
+for group in "${groups[@]}"; do
+    args=()
+    for name in $group; do args+=(--recipe "assets/recipes/$name.toml"); done
+    "$bin" train "${args[@]}" "${out[@]}"
+done
