@@ -57,8 +57,8 @@ impl TrainArgs {
         let mut recipes = Vec::new();
         for path in &paths {
             let mut r = Recipe::from_file(path)?;
-            if let Some(d) = &device {
-                r.device = d.clone();
+            if let Some(d) = device {
+                r.device = d;
             }
             if let Some(e) = epochs {
                 r.epochs = e;
