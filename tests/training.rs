@@ -39,6 +39,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         window_translation_weight: None,
         carry_state: None,
         conv_init: Default::default(),
+        checkpoint: Default::default(),
         reverse_sequences: false,
         flow_pretrain: None,
         learning_rate_end: None,
@@ -659,5 +660,60 @@ fn fusions_of_one_seed_share_their_training_data_and_train_the_same_weights() {
     assert!(
         hard.log.data_from.is_none(),
         "another seed augments differently"
+    );
+}
+
+#[test]
+fn checkpoints_can_be_chosen_by_validation_drift() {
+    use selectfusion::train::Checkpoint;
+    let dir = tempfile::tempdir().unwrap();
+    let stop = AtomicBool::new(false);
+    let mut r = recipe(ModelKind::Single(Modality::Inertial), dir.path(), 3);
+    r.checkpoint = Checkpoint::ValidationDrift;
+    // A 170 m validation drive: KITTI's 100 m segments fit.
+    r.data.validation =
+        vec!["synthetic:driving?seed=32&frames=300&width=192&height=64&lidar=0".into()];
+    let out = train(&r, false, &stop).unwrap();
+    let t_rel: Vec<f64> = out
+        .log
+        .epochs
+        .iter()
+        .map(|e| e.val_t_rel.unwrap())
+        .collect();
+    assert!(t_rel.iter().all(|t| t.is_finite() && *t > 0.0));
+    let (best, value) = out.log.best.unwrap();
+    let argmin = (0..t_rel.len())
+        .min_by(|&a, &b| t_rel[a].total_cmp(&t_rel[b]))
+        .unwrap();
+    assert_eq!((best, value), (argmin, t_rel[argmin]));
+    // The chosen weights give that drift when evaluated as any run would.
+    let mut runner = selectfusion::pipeline::ModelRunner::load(&out.weights, r.seed).unwrap();
+    let seq =
+        selectfusion::data::open_sequence(&r.data.validation[0], &Default::default()).unwrap();
+    let models = std::slice::from_mut(&mut runner);
+    let results = selectfusion::pipeline::run(
+        seq.as_ref(),
+        models,
+        selectfusion::degrade::DegradeConfig::clean(r.seed),
+        |_| {},
+    )
+    .unwrap();
+    let m = selectfusion::analysis::model_metrics(&results, models, &Default::default());
+    match &m[0].errors {
+        selectfusion::analysis::TaskErrors::Odometry {
+            t_rel_percent: Some(t),
+            ..
+        } => assert_eq!(*t, value),
+        other => panic!("{other:?}"),
+    }
+    // A validation drive too short for a 100 m segment is an error that says so.
+    let mut short = r.clone();
+    short.name = "short".into();
+    short.data.validation =
+        vec!["synthetic:driving?seed=32&frames=21&width=192&height=64&lidar=0".into()];
+    let err = train(&short, false, &stop).unwrap_err().to_string();
+    assert!(
+        err.contains("validation-drift") && err.contains("100 m"),
+        "{err}"
     );
 }

@@ -3,7 +3,9 @@
 use super::progress::styled;
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
-use selectfusion::train::{DataCache, Recipe, Reporter, TrainEvent, train_sharing_data};
+use selectfusion::train::{
+    Checkpoint, DataCache, Recipe, Reporter, TrainEvent, train_sharing_data,
+};
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -88,7 +90,14 @@ impl TrainArgs {
             let best = out
                 .log
                 .best
-                .map(|(e, l)| format!("epoch {} (validation loss {l:.5})", e + 1))
+                .map(|(e, v)| match r.checkpoint {
+                    Checkpoint::ValidationLoss => {
+                        format!("epoch {} (validation loss {v:.5})", e + 1)
+                    }
+                    Checkpoint::ValidationDrift => {
+                        format!("epoch {} (validation t_rel {v:.2}%)", e + 1)
+                    }
+                })
                 .unwrap_or_else(|| "none".into());
             println!(
                 "{}: best {best}; weights {}; {:.0} s",

@@ -17,7 +17,7 @@ mod trainer;
 pub use adam::Adam;
 pub use dataset::{CacheStage, Dataset, build_dataset, reversed_input};
 pub use progress::{Reporter, TrainEvent};
-pub use recipe::{Augment, ConvInit, DataSpec, Recipe, TemperatureSchedule};
+pub use recipe::{Augment, Checkpoint, ConvInit, DataSpec, Recipe, TemperatureSchedule};
 pub use trainer::{DataCache, TrainOutcome, train, train_reporting, train_sharing_data};
 
 use std::path::PathBuf;
@@ -82,6 +82,15 @@ pub enum TrainError {
         layout: crate::sensors::RangeProjection,
         /// The model's.
         expected: crate::sensors::RangeProjection,
+    },
+    /// A validation sequence could not be run through the pipeline (checkpoint choice by
+    /// validation drift).
+    #[error("validation sequence {sequence}: {source}")]
+    Validation {
+        /// The sequence.
+        sequence: String,
+        /// What failed.
+        source: Box<crate::pipeline::PipelineError>,
     },
     /// The training device cannot be used.
     #[error(transparent)]

@@ -141,6 +141,20 @@ pub enum ConvInit {
     Kaiming,
 }
 
+/// How the best epoch (the shipped weights) is chosen.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Checkpoint {
+    /// The lowest validation loss (per window, as the training loss).
+    #[default]
+    ValidationLoss,
+    /// The lowest KITTI t_rel over the validation sequences, each run through the whole
+    /// streaming pipeline and integrated (odometry only; the sequences must be long enough
+    /// for a 100 m segment). A small constant bias that the per-window loss barely sees
+    /// integrates into drift, which this sees.
+    ValidationDrift,
+}
+
 /// A training recipe.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -239,9 +253,16 @@ pub struct Recipe {
     /// Initialisation of convolution weights (linear layers stay Xavier).
     #[serde(default)]
     pub conv_init: ConvInit,
+    /// How the best epoch is chosen (default: the lowest validation loss).
+    #[serde(default, skip_serializing_if = "is_default_checkpoint")]
+    pub checkpoint: Checkpoint,
     /// Where training runs (`cpu`, `cuda`, `cuda:N`, `metal`); `train --device` overrides it.
     #[serde(default, skip_serializing_if = "is_cpu")]
     pub device: crate::device::DeviceSpec,
+}
+
+fn is_default_checkpoint(c: &Checkpoint) -> bool {
+    *c == Checkpoint::default()
 }
 
 fn is_cpu(d: &crate::device::DeviceSpec) -> bool {

@@ -37,6 +37,10 @@ pub struct EpochLog {
     /// Mean mask value over the epoch's training samples (fused models with a mask).
     #[serde(default)]
     pub mask_mean: Option<f64>,
+    /// KITTI t_rel (%) over the validation sequences, each run whole and integrated (recipes
+    /// choosing their checkpoint by validation drift).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val_t_rel: Option<f64>,
 }
 
 /// The training log written beside the weights.
@@ -46,7 +50,8 @@ pub struct TrainLog {
     pub recipe: Recipe,
     /// Per-epoch values.
     pub epochs: Vec<EpochLog>,
-    /// Best validation loss and its epoch.
+    /// The best epoch and its value of the recipe's checkpoint measure (validation loss, or
+    /// validation t_rel in percent).
     pub best: Option<(usize, f64)>,
     /// Dataset sizes (train pairs, validation pairs) and seconds spent building and caching.
     pub data: (usize, usize, f64),
@@ -188,6 +193,11 @@ fn check_recipe(recipe: &Recipe, cfg: &ModelConfig) -> Result<()> {
     }
     if recipe.window_translation_weight.is_some() && cfg.task == Task::Reloc {
         return invalid("window_translation_weight is for odometry, not relocalization".into());
+    }
+    if recipe.checkpoint == super::Checkpoint::ValidationDrift && cfg.task == Task::Reloc {
+        return invalid(
+            "checkpoint = \"validation-drift\" is for odometry, not relocalization".into(),
+        );
     }
     Ok(())
 }
@@ -429,6 +439,7 @@ fn data_key(recipe: &Recipe, cfg: &ModelConfig) -> Result<String> {
             "mask_penalty",
             "window_translation_weight",
             "quaternion_loss",
+            "checkpoint",
         ] {
             map.remove(k);
         }
@@ -454,6 +465,48 @@ fn data_key(recipe: &Recipe, cfg: &ModelConfig) -> Result<String> {
         map.insert("init_weights".into(), serde_json::json!(weights));
     }
     Ok(v.to_string())
+}
+
+/// Mean KITTI t_rel (%) of the checkpoint at `weights` over the recipe's validation sequences,
+/// each run clean through the streaming pipeline (the estimate integrated from its first
+/// ground-truth pose), as `evaluate` measures it.
+fn validation_drift(recipe: &Recipe, weights: &Path) -> Result<f64> {
+    let mut runner = crate::pipeline::ModelRunner::load(weights, recipe.seed).map_err(|e| {
+        TrainError::Validation {
+            sequence: weights.display().to_string(),
+            source: Box::new(e),
+        }
+    })?;
+    let mut t_rel = Vec::new();
+    for spec in &recipe.data.validation {
+        let seq = crate::data::open_sequence(spec, &recipe.data.open)?;
+        let models = std::slice::from_mut(&mut runner);
+        let results = crate::pipeline::run(
+            seq.as_ref(),
+            models,
+            DegradeConfig::clean(recipe.seed),
+            |_| {},
+        )
+        .map_err(|e| TrainError::Validation {
+            sequence: spec.clone(),
+            source: Box::new(e),
+        })?;
+        let metrics = crate::analysis::model_metrics(&results, models, &Default::default());
+        if let Some(crate::analysis::TaskErrors::Odometry {
+            t_rel_percent: Some(t),
+            ..
+        }) = metrics.first().map(|m| &m.errors)
+        {
+            t_rel.push(*t);
+        }
+    }
+    if t_rel.len() != recipe.data.validation.len() {
+        return Err(TrainError::NoData {
+            sequences: recipe.data.validation.join(","),
+            message: "checkpoint = \"validation-drift\" needs every validation sequence to hold a KITTI segment (100 m of ground truth)".into(),
+        });
+    }
+    Ok(t_rel.iter().sum::<f64>() / t_rel.len() as f64)
 }
 
 /// The files of a run: best weights, last checkpoint, log.
@@ -737,11 +790,14 @@ fn train_epoch(
 /// The line a finished epoch reports.
 fn epoch_line(name: &str, e: &EpochLog) -> String {
     format!(
-        "{} epoch {}: train {:.5} val {:.5} tau {:.3}{} ({:.0} s, {:.0} pairs/s)",
+        "{} epoch {}: train {:.5} val {:.5}{} tau {:.3}{} ({:.0} s, {:.0} pairs/s)",
         name,
         e.epoch + 1,
         e.train_loss,
         e.val_loss,
+        e.val_t_rel
+            .map(|t| format!(" val t_rel {t:.2}%"))
+            .unwrap_or_default(),
         e.temperature,
         e.mask_mean
             .map(|m| format!(" kept {:.0}%", 100.0 * m))
@@ -837,7 +893,7 @@ pub fn train_sharing_data(
             recipe.seed,
         )?;
         let seconds = start.elapsed().as_secs_f64();
-        let e = EpochLog {
+        let mut e = EpochLog {
             epoch,
             train_loss: sums.loss / sums.steps.max(1) as f64,
             val_loss,
@@ -849,12 +905,23 @@ pub fn train_sharing_data(
                 .kind
                 .has_mask()
                 .then(|| sums.mask / sums.steps.max(1) as f64),
+            val_t_rel: None,
+        };
+        save_model(&varmap, &cfg, &files.last)?;
+        let measure = match recipe.checkpoint {
+            super::Checkpoint::ValidationLoss => val_loss,
+            super::Checkpoint::ValidationDrift => {
+                let t_rel = validation_drift(recipe, &files.last)?;
+                e.val_t_rel = Some(t_rel);
+                // The epoch's time includes running the validation sequences.
+                e.seconds = start.elapsed().as_secs_f64();
+                t_rel
+            }
         };
         report.note(epoch_line(&recipe.name, &e));
         log.epochs.push(e);
-        save_model(&varmap, &cfg, &files.last)?;
-        if best.is_none_or(|(_, b)| val_loss < b) {
-            best = Some((epoch, val_loss));
+        if best.is_none_or(|(_, b)| measure < b) {
+            best = Some((epoch, measure));
             save_model(&varmap, &cfg, &files.best)?;
         }
         log.best = best;
