@@ -670,9 +670,11 @@ fn checkpoints_can_be_chosen_by_validation_drift() {
     let stop = AtomicBool::new(false);
     let mut r = recipe(ModelKind::Single(Modality::Inertial), dir.path(), 3);
     r.checkpoint = Checkpoint::ValidationDrift;
-    // A 170 m validation drive: KITTI's 100 m segments fit.
-    r.data.validation =
-        vec!["synthetic:driving?seed=32&frames=300&width=192&height=64&lidar=0".into()];
+    // Two validation drives of 170 m or more: KITTI's 100 m segments fit.
+    r.data.validation = vec![
+        "synthetic:driving?seed=32&frames=300&width=192&height=64&lidar=0".into(),
+        "synthetic:driving?seed=33&frames=300&width=192&height=64&lidar=0".into(),
+    ];
     let out = train(&r, false, &stop).unwrap();
     let t_rel: Vec<f64> = out
         .log
@@ -686,26 +688,30 @@ fn checkpoints_can_be_chosen_by_validation_drift() {
         .min_by(|&a, &b| t_rel[a].total_cmp(&t_rel[b]))
         .unwrap();
     assert_eq!((best, value), (argmin, t_rel[argmin]));
-    // The chosen weights give that drift when evaluated as any run would.
-    let mut runner = selectfusion::pipeline::ModelRunner::load(&out.weights, r.seed).unwrap();
-    let seq =
-        selectfusion::data::open_sequence(&r.data.validation[0], &Default::default()).unwrap();
-    let models = std::slice::from_mut(&mut runner);
-    let results = selectfusion::pipeline::run(
-        seq.as_ref(),
-        models,
-        selectfusion::degrade::DegradeConfig::clean(r.seed),
-        |_| {},
-    )
-    .unwrap();
-    let m = selectfusion::analysis::model_metrics(&results, models, &Default::default());
-    match &m[0].errors {
-        selectfusion::analysis::TaskErrors::Odometry {
-            t_rel_percent: Some(t),
-            ..
-        } => assert_eq!(*t, value),
-        other => panic!("{other:?}"),
+    // The chosen weights give that drift when each drive is evaluated on its own, as
+    // `evaluate` runs it (a fresh model per drive), and the mean taken.
+    let mut sum = 0.0;
+    for spec in &r.data.validation {
+        let mut runner = selectfusion::pipeline::ModelRunner::load(&out.weights, r.seed).unwrap();
+        let seq = selectfusion::data::open_sequence(spec, &Default::default()).unwrap();
+        let models = std::slice::from_mut(&mut runner);
+        let results = selectfusion::pipeline::run(
+            seq.as_ref(),
+            models,
+            selectfusion::degrade::DegradeConfig::clean(r.seed),
+            |_| {},
+        )
+        .unwrap();
+        let m = selectfusion::analysis::model_metrics(&results, models, &Default::default());
+        match &m[0].errors {
+            selectfusion::analysis::TaskErrors::Odometry {
+                t_rel_percent: Some(t),
+                ..
+            } => sum += t,
+            other => panic!("{other:?}"),
+        }
     }
+    assert_eq!(sum / 2.0, value);
     // A validation drive too short for a 100 m segment is an error that says so.
     let mut short = r.clone();
     short.name = "short".into();

@@ -480,6 +480,13 @@ fn validation_drift(recipe: &Recipe, weights: &Path) -> Result<f64> {
     let mut t_rel = Vec::new();
     for spec in &recipe.data.validation {
         let seq = crate::data::open_sequence(spec, &recipe.data.open)?;
+        // Each sequence from a fresh start: zero temporal state, no estimate carried over.
+        runner
+            .reset(recipe.seed)
+            .map_err(|e| TrainError::Validation {
+                sequence: spec.clone(),
+                source: Box::new(e),
+            })?;
         let models = std::slice::from_mut(&mut runner);
         let results = crate::pipeline::run(
             seq.as_ref(),
