@@ -32,20 +32,30 @@ export PATH="$root/bin:$PATH"
 export LD_LIBRARY_PATH="$root/lib64:${LD_LIBRARY_PATH:-}"
 export CUDA_COMPUTE_CAP="${CUDA_COMPUTE_CAP:-90}"
 nvcc --version | tail -2
-# candle links cudarc against the driver (libcuda) and cuBLAS, cuRAND and NVRTC: on a machine
-# without the NVIDIA driver the binary cannot be linked, so everything up to the library is
-# compiled (the CUDA kernels and all Rust code), which is what catches a broken GPU build.
-if ldconfig -p 2>/dev/null | grep -q "libcuda\.so"; then
-    python3 -m pip install --quiet --target "$toolkit/pip" "nvidia-cublas" "nvidia-curand" \
-        "nvidia-cuda-nvrtc==$cuda"
-    for lib in "$root"/lib/lib*.so.*; do
-        plain="${lib%%.so.*}.so"
-        [ -e "$plain" ] || ln -s "$(basename "$lib")" "$plain"
-    done
-    cargo build --release --features "$features" --target-dir target/cuda
-    echo "built target/cuda/release/selectfusion with features: $features"
-else
-    cargo build --release --features "$features" --target-dir target/cuda --lib
-    echo "compiled the library with features: $features (no NVIDIA driver here: the binary is"
-    echo "linked on a machine with one)"
+# candle links cudarc against the driver (libcuda) and cuBLAS, cuRAND and NVRTC. The libraries
+# come from PyPI; the driver comes with the NVIDIA kernel module, so on a machine without it the
+# binary links against a stub libcuda instead, as the CUDA toolkit's own lib64/stubs does: every
+# driver entry point that the toolkit's cuda.h declares, each returning
+# CUDA_ERROR_STUB_LIBRARY (34). The stub's soname is the driver's (libcuda.so.1), so on a
+# machine with a GPU the binary loads the real driver; here it runs with the stub on
+# LD_LIBRARY_PATH, and `--device cuda` fails with candle's error.
+python3 -m pip install --quiet --target "$toolkit/pip" "nvidia-cublas" "nvidia-curand" \
+    "nvidia-cuda-nvrtc==$cuda"
+for lib in "$root"/lib/lib*.so.*; do
+    plain="${lib%%.so.*}.so"
+    [ -e "$plain" ] || ln -s "$(basename "$lib")" "$plain"
+done
+if ! ldconfig -p 2>/dev/null | grep -q "libcuda\.so"; then
+    stubs="$root/lib/stubs"
+    mkdir -p "$stubs"
+    gcc -E -P "$root/include/cuda.h" | grep -oP '\bCUresult\s+\Kcu\w+(?=\s*\()' | sort -u |
+        awk '{ print "int " $1 "(void) { return 34; }" }' > "$stubs/libcuda_stub.c"
+    gcc -shared -fPIC -Wl,-soname,libcuda.so.1 -o "$stubs/libcuda.so" "$stubs/libcuda_stub.c"
+    ln -sf libcuda.so "$stubs/libcuda.so.1"
+    echo "no NVIDIA driver here: linking against a stub libcuda ($(wc -l < "$stubs/libcuda_stub.c") entry points)"
+fi
+cargo build --release --features "$features" --target-dir target/cuda
+echo "built target/cuda/release/selectfusion with features: $features"
+if [ -n "${stubs:-}" ]; then
+    echo "to run it here (CPU only): LD_LIBRARY_PATH=$stubs:$root/lib target/cuda/release/selectfusion ..."
 fi
