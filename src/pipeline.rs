@@ -269,15 +269,10 @@ pub struct FrameResult {
 impl FrameResult {
     /// The result without its sensor data: both frames keep their index and time but drop
     /// image, depth and LIDAR, and the IMU window is emptied. Everything the analysis reads
-    /// (ground truth, degradations, model outputs) stays.
-    pub fn without_sensor_data(self) -> Self {
-        self.without_sensor_data_after(None)
-    }
-
-    /// As [`Self::without_sensor_data`], with the earlier frame shared with `previous`'s later
-    /// frame where they are the same frame (consecutive pairs), so a run's results hold one
-    /// light frame per frame.
-    pub fn without_sensor_data_after(mut self, previous: Option<&FrameResult>) -> Self {
+    /// (ground truth, degradations, model outputs) stays. The earlier frame is shared with
+    /// `previous`'s later frame where they are the same frame (consecutive pairs), so a run's
+    /// results hold one light frame per frame.
+    pub fn without_sensor_data(mut self, previous: Option<&FrameResult>) -> Self {
         let light = |f: &crate::data::Frame| {
             std::sync::Arc::new(crate::data::Frame {
                 index: f.index,
@@ -489,7 +484,7 @@ pub fn run_into(
             frame: r.pair.curr.index,
             source,
         })?;
-        let light = r.without_sensor_data_after(out.last());
+        let light = r.without_sensor_data(out.last());
         out.push(light);
     }
     Ok(out)

@@ -409,7 +409,7 @@ impl<'a> WorkerState<'a> {
             None => None,
         };
         self.images.push(image);
-        let light = r.without_sensor_data_after(self.results.last());
+        let light = r.without_sensor_data(self.results.last());
         self.results.push(light);
         if let Some(b) = self.clean.as_mut() {
             match b.stepper.step(&mut b.runners) {

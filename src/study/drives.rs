@@ -8,6 +8,9 @@ use super::verdicts::{PAPER_ROWS, PaperMetric};
 use crate::analysis::report::Table;
 use crate::model::Task;
 
+/// Per held-out sequence, one value per model of a strategy (`None` where one is missing).
+type PerSequence = Vec<Option<Vec<f64>>>;
+
 /// The random towns' group name.
 pub const TOWNS: &str = "held-out towns";
 
@@ -59,17 +62,15 @@ impl StudyResult {
         super::groups_in_order(self.config.sequences.iter().map(|s| drive_group(s)))
     }
 
-    /// Per replica of `models` (training seeds), the mean of `metric` on `test_set` over the
-    /// sequences `seqs` (each the mean over the study's seeds); `None` where one is missing.
+    /// Per replica (training seed), the mean over the sequences `seqs` of `per_seq` (per
+    /// sequence, one value per replica, from [`StudyResult::per_sequence`]); `None` where one
+    /// is missing.
     fn replica_means(
-        &self,
-        test_set: &str,
-        models: &[usize],
+        per_seq: &[Option<Vec<f64>>],
+        replicas: usize,
         seqs: &[usize],
-        metric: PaperMetric,
     ) -> Option<Vec<f64>> {
-        let per_seq = self.per_sequence(test_set, models, &|r, i| Self::paper_value(r, i, metric));
-        (0..models.len())
+        (0..replicas)
             .map(|k| {
                 let v = seqs
                     .iter()
@@ -108,10 +109,33 @@ impl StudyResult {
             .iter()
             .filter(|s| !s.ends_with("@window"))
         {
+            // Per strategy and metric, each sequence's values (one per replica), computed once
+            // for every row of this test set.
+            let per_seq: Vec<Vec<(PaperMetric, PerSequence)>> = strategies
+                .iter()
+                .map(|(_, m)| {
+                    [PaperMetric::TRel, PaperMetric::RRel]
+                        .into_iter()
+                        .map(|metric| {
+                            let v =
+                                self.per_sequence(set, m, &|r, i| Self::paper_value(r, i, metric));
+                            (metric, v)
+                        })
+                        .collect()
+                })
+                .collect();
+            let values = |k: usize, metric: PaperMetric| -> &[Option<Vec<f64>>] {
+                per_seq[k]
+                    .iter()
+                    .find(|(m, _)| *m == metric)
+                    .map_or(&[], |(_, v)| v.as_slice())
+            };
             let row = |drive: String, seqs: &[usize]| {
                 let mut row = vec![set.clone(), drive];
-                row.extend(strategies.iter().map(|(_, m)| {
-                    both(&|metric| super::mean_std(&self.replica_means(set, m, seqs, metric)?))
+                row.extend(strategies.iter().enumerate().map(|(k, (_, m))| {
+                    both(&|metric| {
+                        super::mean_std(&Self::replica_means(values(k, metric), m.len(), seqs)?)
+                    })
                 }));
                 row
             };
@@ -125,11 +149,11 @@ impl StudyResult {
                     .filter_map(|(g, _)| g.strip_prefix("KITTI "))
                     .collect();
                 let mut row = vec![set.clone(), format!("KITTI {} mean", names.join("/"))];
-                row.extend(strategies.iter().map(|(_, m)| {
+                row.extend(strategies.iter().enumerate().map(|(k, (_, m))| {
                     both(&|metric| {
                         let per_drive = kitti
                             .iter()
-                            .map(|(_, seqs)| self.replica_means(set, m, seqs, metric))
+                            .map(|(_, seqs)| Self::replica_means(values(k, metric), m.len(), seqs))
                             .collect::<Option<Vec<Vec<f64>>>>()?;
                         let per_replica: Vec<f64> = (0..m.len())
                             .map(|k| {
