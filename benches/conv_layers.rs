@@ -36,6 +36,8 @@ fn best_ms(f: impl Fn() -> Tensor) -> f64 {
 }
 
 fn main() {
+    // As the command line starts.
+    selectfusion::threads::pin_thread_counts();
     let d = Device::Cpu;
     let torch = reference::run("flownet", rayon::current_num_threads());
     let torch_layer = |i: usize| -> Option<f64> {

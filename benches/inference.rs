@@ -122,6 +122,8 @@ fn measure(cfgs: &[ModelConfig], rounds: usize, iters: usize) -> Vec<f64> {
 }
 
 fn main() {
+    // As the command line starts.
+    selectfusion::threads::pin_thread_counts();
     println!(
         "selectfusion inference benchmark ({} threads), VIO, batch 1, one frame pair per step\n",
         rayon::current_num_threads()

@@ -106,6 +106,7 @@ impl Case {
 
 fn main() {
     // As `selectfusion train` runs.
+    selectfusion::threads::pin_thread_counts();
     selectfusion::allocator::set_allocator_policy(
         selectfusion::allocator::AllocatorPolicy::Training,
     );

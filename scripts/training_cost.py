@@ -4,7 +4,7 @@ the seconds spent building and caching the data plus every epoch (flow and scene
 pre-training, pose epochs), per task family and in all. A model trained after another with
 the same data in one process (`train --recipe A --recipe B`, scripts/train_shipped.sh) reused
 its sets: its data column names that model. The pre-training's own dataset build is not
-logged, so the figures are a lower bound of the wall time (vio-vision: 423 s logged, 486 s
+logged, so the figures are a lower bound of the wall time (vio-vision: 466 s logged, 551 s
 wall).
 
 Usage: python3 scripts/training_cost.py   (from the project root)

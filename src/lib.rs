@@ -22,4 +22,5 @@ pub mod rng;
 pub mod sensors;
 pub mod shipped;
 pub mod study;
+pub mod threads;
 pub mod train;

@@ -5,5 +5,6 @@ mod cli;
 use clap::Parser;
 
 fn main() -> anyhow::Result<()> {
+    selectfusion::threads::pin_thread_counts();
     cli::Cli::parse().run()
 }

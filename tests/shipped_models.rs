@@ -180,9 +180,10 @@ const RELOC_MODELS: [&str; 5] = [
 /// The relocalization models load, run on a held-out take (take 101 of room 1, 300 frames, never
 /// seen in training) and beat the first-pose baseline in median position and orientation error;
 /// the fused models also beat the mean-pose oracle (the take's own mean pose) in both. Measured
-/// on this take: fused 0.29-0.36 m / 6.9-7.8 deg, RGB 0.47 / 8.4, depth 0.36 / 47.5, first pose
+/// on this take: fused 0.23-0.30 m / 6.0-7.0 deg, RGB 0.54 / 9.1, depth 0.44 / 10.7, first pose
 /// 0.72 / 65.1, mean pose 0.47 / 10.5. Not every take is this good: on take 100 the fused models
-/// are 0.91-0.97 m off against first pose's 0.84 (docs/experiments.md, "RGB-depth relocalization").
+/// are 0.70-0.73 m off, ahead of first pose's 0.84 but behind the mean pose's 0.30
+/// (recordings/study-reloc).
 #[test]
 #[ignore = "slow tier (several seconds): .ci/test runs it"]
 fn shipped_reloc_models_run_and_beat_trivial_baselines() {

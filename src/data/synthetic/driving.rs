@@ -2,7 +2,7 @@
 //! sidewalks, grass, building facades, poles, trees, parked cars).
 
 use super::scene::{Primitive, Scene, Shape};
-use super::texture::{Material, ROAD_HALF_WIDTH_M, RoadField};
+use super::texture::{Material, ROAD_HALF_WIDTH_M, RoadField, SIDEWALK_OUTER_M};
 use super::trajectory::SplineTrajectory;
 use rand::Rng;
 use std::sync::Arc;
@@ -132,10 +132,14 @@ fn clear_of_road(
     true
 }
 
+/// Distance from the centreline beyond which the road field keeps no cells once the town is
+/// placed: the sidewalk's outer edge plus a margin.
+const GRASS_FIELD_M: f32 = SIDEWALK_OUTER_M + 0.5;
+
 /// Builds the town around `traj` (covering `t_end` seconds of it).
 pub fn build_town(traj: &SplineTrajectory, t_end: f64, rng: &mut impl Rng) -> Scene {
     let path = sample_path(traj, t_end);
-    let field = Arc::new(build_road_field(&path));
+    let mut field = build_road_field(&path);
     let mut prims: Vec<Primitive> = Vec::new();
     // Each side of the road gets its own frontage walk.
     for side in [1.0f32, -1.0] {
@@ -170,8 +174,12 @@ pub fn build_town(traj: &SplineTrajectory, t_end: f64, rng: &mut impl Rng) -> Sc
             }
         }
     }
+    // Placement is done; the ground's shading only tells grass from sidewalk beyond the road,
+    // so the cells far out on one side can go (exact with a margin for rounding in the
+    // bilinear sample).
+    field.forget_beyond(GRASS_FIELD_M);
     let ground = Material::TownGround {
-        field,
+        field: Arc::new(field),
         seed: rng_seed(rng),
     };
     Scene::new(prims, Some(ground), 4.0)
@@ -320,4 +328,51 @@ fn tree(at: &Roadside, rng: &mut impl Rng, prims: &mut Vec<Primitive>) -> f32 {
 
 fn rng_seed(rng: &mut impl Rng) -> u32 {
     rng.random()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::synthetic::texture::{ROAD_HALF_WIDTH_M, SIDEWALK_OUTER_M};
+    use crate::rng::rng_for;
+
+    /// Forgetting the far cells keeps every sample nearer than the margin exactly as it was
+    /// (distance and arc length, so asphalt, markings and sidewalk shade the same) and keeps
+    /// every other sample beyond the sidewalk (grass either way), while letting go of most tiles.
+    #[test]
+    fn forgetting_far_cells_keeps_road_and_sidewalk_exact() {
+        for seed in [3u64, 101] {
+            let traj =
+                super::super::trajectory::generate_route(&mut rng_for(seed, "route", 0), 120.0);
+            let path = sample_path(&traj, 120.0);
+            let full = build_road_field(&path);
+            let mut kept = full.clone();
+            let before = kept.tiles_with_cells();
+            let forgotten = kept.forget_beyond(GRASS_FIELD_M);
+            assert_eq!(kept.tiles_with_cells(), before - forgotten);
+            assert!(
+                forgotten * 2 > before,
+                "seed {seed}: only {forgotten} of {before} tiles forgotten"
+            );
+            let (w, h) = (full.nx as f32 * full.res_m, full.ny as f32 * full.res_m);
+            let mut rng = rng_for(seed, "samples", 0);
+            let (mut near, mut far) = (0, 0);
+            for _ in 0..400_000 {
+                let x = full.origin[0] + rng.random_range(0.0..w);
+                let y = full.origin[1] + rng.random_range(0.0..h);
+                let (d, along) = full.sample(x, y);
+                let (dk, along_k) = kept.sample(x, y);
+                if d < SIDEWALK_OUTER_M || dk < SIDEWALK_OUTER_M {
+                    assert_eq!((d, along), (dk, along_k), "seed {seed} at ({x}, {y})");
+                    near += usize::from(d < ROAD_HALF_WIDTH_M);
+                } else {
+                    far += 1;
+                }
+            }
+            assert!(
+                near > 1000 && far > 1000,
+                "seed {seed}: {near} on the road, {far} beyond"
+            );
+        }
+    }
 }

@@ -98,14 +98,22 @@ pub struct RoadField {
     /// Rows.
     pub ny: usize,
     /// Tiles of `TILE x TILE` cells, row-major over the field; a tile no segment came within
-    /// `CAP_M` of is absent (all its cells at the cap), so the field's memory follows the
-    /// drive's length, not the area of its bounding box.
-    tiles: Vec<Option<Box<RoadTile>>>,
+    /// `CAP_M` of holds no cells (all at the cap), so the field's memory follows the drive's
+    /// length, not the area of its bounding box.
+    tiles: Vec<Tile>,
     tiles_x: usize,
 }
 
-/// Cells per tile side.
-const TILE: usize = 32;
+/// A tile of the field: its cells, or one distance for all of them (arc length 0).
+#[derive(Debug, Clone)]
+enum Tile {
+    Uniform(f32),
+    Cells(Box<RoadTile>),
+}
+
+/// Cells per tile side (4 m): small enough that most of the field beyond the sidewalk can be
+/// let go once the town is placed ([`RoadField::forget_beyond`]).
+const TILE: usize = 8;
 
 /// Signed distance to the centreline (left positive, metres, capped at `CAP_M`) and arc length
 /// of the nearest centreline point (metres) of a tile's cells.
@@ -127,7 +135,7 @@ impl RoadField {
             res_m,
             nx,
             ny,
-            tiles: vec![None; tiles_x * ny.div_ceil(TILE)],
+            tiles: vec![Tile::Uniform(Self::CAP_M); tiles_x * ny.div_ceil(TILE)],
             tiles_x,
         }
     }
@@ -143,22 +151,69 @@ impl RoadField {
     pub fn cell(&self, i: usize, j: usize) -> (f32, f32) {
         let (t, c) = self.index(i, j);
         match &self.tiles[t] {
-            Some(tile) => (tile.dist_m[c], tile.along_m[c]),
-            None => (Self::CAP_M, 0.0),
+            Tile::Cells(tile) => (tile.dist_m[c], tile.along_m[c]),
+            Tile::Uniform(d) => (*d, 0.0),
         }
     }
 
     /// Sets cell `(i, j)`.
     pub fn set(&mut self, i: usize, j: usize, dist_m: f32, along_m: f32) {
         let (t, c) = self.index(i, j);
-        let tile = self.tiles[t].get_or_insert_with(|| {
-            Box::new(RoadTile {
-                dist_m: [Self::CAP_M; TILE * TILE],
+        if let Tile::Uniform(d) = self.tiles[t] {
+            self.tiles[t] = Tile::Cells(Box::new(RoadTile {
+                dist_m: [d; TILE * TILE],
                 along_m: [0.0; TILE * TILE],
+            }));
+        }
+        if let Tile::Cells(tile) = &mut self.tiles[t] {
+            tile.dist_m[c] = dist_m;
+            tile.along_m[c] = along_m;
+        }
+    }
+
+    /// Tiles that hold their cells.
+    pub fn tiles_with_cells(&self) -> usize {
+        self.tiles
+            .iter()
+            .filter(|t| matches!(t, Tile::Cells(_)))
+            .count()
+    }
+
+    /// Lets go of the cells of every tile that lies, with the one-cell ring around it, wholly on
+    /// one side of the centreline and at least `min_m` from it: the tile becomes the cap on
+    /// that side. Every bilinear sample touching such a tile reads corners on one side at least
+    /// `min_m` away, before and after, so [`RoadField::sample`] stays exact wherever it returns
+    /// less than `min_m` and stays at least `min_m` elsewhere (there the nearest arc length
+    /// reads 0). Returns the tiles let go.
+    pub fn forget_beyond(&mut self, min_m: f32) -> usize {
+        let far: Vec<Option<f32>> = (0..self.tiles.len())
+            .map(|t| {
+                if !matches!(self.tiles[t], Tile::Cells(_)) {
+                    return None;
+                }
+                let (tx, ty) = (t % self.tiles_x, t / self.tiles_x);
+                let i0 = (tx * TILE).saturating_sub(1);
+                let i1 = ((tx + 1) * TILE).min(self.nx - 1);
+                let j0 = (ty * TILE).saturating_sub(1);
+                let j1 = ((ty + 1) * TILE).min(self.ny - 1);
+                let side = self.cell(tx * TILE, ty * TILE).0.signum();
+                let one_side_far = (j0..=j1).all(|j| {
+                    (i0..=i1).all(|i| {
+                        let d = self.cell(i, j).0;
+                        d.signum() == side && d.abs() >= min_m
+                    })
+                });
+                one_side_far.then_some(side * Self::CAP_M)
             })
-        });
-        tile.dist_m[c] = dist_m;
-        tile.along_m[c] = along_m;
+            .collect();
+        let mut forgotten = 0;
+        for (tile, cap) in self.tiles.iter_mut().zip(far) {
+            if let Some(cap) = cap {
+                *tile = Tile::Uniform(cap);
+                forgotten += 1;
+            }
+        }
+        forgotten
     }
 
     /// Distance to the centreline (bilinear on the signed field) and the nearest arc length.
