@@ -40,8 +40,22 @@ fn sample_path(traj: &SplineTrajectory, t_end: f64) -> Vec<PathPoint> {
     out
 }
 
-fn build_road_field(path: &[PathPoint]) -> RoadField {
+/// A centreline segment and the cells its distance is rastered into (within the cap).
+struct Segment {
+    a: PathPoint,
+    b: PathPoint,
+    i: (usize, usize),
+    j: (usize, usize),
+}
+
+/// The road field of `path`, without the cells of tiles that lie wholly beyond `forget_m` on
+/// one side ([`RoadField::fill`]). Each cell takes, of the segments whose cap-wide box holds
+/// it and in path order, the first nearest one (signed: left of the drive positive, so
+/// bilinear sampling stays exact across the centreline, where the lane marking is drawn).
+fn build_road_field(path: &[PathPoint], forget_m: f32) -> RoadField {
     const RES_M: f32 = 0.5;
+    // Cells per side of a bucket of the segment index.
+    const BUCKET: usize = 32;
     let cap = RoadField::CAP_M;
     let (mut minx, mut miny, mut maxx, mut maxy) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
     for p in path {
@@ -54,39 +68,61 @@ fn build_road_field(path: &[PathPoint]) -> RoadField {
     let nx = ((maxx - minx + 2.0 * cap + 4.0) / RES_M).ceil() as usize;
     let ny = ((maxy - miny + 2.0 * cap + 4.0) / RES_M).ceil() as usize;
     let mut field = RoadField::new(origin, RES_M, nx, ny);
-    let segments: Vec<(PathPoint, PathPoint)> = if path.len() == 1 {
+    let pairs: Vec<(PathPoint, PathPoint)> = if path.len() == 1 {
         vec![(path[0], path[0])]
     } else {
         path.windows(2).map(|w| (w[0], w[1])).collect()
     };
-    for (a, b) in segments {
-        let (sx, sy) = (b.x - a.x, b.y - a.y);
-        let len2 = (sx * sx + sy * sy).max(1e-9);
-        let i0 = (((a.x.min(b.x) - cap - origin[0]) / RES_M).floor().max(0.0)) as usize;
-        let i1 = (((a.x.max(b.x) + cap - origin[0]) / RES_M).ceil() as usize).min(nx - 1);
-        let j0 = (((a.y.min(b.y) - cap - origin[1]) / RES_M).floor().max(0.0)) as usize;
-        let j1 = (((a.y.max(b.y) + cap - origin[1]) / RES_M).ceil() as usize).min(ny - 1);
-        for j in j0..=j1 {
-            let cy = origin[1] + (j as f32 + 0.5) * RES_M;
-            for i in i0..=i1 {
-                let cx = origin[0] + (i as f32 + 0.5) * RES_M;
-                let u = (((cx - a.x) * sx + (cy - a.y) * sy) / len2).clamp(0.0, 1.0);
-                let (px, py) = (a.x + u * sx, a.y + u * sy);
-                let d = ((cx - px).powi(2) + (cy - py).powi(2)).sqrt();
-                if d < field.cell(i, j).0.abs() {
-                    // Signed (left of the drive positive) so bilinear sampling stays exact
-                    // across the centreline, where the lane marking is drawn.
-                    let side = sx * (cy - a.y) - sy * (cx - a.x);
-                    field.set(
-                        i,
-                        j,
-                        if side >= 0.0 { d } else { -d },
-                        a.along_m + u * (b.along_m - a.along_m),
-                    );
-                }
+    let segments: Vec<Segment> = pairs
+        .into_iter()
+        .map(|(a, b)| {
+            let i0 = (((a.x.min(b.x) - cap - origin[0]) / RES_M).floor().max(0.0)) as usize;
+            let i1 = (((a.x.max(b.x) + cap - origin[0]) / RES_M).ceil() as usize).min(nx - 1);
+            let j0 = (((a.y.min(b.y) - cap - origin[1]) / RES_M).floor().max(0.0)) as usize;
+            let j1 = (((a.y.max(b.y) + cap - origin[1]) / RES_M).ceil() as usize).min(ny - 1);
+            Segment {
+                a,
+                b,
+                i: (i0, i1),
+                j: (j0, j1),
+            }
+        })
+        .collect();
+    // Which segments reach each bucket, in path order.
+    let buckets_x = nx.div_ceil(BUCKET);
+    let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); buckets_x * ny.div_ceil(BUCKET)];
+    for (k, s) in segments.iter().enumerate() {
+        for bj in s.j.0 / BUCKET..=s.j.1 / BUCKET {
+            for bi in s.i.0 / BUCKET..=s.i.1 / BUCKET {
+                buckets[bj * buckets_x + bi].push(k as u32);
             }
         }
     }
+    let cell = |i: usize, j: usize| -> (f32, f32) {
+        let mut best = (cap, 0.0f32);
+        let cx = origin[0] + (i as f32 + 0.5) * RES_M;
+        let cy = origin[1] + (j as f32 + 0.5) * RES_M;
+        for &k in &buckets[(j / BUCKET) * buckets_x + i / BUCKET] {
+            let Segment { a, b, i: ir, j: jr } = &segments[k as usize];
+            if i < ir.0 || i > ir.1 || j < jr.0 || j > jr.1 {
+                continue;
+            }
+            let (sx, sy) = (b.x - a.x, b.y - a.y);
+            let len2 = (sx * sx + sy * sy).max(1e-9);
+            let u = (((cx - a.x) * sx + (cy - a.y) * sy) / len2).clamp(0.0, 1.0);
+            let (px, py) = (a.x + u * sx, a.y + u * sy);
+            let d = ((cx - px).powi(2) + (cy - py).powi(2)).sqrt();
+            if d < best.0.abs() {
+                let side = sx * (cy - a.y) - sy * (cx - a.x);
+                best = (
+                    if side >= 0.0 { d } else { -d },
+                    a.along_m + u * (b.along_m - a.along_m),
+                );
+            }
+        }
+        best
+    };
+    field.fill(forget_m, cell);
     field
 }
 
@@ -132,6 +168,10 @@ fn clear_of_road(
     true
 }
 
+/// How far from the centreline a building keeps every probe point, metres: the farthest
+/// distance the town's placement compares the road field against.
+const BUILDING_CLEARANCE_M: f32 = 8.5;
+
 /// Distance from the centreline beyond which the road field keeps no cells once the town is
 /// placed: the sidewalk's outer edge plus a margin.
 const GRASS_FIELD_M: f32 = SIDEWALK_OUTER_M + 0.5;
@@ -139,7 +179,9 @@ const GRASS_FIELD_M: f32 = SIDEWALK_OUTER_M + 0.5;
 /// Builds the town around `traj` (covering `t_end` seconds of it).
 pub fn build_town(traj: &SplineTrajectory, t_end: f64, rng: &mut impl Rng) -> Scene {
     let path = sample_path(traj, t_end);
-    let mut field = build_road_field(&path);
+    // Placement reads the field up to the building clearance; beyond it only "farther" counts,
+    // so the tiles wholly beyond it (with a margin for rounding) are never held.
+    let mut field = build_road_field(&path, BUILDING_CLEARANCE_M + 0.5);
     let mut prims: Vec<Primitive> = Vec::new();
     // Each side of the road gets its own frontage walk.
     for side in [1.0f32, -1.0] {
@@ -213,7 +255,15 @@ fn building(at: &Roadside, row: usize, rng: &mut impl Rng, prims: &mut Vec<Primi
         p.x + nx * lat + fx * width / 2.0,
         p.y + ny * lat + fy * width / 2.0,
     );
-    if rng.random_bool(0.85) && clear_of_road(field, cx, cy, p.yaw, [width / 2.0, depth / 2.0], 8.5)
+    if rng.random_bool(0.85)
+        && clear_of_road(
+            field,
+            cx,
+            cy,
+            p.yaw,
+            [width / 2.0, depth / 2.0],
+            BUILDING_CLEARANCE_M,
+        )
     {
         let cell_w = rng.random_range(2.2..3.5f32);
         let cell_h = rng.random_range(2.8..3.5f32);
@@ -336,39 +386,106 @@ mod tests {
     use crate::data::synthetic::texture::{ROAD_HALF_WIDTH_M, SIDEWALK_OUTER_M};
     use crate::rng::rng_for;
 
-    /// Forgetting the far cells keeps every sample nearer than the margin exactly as it was
-    /// (distance and arc length, so asphalt, markings and sidewalk shade the same) and keeps
-    /// every other sample beyond the sidewalk (grass either way), while letting go of most tiles.
+    /// The road field rastered segment by segment into every cell (the definition the tiled,
+    /// indexed build must equal).
+    fn reference_field(path: &[PathPoint], like: &RoadField) -> RoadField {
+        let cap = RoadField::CAP_M;
+        let (origin, res, nx, ny) = (like.origin, like.res_m, like.nx, like.ny);
+        let mut field = RoadField::new(origin, res, nx, ny);
+        for w in path.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let (sx, sy) = (b.x - a.x, b.y - a.y);
+            let len2 = (sx * sx + sy * sy).max(1e-9);
+            let i0 = (((a.x.min(b.x) - cap - origin[0]) / res).floor().max(0.0)) as usize;
+            let i1 = (((a.x.max(b.x) + cap - origin[0]) / res).ceil() as usize).min(nx - 1);
+            let j0 = (((a.y.min(b.y) - cap - origin[1]) / res).floor().max(0.0)) as usize;
+            let j1 = (((a.y.max(b.y) + cap - origin[1]) / res).ceil() as usize).min(ny - 1);
+            for j in j0..=j1 {
+                let cy = origin[1] + (j as f32 + 0.5) * res;
+                for i in i0..=i1 {
+                    let cx = origin[0] + (i as f32 + 0.5) * res;
+                    let u = (((cx - a.x) * sx + (cy - a.y) * sy) / len2).clamp(0.0, 1.0);
+                    let (px, py) = (a.x + u * sx, a.y + u * sy);
+                    let d = ((cx - px).powi(2) + (cy - py).powi(2)).sqrt();
+                    if d < field.cell(i, j).0.abs() {
+                        let side = sx * (cy - a.y) - sy * (cx - a.x);
+                        let along = a.along_m + u * (b.along_m - a.along_m);
+                        field.set(i, j, if side >= 0.0 { d } else { -d }, along);
+                    }
+                }
+            }
+        }
+        field
+    }
+
+    /// Samples of `kept` equal those of `full` wherever either is nearer than `near_m` and both
+    /// are at least `far_m` elsewhere; returns (samples on the road, samples beyond `near_m`).
+    fn samples_agree(
+        full: &RoadField,
+        kept: &RoadField,
+        near_m: f32,
+        far_m: f32,
+        seed: u64,
+    ) -> (usize, usize) {
+        let (w, h) = (full.nx as f32 * full.res_m, full.ny as f32 * full.res_m);
+        let mut rng = rng_for(seed, "samples", 0);
+        let (mut near, mut far) = (0, 0);
+        for _ in 0..400_000 {
+            let x = full.origin[0] + rng.random_range(0.0..w);
+            let y = full.origin[1] + rng.random_range(0.0..h);
+            let (d, along) = full.sample(x, y);
+            let (dk, along_k) = kept.sample(x, y);
+            if d < near_m || dk < near_m {
+                assert_eq!((d, along), (dk, along_k), "seed {seed} at ({x}, {y})");
+                near += usize::from(d < ROAD_HALF_WIDTH_M);
+            } else {
+                assert!(
+                    d >= far_m && dk >= far_m,
+                    "seed {seed} at ({x}, {y}): {d} / {dk}"
+                );
+                far += 1;
+            }
+        }
+        (near, far)
+    }
+
+    /// The tiled build equals the segment-by-segment raster in every cell; built without the
+    /// tiles beyond the building clearance it places the same town (every sample nearer than
+    /// the clearance margin exact, the rest still beyond the clearance); forgetting the far
+    /// cells after placement keeps every sample nearer than the sidewalk margin exact
+    /// (distance and arc length, so asphalt, markings and sidewalk shade the same) and the
+    /// rest beyond the sidewalk (grass either way), while letting go of most tiles.
     #[test]
-    fn forgetting_far_cells_keeps_road_and_sidewalk_exact() {
+    fn road_field_without_far_tiles_keeps_placement_and_shading_exact() {
         for seed in [3u64, 101] {
             let traj =
                 super::super::trajectory::generate_route(&mut rng_for(seed, "route", 0), 120.0);
             let path = sample_path(&traj, 120.0);
-            let full = build_road_field(&path);
-            let mut kept = full.clone();
-            let before = kept.tiles_with_cells();
-            let forgotten = kept.forget_beyond(GRASS_FIELD_M);
+            let full = build_road_field(&path, f32::INFINITY);
+            let reference = reference_field(&path, &full);
+            for j in 0..full.ny {
+                for i in 0..full.nx {
+                    assert_eq!(
+                        full.cell(i, j),
+                        reference.cell(i, j),
+                        "seed {seed} cell ({i}, {j})"
+                    );
+                }
+            }
+            let placement_m = BUILDING_CLEARANCE_M + 0.5;
+            let mut kept = build_road_field(&path, placement_m);
+            samples_agree(&full, &kept, placement_m, BUILDING_CLEARANCE_M, seed);
+            let before = full.tiles_with_cells();
+            assert!(kept.tiles_with_cells() < before);
+            kept.forget_beyond(GRASS_FIELD_M);
+            let mut forgotten_after = full.clone();
+            let forgotten = forgotten_after.forget_beyond(GRASS_FIELD_M);
             assert_eq!(kept.tiles_with_cells(), before - forgotten);
             assert!(
                 forgotten * 2 > before,
                 "seed {seed}: only {forgotten} of {before} tiles forgotten"
             );
-            let (w, h) = (full.nx as f32 * full.res_m, full.ny as f32 * full.res_m);
-            let mut rng = rng_for(seed, "samples", 0);
-            let (mut near, mut far) = (0, 0);
-            for _ in 0..400_000 {
-                let x = full.origin[0] + rng.random_range(0.0..w);
-                let y = full.origin[1] + rng.random_range(0.0..h);
-                let (d, along) = full.sample(x, y);
-                let (dk, along_k) = kept.sample(x, y);
-                if d < SIDEWALK_OUTER_M || dk < SIDEWALK_OUTER_M {
-                    assert_eq!((d, along), (dk, along_k), "seed {seed} at ({x}, {y})");
-                    near += usize::from(d < ROAD_HALF_WIDTH_M);
-                } else {
-                    far += 1;
-                }
-            }
+            let (near, far) = samples_agree(&full, &kept, GRASS_FIELD_M, SIDEWALK_OUTER_M, seed);
             assert!(
                 near > 1000 && far > 1000,
                 "seed {seed}: {near} on the road, {far} beyond"

@@ -191,19 +191,7 @@ impl RoadField {
                 if !matches!(self.tiles[t], Tile::Cells(_)) {
                     return None;
                 }
-                let (tx, ty) = (t % self.tiles_x, t / self.tiles_x);
-                let i0 = (tx * TILE).saturating_sub(1);
-                let i1 = ((tx + 1) * TILE).min(self.nx - 1);
-                let j0 = (ty * TILE).saturating_sub(1);
-                let j1 = ((ty + 1) * TILE).min(self.ny - 1);
-                let side = self.cell(tx * TILE, ty * TILE).0.signum();
-                let one_side_far = (j0..=j1).all(|j| {
-                    (i0..=i1).all(|i| {
-                        let d = self.cell(i, j).0;
-                        d.signum() == side && d.abs() >= min_m
-                    })
-                });
-                one_side_far.then_some(side * Self::CAP_M)
+                self.far_side(t, min_m, |i, j| self.cell(i, j).0)
             })
             .collect();
         let mut forgotten = 0;
@@ -214,6 +202,60 @@ impl RoadField {
             }
         }
         forgotten
+    }
+
+    /// Fills every tile from `cell(i, j)` (signed distance, arc length; `(CAP_M, 0)` where no
+    /// segment reaches), keeping no cells for the tiles [`RoadField::forget_beyond`] would let
+    /// go at `min_m`, so those are never held (the same field as filling all and then
+    /// forgetting). Tiles are filled in parallel; `cell` must not depend on the order.
+    pub fn fill(&mut self, min_m: f32, cell: impl Fn(usize, usize) -> (f32, f32) + Sync) {
+        use rayon::prelude::*;
+        let tiles: Vec<Tile> = (0..self.tiles.len())
+            .into_par_iter()
+            .map(|t| {
+                let (tx, ty) = (t % self.tiles_x, t / self.tiles_x);
+                let mut tile = RoadTile {
+                    dist_m: [Self::CAP_M; TILE * TILE],
+                    along_m: [0.0; TILE * TILE],
+                };
+                let mut reached = false;
+                for j in ty * TILE..((ty + 1) * TILE).min(self.ny) {
+                    for i in tx * TILE..((tx + 1) * TILE).min(self.nx) {
+                        let (d, along) = cell(i, j);
+                        let c = (j % TILE) * TILE + i % TILE;
+                        tile.dist_m[c] = d;
+                        tile.along_m[c] = along;
+                        reached |= d != Self::CAP_M || along != 0.0;
+                    }
+                }
+                if !reached {
+                    return Tile::Uniform(Self::CAP_M);
+                }
+                match self.far_side(t, min_m, |i, j| cell(i, j).0) {
+                    Some(cap) => Tile::Uniform(cap),
+                    None => Tile::Cells(Box::new(tile)),
+                }
+            })
+            .collect();
+        self.tiles = tiles;
+    }
+
+    /// The cap on tile `t`'s side when the tile's cells and the one-cell ring around it (as
+    /// `dist(i, j)` gives them) all lie on one side at least `min_m` out.
+    fn far_side(&self, t: usize, min_m: f32, dist: impl Fn(usize, usize) -> f32) -> Option<f32> {
+        let (tx, ty) = (t % self.tiles_x, t / self.tiles_x);
+        let i0 = (tx * TILE).saturating_sub(1);
+        let i1 = ((tx + 1) * TILE).min(self.nx - 1);
+        let j0 = (ty * TILE).saturating_sub(1);
+        let j1 = ((ty + 1) * TILE).min(self.ny - 1);
+        let side = dist(tx * TILE, ty * TILE).signum();
+        let one_side_far = (j0..=j1).all(|j| {
+            (i0..=i1).all(|i| {
+                let d = dist(i, j);
+                d.signum() == side && d.abs() >= min_m
+            })
+        });
+        one_side_far.then_some(side * Self::CAP_M)
     }
 
     /// Distance to the centreline (bilinear on the signed field) and the nearest arc length.
