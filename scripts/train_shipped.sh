@@ -3,7 +3,8 @@
 # assets/README.md), each group of fusions that share one training seed in one process so they
 # build their training and validation sets once (`train --recipe A --recipe B ...`).
 #   scripts/train_shipped.sh [out_dir]     (default: the recipes' own, assets/models)
-# On the 2-core development machine this takes about an hour; `python3 scripts/training_cost.py`
+# On the 2-core development machine this takes about an hour (58 min of `train` wall time at the
+# last full run); `python3 scripts/training_cost.py`
 # sums the logs it writes.
 set -euo pipefail
 cd "$(dirname "$0")/.."
