@@ -10,7 +10,7 @@
 /// Pins candle's thread count to the value it would compute (by setting `RAYON_NUM_THREADS`,
 /// when unset) and starts rayon's global pool with its own default size (all logical CPUs), so
 /// neither changes. Call it first thing in `main`, before any thread starts; a no-op when the
-/// variable is set or the global pool already runs.
+/// variable is set (a global pool already running keeps its size).
 pub fn pin_thread_counts() {
     if std::env::var_os("RAYON_NUM_THREADS").is_some() {
         return;

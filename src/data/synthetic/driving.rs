@@ -386,12 +386,12 @@ mod tests {
     use crate::data::synthetic::texture::{ROAD_HALF_WIDTH_M, SIDEWALK_OUTER_M};
     use crate::rng::rng_for;
 
-    /// The road field rastered segment by segment into every cell (the definition the tiled,
-    /// indexed build must equal).
-    fn reference_field(path: &[PathPoint], like: &RoadField) -> RoadField {
+    /// The road field's cells `(distance, arc length)`, row-major, rastered segment by segment
+    /// into every cell (the definition the tiled, indexed build must equal).
+    fn reference_cells(path: &[PathPoint], like: &RoadField) -> Vec<(f32, f32)> {
         let cap = RoadField::CAP_M;
         let (origin, res, nx, ny) = (like.origin, like.res_m, like.nx, like.ny);
-        let mut field = RoadField::new(origin, res, nx, ny);
+        let mut cells = vec![(cap, 0.0f32); nx * ny];
         for w in path.windows(2) {
             let (a, b) = (w[0], w[1]);
             let (sx, sy) = (b.x - a.x, b.y - a.y);
@@ -407,15 +407,16 @@ mod tests {
                     let u = (((cx - a.x) * sx + (cy - a.y) * sy) / len2).clamp(0.0, 1.0);
                     let (px, py) = (a.x + u * sx, a.y + u * sy);
                     let d = ((cx - px).powi(2) + (cy - py).powi(2)).sqrt();
-                    if d < field.cell(i, j).0.abs() {
+                    let cell = &mut cells[j * nx + i];
+                    if d < cell.0.abs() {
                         let side = sx * (cy - a.y) - sy * (cx - a.x);
                         let along = a.along_m + u * (b.along_m - a.along_m);
-                        field.set(i, j, if side >= 0.0 { d } else { -d }, along);
+                        *cell = (if side >= 0.0 { d } else { -d }, along);
                     }
                 }
             }
         }
-        field
+        cells
     }
 
     /// Samples of `kept` equal those of `full` wherever either is nearer than `near_m` and both
@@ -462,12 +463,12 @@ mod tests {
                 super::super::trajectory::generate_route(&mut rng_for(seed, "route", 0), 120.0);
             let path = sample_path(&traj, 120.0);
             let full = build_road_field(&path, f32::INFINITY);
-            let reference = reference_field(&path, &full);
+            let reference = reference_cells(&path, &full);
             for j in 0..full.ny {
                 for i in 0..full.nx {
                     assert_eq!(
                         full.cell(i, j),
-                        reference.cell(i, j),
+                        reference[j * full.nx + i],
                         "seed {seed} cell ({i}, {j})"
                     );
                 }

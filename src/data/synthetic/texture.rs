@@ -98,8 +98,9 @@ pub struct RoadField {
     /// Rows.
     pub ny: usize,
     /// Tiles of `TILE x TILE` cells, row-major over the field; a tile no segment came within
-    /// `CAP_M` of holds no cells (all at the cap), so the field's memory follows the drive's
-    /// length, not the area of its bounding box.
+    /// `CAP_M` of holds no cells (all at the cap), nor does one wholly far out on one side
+    /// ([`RoadField::fill`], [`RoadField::forget_beyond`]), so the field's memory follows the
+    /// drive's length, not the area of its bounding box.
     tiles: Vec<Tile>,
     tiles_x: usize,
 }
@@ -153,21 +154,6 @@ impl RoadField {
         match &self.tiles[t] {
             Tile::Cells(tile) => (tile.dist_m[c], tile.along_m[c]),
             Tile::Uniform(d) => (*d, 0.0),
-        }
-    }
-
-    /// Sets cell `(i, j)`.
-    pub fn set(&mut self, i: usize, j: usize, dist_m: f32, along_m: f32) {
-        let (t, c) = self.index(i, j);
-        if let Tile::Uniform(d) = self.tiles[t] {
-            self.tiles[t] = Tile::Cells(Box::new(RoadTile {
-                dist_m: [d; TILE * TILE],
-                along_m: [0.0; TILE * TILE],
-            }));
-        }
-        if let Tile::Cells(tile) = &mut self.tiles[t] {
-            tile.dist_m[c] = dist_m;
-            tile.along_m[c] = along_m;
         }
     }
 
