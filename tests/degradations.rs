@@ -202,7 +202,7 @@ fn temporal_misalignment_is_a_real_shift_or_the_authors_zeroing() {
             .iter()
             .map(|t| t + shift_ns)
             .collect();
-        let expected = selectfusion::data::resample_imu_window(s.imu(), &times).unwrap();
+        let expected = selectfusion::data::resample_imu_window(&s.imu_all(), &times).unwrap();
         assert_eq!(p.pair.imu_window, expected);
     }
     let mut zero = always(Degradation::TemporalMisalignment, 3);

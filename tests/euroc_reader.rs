@@ -17,10 +17,10 @@ fn frames_timestamps_and_imu_rate() {
     let t = seq.frame_times_ns();
     assert_eq!(t[0], 1_403_715_273_262_142_976);
     assert_eq!(t[1], 1_403_715_273_312_143_104);
-    assert_eq!(seq.imu().len(), 29_120);
-    assert_eq!(seq.imu()[0].t_ns, 1_403_715_273_262_142_976);
+    assert_eq!(seq.imu_all().len(), 29_120);
+    assert_eq!(seq.imu_all()[0].t_ns, 1_403_715_273_262_142_976);
     // First IMU row: w = (-0.00209..., 0.01745..., 0.07749...), a = (9.0875, 0.1308, -3.6938).
-    let s0 = seq.imu()[0];
+    let s0 = seq.imu_all()[0];
     assert!((s0.gyro_rad_per_s.x - -0.0020943951023931952).abs() < 1e-15);
     assert!((s0.accel_m_per_s2.z - -3.693_838_166_666_666).abs() < 1e-12);
     let summary = SequenceSummary::compute(seq.as_ref(), |_| {}).unwrap();
@@ -60,7 +60,7 @@ fn calibration_values_from_sensor_yaml() {
 #[test]
 fn ground_truth_starts_after_the_first_images() {
     let seq = open_sequence(&euroc_dir(), &OpenOptions::default()).unwrap();
-    let gt = seq.ground_truth();
+    let gt = seq.ground_truth_all();
     // The TUM-format original ground truth: 200 Hz, starting 1.04 s after the first image.
     assert_eq!(gt[0].t_ns, 1_403_715_274_302_140_000);
     let p = gt[0].world_from_body.translation.vector;
@@ -108,7 +108,7 @@ fn ground_truth_starts_after_the_first_images() {
 fn imu_only_integration_over_the_whole_flight_is_plausible() {
     // Gravity from the accelerometer while nearly still at the start.
     let seq = open_sequence(&euroc_dir(), &OpenOptions::default()).unwrap();
-    let g: f64 = seq.imu()[..200]
+    let g: f64 = seq.imu_all()[..200]
         .iter()
         .map(|s| s.accel_m_per_s2.norm())
         .sum::<f64>()

@@ -74,7 +74,7 @@ fn kitti_odometry_folder_with_real_poses() {
     let lidar = seq.info().calibration.body_from_lidar.unwrap();
     assert!((lidar.translation.vector.z - -0.3339968).abs() < 1e-9);
     let real = read_kitti_poses(&dir.path().join("poses/07.txt")).unwrap();
-    assert_eq!(seq.ground_truth()[4].world_from_body, real[4]);
+    assert_eq!(seq.ground_truth_all()[4].world_from_body, real[4]);
     let frames: Vec<_> = seq.frames().collect::<Result<_, _>>().unwrap();
     assert_eq!(
         frames[2].lidar.as_ref().unwrap().points_in_lidar[1],
@@ -159,11 +159,11 @@ fn kitti_raw_drive_with_oxts() {
     assert_eq!(seq.info().format, SourceFormat::KittiRaw);
     assert_eq!(seq.frame_count(), 3);
     assert_eq!(seq.frame_times_ns()[0], 1_317_042_145_964_389_445);
-    assert_eq!(seq.imu().len(), 3);
-    assert_eq!(seq.imu()[0].accel_m_per_s2.z, 9.8);
-    assert_eq!(seq.imu()[0].gyro_rad_per_s.z, 0.05);
+    assert_eq!(seq.imu_all().len(), 3);
+    assert_eq!(seq.imu_all()[0].accel_m_per_s2.z, 9.8);
+    assert_eq!(seq.imu_all()[0].gyro_rad_per_s.z, 0.05);
     // The first pose is the origin; the next moves about 0.29 m north (2.6e-6 deg of latitude).
-    let gt = seq.ground_truth();
+    let gt = seq.ground_truth_all();
     assert!(gt[0].world_from_body.translation.vector.norm() < 1e-9);
     let d = gt[1].world_from_body.translation.vector.norm();
     assert!((d - 0.289).abs() < 0.01, "{d}");
@@ -220,9 +220,18 @@ fn tum_rgbd_folder_with_real_ground_truth() {
     assert_eq!(seq.info().format, SourceFormat::TumRgbd);
     assert_eq!(seq.frame_count(), 3);
     assert_eq!(seq.frame_times_ns()[0], 1_305_031_102_175_304_000);
-    assert_eq!(seq.ground_truth().len(), 3000);
-    assert_eq!(seq.ground_truth()[0].t_ns, 1_305_031_098_665_900_000);
-    assert!((seq.ground_truth()[0].world_from_body.translation.vector.x - 1.3563).abs() < 1e-12);
+    assert_eq!(seq.ground_truth_all().len(), 3000);
+    assert_eq!(seq.ground_truth_all()[0].t_ns, 1_305_031_098_665_900_000);
+    assert!(
+        (seq.ground_truth_all()[0]
+            .world_from_body
+            .translation
+            .vector
+            .x
+            - 1.3563)
+            .abs()
+            < 1e-12
+    );
     assert!(
         seq.ground_truth_at(seq.frame_times_ns()[0], 100_000_000)
             .is_some()
@@ -238,7 +247,7 @@ fn tum_rgbd_folder_with_real_ground_truth() {
         seq.info().sensors.imu,
         selectfusion::data::ImuKind::AccelOnly
     );
-    assert_eq!(seq.imu()[1].accel_m_per_s2.y, -9.8);
+    assert_eq!(seq.imu_all()[1].accel_m_per_s2.y, -9.8);
 }
 
 #[test]
@@ -262,7 +271,16 @@ fn seven_scenes_sequence() {
     assert_eq!(seq.info().format, SourceFormat::SevenScenes);
     assert_eq!(seq.frame_count(), 3);
     assert_eq!(seq.frame_times_ns()[2], 66_666_666);
-    assert!((seq.ground_truth()[2].world_from_body.translation.vector.x - 0.2).abs() < 1e-12);
+    assert!(
+        (seq.ground_truth_all()[2]
+            .world_from_body
+            .translation
+            .vector
+            .x
+            - 0.2)
+            .abs()
+            < 1e-12
+    );
     let f = seq.frames().next().unwrap().unwrap();
     let depth = f.depth.unwrap();
     assert_eq!(depth.depth_m[0], 0.0, "65535 is invalid");
@@ -279,7 +297,7 @@ fn seven_scenes_real_excerpt_with_jpeg_colour_and_intrinsics_file() {
     let seq = open_sequence(dir.to_str().unwrap(), &OpenOptions::default()).unwrap();
     assert_eq!(seq.info().format, SourceFormat::SevenScenes);
     assert_eq!(seq.frame_count(), 700);
-    assert_eq!(seq.ground_truth().len(), 700);
+    assert_eq!(seq.ground_truth_all().len(), 700);
     let cam = seq.info().calibration.camera.clone().unwrap();
     assert_eq!((cam.width, cam.height), (640, 480));
     assert_eq!(
@@ -287,9 +305,9 @@ fn seven_scenes_real_excerpt_with_jpeg_colour_and_intrinsics_file() {
         (585.0, 585.0, 320.0, 240.0)
     );
     // Frame 0's pose as written in frame-000000.pose.txt (row-major 4x4).
-    let t = seq.ground_truth()[0].world_from_body.translation.vector;
+    let t = seq.ground_truth_all()[0].world_from_body.translation.vector;
     assert!((t - nalgebra::Vector3::new(-0.34045634, 0.016469818, 0.29656917)).norm() < 1e-7);
-    let r = seq.ground_truth()[0]
+    let r = seq.ground_truth_all()[0]
         .world_from_body
         .rotation
         .to_rotation_matrix();
@@ -342,8 +360,8 @@ fn frame_range_of_a_real_sequence_is_reindexed_from_zero() {
     );
     assert_eq!(test.frame_times_ns()[0], whole.frame_times_ns()[600]);
     assert_eq!(
-        test.ground_truth()[0].t_ns,
-        whole.ground_truth()[599].t_ns,
+        test.ground_truth_all()[0].t_ns,
+        whole.ground_truth_all()[599].t_ns,
         "one pose of margin"
     );
     let f = test.frames_from(1).next().unwrap().unwrap();

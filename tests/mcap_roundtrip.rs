@@ -20,16 +20,20 @@ fn write_then_read_back_everything() {
     let path = dir.path().join("seq.mcap");
     let stats = write_sequence_mcap(&seq, &path, &McapTopics::default(), |_| {}).unwrap();
     assert_eq!(stats.frames, 6);
-    assert_eq!(stats.imu, seq.imu().len());
+    assert_eq!(stats.imu, seq.imu_all().len());
     assert!(
         !dir.path().join("seq.mcap.tmp").exists(),
         "no temporary file is left"
     );
     let back = McapSequence::open(&path, &McapTopics::default()).unwrap();
     assert_eq!(back.frame_times_ns(), seq.frame_times_ns());
-    assert_eq!(back.imu(), seq.imu());
-    assert_eq!(back.ground_truth().len(), seq.ground_truth().len());
-    for (a, b) in back.ground_truth().iter().zip(seq.ground_truth()) {
+    assert_eq!(back.imu_all(), seq.imu_all());
+    assert_eq!(back.ground_truth_all().len(), seq.ground_truth_all().len());
+    for (a, b) in back
+        .ground_truth_all()
+        .iter()
+        .zip(seq.ground_truth_all().iter())
+    {
         assert_eq!(a.t_ns, b.t_ns);
         assert!(
             (a.world_from_body.translation.vector - b.world_from_body.translation.vector).norm()
@@ -86,11 +90,11 @@ fn configured_topics_and_fallback_to_the_only_topic_of_a_type() {
     // Exact names.
     let a = McapSequence::open(&path, &topics).unwrap();
     assert_eq!(a.frame_count(), 6);
-    assert_eq!(a.imu().len(), seq.imu().len());
+    assert_eq!(a.imu_all().len(), seq.imu_all().len());
     // Default names are absent: the only Image (besides depth) and Imu topics are used.
     let b = McapSequence::open(&path, &McapTopics::default()).unwrap();
     assert_eq!(b.frame_count(), 6);
-    assert_eq!(b.imu().len(), seq.imu().len());
+    assert_eq!(b.imu_all().len(), seq.imu_all().len());
     let summary = b.topic_summary();
     assert!(summary.contains(&("image", Some("/kitti/camera_color_left/image_raw".into()))));
 }
@@ -119,8 +123,8 @@ fn independent_reader_decodes_our_messages() {
     assert_eq!(v[&t.image]["count"], 6);
     assert_eq!(v[&t.depth]["count"], 6);
     assert_eq!(v[&t.lidar]["count"], 6);
-    assert_eq!(v[&t.imu]["count"], seq.imu().len());
-    assert_eq!(v[&t.pose]["count"], seq.ground_truth().len());
+    assert_eq!(v[&t.imu]["count"], seq.imu_all().len());
+    assert_eq!(v[&t.pose]["count"], seq.ground_truth_all().len());
     let frame0 = seq.frames().next().unwrap().unwrap();
     let img = frame0.image.unwrap();
     assert_eq!(v[&t.image]["first"]["width"], img.width);
@@ -132,12 +136,12 @@ fn independent_reader_decodes_our_messages() {
         v[&t.lidar]["first"]["points"],
         frame0.lidar.unwrap().points_in_lidar.len()
     );
-    let imu0 = seq.imu()[0];
+    let imu0 = seq.imu_all()[0];
     let first: Vec<f64> = serde_json::from_value(v[&t.imu]["first"].clone()).unwrap();
     assert_eq!(first[0], imu0.gyro_rad_per_s.x);
     assert_eq!(first[5], imu0.accel_m_per_s2.z);
     let pose: Vec<f64> = serde_json::from_value(v[&t.pose]["first"].clone()).unwrap();
-    let p0 = seq.ground_truth()[0].world_from_body.translation.vector;
+    let p0 = seq.ground_truth_all()[0].world_from_body.translation.vector;
     assert_eq!(pose[0], p0.x);
     let k: Vec<f64> = serde_json::from_value(v["/camera/camera_info"]["first"].clone()).unwrap();
     assert_eq!(k[0], seq.info().calibration.camera.as_ref().unwrap().fx);

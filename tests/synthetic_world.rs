@@ -23,9 +23,9 @@ fn same_seed_same_frames_other_seed_other_world() {
     let fc = c.frames_from(20).next().unwrap().unwrap();
     assert_eq!(fa.image, fb.image);
     assert_eq!(fa.lidar, fb.lidar);
-    assert_eq!(a.imu(), b.imu());
+    assert_eq!(a.imu_all(), b.imu_all());
     assert_ne!(fa.image, fc.image);
-    assert_ne!(a.imu()[5], c.imu()[5]);
+    assert_ne!(a.imu_all()[5], c.imu_all()[5]);
 }
 
 #[test]
@@ -33,7 +33,7 @@ fn an_800_frame_drive_is_kitti_like() {
     let mut s = spec(World::Driving, 0, 800);
     s.lidar = false;
     let seq = s.build().unwrap();
-    let gt = seq.ground_truth();
+    let gt = seq.ground_truth_all();
     let length: f64 = gt
         .windows(2)
         .map(|w| {
@@ -70,7 +70,7 @@ fn an_800_frame_drive_is_kitti_like() {
         "the car stops at least once ({stopped_frames} stopped frames)"
     );
     // 100 Hz IMU with 11-sample windows between 10 Hz frames.
-    assert_eq!(seq.imu().len(), 7991);
+    assert_eq!(seq.imu_all().len(), 7991);
     let pairs = FramePairs::new(&seq, PairingConfig::default());
     assert_eq!(pairs.len_hint(), 799);
 }
@@ -97,7 +97,7 @@ fn imu_agrees_with_ground_truth_motion() {
     assert!(worst < 1e-4, "gyro integration error {worst} rad");
     // Gravity is in the specific force when driving straight at constant speed, and the
     // simulated samples carry noise of the ADIS16448's size around the ideal values.
-    let imu = seq.imu();
+    let imu = seq.imu_all();
     let mean_z = imu.iter().map(|s| s.accel_m_per_s2.z).sum::<f64>() / imu.len() as f64;
     assert!((mean_z - 9.81).abs() < 0.2, "{mean_z}");
     let (w, a) = ideal_imu(traj, 5.0);
@@ -155,10 +155,10 @@ fn room_takes_share_the_scene_but_not_the_path() {
     sb.take = 1;
     let b = sb.build().unwrap();
     assert_ne!(
-        a.ground_truth()[30].world_from_body,
-        b.ground_truth()[30].world_from_body
+        a.ground_truth_all()[30].world_from_body,
+        b.ground_truth_all()[30].world_from_body
     );
-    let gt = a.ground_truth();
+    let gt = a.ground_truth_all();
     let length: f64 = gt
         .windows(2)
         .map(|w| {
@@ -227,7 +227,7 @@ fn the_imu_covers_the_last_pair_at_any_room_frame_count() {
             .unwrap_or_else(|e| panic!("{frames} frames: {e}"));
         assert_eq!(pairs.len(), frames - 1);
         assert!(
-            seq.imu().last().unwrap().t_ns >= *seq.frame_times_ns().last().unwrap(),
+            seq.imu_all().last().unwrap().t_ns >= *seq.frame_times_ns().last().unwrap(),
             "{frames} frames"
         );
     }

@@ -29,6 +29,7 @@ use crate::geometry::{Pose, PoseInterpolator};
 use crate::sensors::{
     Calibration, DepthImage, Image, ImuSample, LidarScan, PixelFormat, PoseStamped,
 };
+use std::borrow::Cow;
 use std::path::PathBuf;
 
 /// The on-disk (or generated) format a sequence came from.
@@ -118,24 +119,68 @@ pub struct Frame {
     pub lidar: Option<LidarScan>,
 }
 
-/// What every sequence holds in memory: its description, frame times, IMU and ground truth.
+/// What a sequence holds in memory: its description, frame times and, for a recorded
+/// sequence, its IMU and ground truth. A sequence that produces those by window (the synthetic
+/// worlds) leaves them empty here and answers [`Sequence`]'s IMU and ground-truth methods itself:
+/// read them through those methods, never through these fields.
 #[derive(Debug, Clone)]
 pub struct SequenceStreams {
     /// Static description.
     pub info: SequenceInfo,
     /// Capture times of all frames, strictly increasing.
     pub frame_times_ns: Vec<i64>,
-    /// All IMU samples, strictly increasing in time (empty without IMU).
+    /// All IMU samples held in memory, strictly increasing in time.
     pub imu: Vec<ImuSample>,
-    /// Ground-truth body poses, strictly increasing in time (empty without ground truth).
+    /// Ground-truth body poses held in memory, strictly increasing in time.
     pub ground_truth: Vec<PoseStamped>,
 }
 
-/// A sensor sequence. Small streams (IMU, ground truth, frame times) are held in memory; frames
-/// (images, depth, LIDAR) are produced one by one by [`Sequence::frames_from`], so a long
-/// sequence never needs all its images in memory.
+/// Indices `(lo, hi)` of the samples that cover `[t0_ns, t1_ns]` among `len` samples whose times
+/// (strictly increasing) `time_ns` gives: from the last sample at or before `t0_ns` (the first
+/// sample when none is) through the first at or after `t1_ns` (the last when none is). What
+/// interpolation anywhere inside the interval reads; `None` without samples.
+pub fn covering_indices(
+    len: usize,
+    time_ns: impl Fn(usize) -> i64,
+    t0_ns: i64,
+    t1_ns: i64,
+) -> Option<(usize, usize)> {
+    if len == 0 {
+        return None;
+    }
+    // First index whose time is > t (or >= t): a binary search over the indices.
+    let first_where = |pred: &dyn Fn(i64) -> bool| {
+        let (mut lo, mut hi) = (0usize, len);
+        while lo < hi {
+            let mid = lo + (hi - lo) / 2;
+            if pred(time_ns(mid)) {
+                hi = mid;
+            } else {
+                lo = mid + 1;
+            }
+        }
+        lo
+    };
+    let lo = first_where(&|t| t > t0_ns).saturating_sub(1);
+    let hi = first_where(&|t| t >= t1_ns).min(len - 1);
+    Some((lo, hi.max(lo)))
+}
+
+/// [`covering_indices`] as a sub-slice of time-ordered samples.
+fn covering_slice<T>(samples: &[T], time_ns: impl Fn(&T) -> i64, t0_ns: i64, t1_ns: i64) -> &[T] {
+    match covering_indices(samples.len(), |i| time_ns(&samples[i]), t0_ns, t1_ns) {
+        Some((lo, hi)) => &samples[lo..=hi],
+        None => &[],
+    }
+}
+
+/// A sensor sequence. Frames (images, depth, LIDAR) are produced one by one by
+/// [`Sequence::frames_from`], so a long sequence never needs all its images in memory; the IMU
+/// and the ground truth are read by time window ([`Sequence::imu_covering`],
+/// [`Sequence::ground_truth_covering`]), which a sequence may produce on demand instead of
+/// holding them (the default methods read [`SequenceStreams`]).
 pub trait Sequence: Send + Sync {
-    /// The small streams held in memory.
+    /// What the sequence holds in memory.
     fn streams(&self) -> &SequenceStreams;
     /// Streams frames starting at index `start`, loading each lazily.
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_>;
@@ -148,13 +193,50 @@ pub trait Sequence: Send + Sync {
     fn frame_times_ns(&self) -> &[i64] {
         &self.streams().frame_times_ns
     }
-    /// All IMU samples, strictly increasing in time (empty without IMU).
-    fn imu(&self) -> &[ImuSample] {
-        &self.streams().imu
+
+    /// Number of IMU samples (0 without IMU).
+    fn imu_count(&self) -> usize {
+        self.streams().imu.len()
     }
-    /// Ground-truth body poses, strictly increasing in time (empty without ground truth).
-    fn ground_truth(&self) -> &[PoseStamped] {
-        &self.streams().ground_truth
+    /// Times of the first and the last IMU sample, ns.
+    fn imu_span_ns(&self) -> Option<(i64, i64)> {
+        let imu = &self.streams().imu;
+        Some((imu.first()?.t_ns, imu.last()?.t_ns))
+    }
+    /// The IMU samples that cover `[t0_ns, t1_ns]` ([`covering_indices`]): everything a window
+    /// resampled inside the interval reads. Empty without IMU.
+    fn imu_covering(&self, t0_ns: i64, t1_ns: i64) -> Cow<'_, [ImuSample]> {
+        Cow::Borrowed(covering_slice(
+            &self.streams().imu,
+            |s| s.t_ns,
+            t0_ns,
+            t1_ns,
+        ))
+    }
+    /// All IMU samples, strictly increasing in time (empty without IMU); a sequence that
+    /// produces its IMU by window makes them all here, so per-frame work reads
+    /// [`Sequence::imu_covering`] instead.
+    fn imu_all(&self) -> Cow<'_, [ImuSample]> {
+        Cow::Borrowed(&self.streams().imu)
+    }
+
+    /// Number of ground-truth poses (0 without ground truth).
+    fn ground_truth_count(&self) -> usize {
+        self.streams().ground_truth.len()
+    }
+    /// The ground-truth poses that cover `[t0_ns, t1_ns]` ([`covering_indices`]).
+    fn ground_truth_covering(&self, t0_ns: i64, t1_ns: i64) -> Cow<'_, [PoseStamped]> {
+        Cow::Borrowed(covering_slice(
+            &self.streams().ground_truth,
+            |p| p.t_ns,
+            t0_ns,
+            t1_ns,
+        ))
+    }
+    /// All ground-truth body poses, strictly increasing in time (empty without ground truth);
+    /// made on the spot by a sequence that produces them by window.
+    fn ground_truth_all(&self) -> Cow<'_, [PoseStamped]> {
+        Cow::Borrowed(&self.streams().ground_truth)
     }
 
     /// Streams all frames.
@@ -170,6 +252,6 @@ pub trait Sequence: Send + Sync {
     /// Ground-truth body pose interpolated at `t_ns` (slerp), `None` outside the ground truth
     /// or across a gap longer than `max_gap_ns`.
     fn ground_truth_at(&self, t_ns: i64, max_gap_ns: i64) -> Option<Pose> {
-        PoseInterpolator::stamped(self.ground_truth()).at(t_ns, max_gap_ns)
+        PoseInterpolator::stamped(&self.ground_truth_covering(t_ns, t_ns)).at(t_ns, max_gap_ns)
     }
 }

@@ -106,8 +106,8 @@ impl<'a> FramePairs<'a> {
     }
 
     fn ground_truth_at(&self, t_ns: i64) -> Option<Pose> {
-        crate::geometry::PoseInterpolator::stamped(self.sequence.ground_truth())
-            .at(t_ns, self.cfg.ground_truth_max_gap_ns)
+        self.sequence
+            .ground_truth_at(t_ns, self.cfg.ground_truth_max_gap_ns)
     }
 }
 
@@ -124,23 +124,21 @@ impl Iterator for FramePairs<'_> {
             let Some((prev, prev_gt)) = self.prev.replace((frame.clone(), gt)) else {
                 continue;
             };
-            let imu = self.sequence.imu();
-            let imu_window = if imu.is_empty() {
+            let imu_window = if self.sequence.imu_count() == 0 {
                 Vec::new()
             } else {
                 let times = self.cfg.imu_window.sample_times_ns(prev.t_ns, frame.t_ns);
-                match resample_imu_window(imu, &times) {
+                let imu = self.sequence.imu_covering(times[0], times[times.len() - 1]);
+                match resample_imu_window(&imu, &times) {
                     Some(w) => w,
                     None => {
+                        let (first, last) = self.sequence.imu_span_ns().unwrap_or_default();
                         return Some(Err(DataError::Frame {
                             sequence: self.sequence.info().name.clone(),
                             frame: prev.index,
                             message: format!(
                                 "the IMU ({} .. {} ns) does not cover the window {} .. {} ns",
-                                imu[0].t_ns,
-                                imu[imu.len() - 1].t_ns,
-                                prev.t_ns,
-                                frame.t_ns
+                                first, last, prev.t_ns, frame.t_ns
                             ),
                         }));
                     }

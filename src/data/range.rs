@@ -71,13 +71,13 @@ impl FrameRange {
             info,
             frame_times_ns: times.to_vec(),
             imu: inner
-                .imu()
+                .imu_covering(before.min(t0), t1)
                 .iter()
                 .filter(|s| s.t_ns >= before.min(t0) && s.t_ns <= t1)
                 .cloned()
                 .collect(),
             ground_truth: inner
-                .ground_truth()
+                .ground_truth_covering(before.min(t0), after.max(t1))
                 .iter()
                 .filter(|p| p.t_ns >= before.min(t0) && p.t_ns <= after.max(t1))
                 .cloned()

@@ -72,8 +72,8 @@ impl SequenceSummary {
             on_frame(frames);
         }
         let times = seq.frame_times_ns();
-        let imu_times: Vec<i64> = seq.imu().iter().map(|s| s.t_ns).collect();
-        let gt = seq.ground_truth();
+        let imu_times: Vec<i64> = seq.imu_all().iter().map(|s| s.t_ns).collect();
+        let gt = seq.ground_truth_all();
         let path_length_m = gt
             .windows(2)
             .map(|w| {
@@ -81,7 +81,7 @@ impl SequenceSummary {
                     .norm()
             })
             .sum();
-        let interpolator = crate::geometry::PoseInterpolator::stamped(gt);
+        let interpolator = crate::geometry::PoseInterpolator::stamped(&gt);
         let frames_with_ground_truth = times
             .iter()
             .filter(|&&t| interpolator.at(t, 200_000_000).is_some())

@@ -6,7 +6,7 @@ use super::{BlurModel, Degradation, DegradeConfig, SeverityMode, TemporalModel};
 use crate::data::{
     DataError, Frame, FramePair, PairingConfig, Result, Sequence, resample_imu_window,
 };
-use crate::geometry::{Pose, PoseInterpolator};
+use crate::geometry::Pose;
 use crate::rng::rng_for;
 use crate::sensors::{ImuSample, RangeProjection};
 use nalgebra::Vector3;
@@ -187,8 +187,7 @@ impl<'a> Degrader<'a> {
     }
 
     fn camera_pose_at(&self, t_ns: i64) -> Option<Pose> {
-        let world_from_body =
-            PoseInterpolator::stamped(self.seq.ground_truth()).at(t_ns, 500_000_000)?;
+        let world_from_body = self.seq.ground_truth_at(t_ns, 500_000_000)?;
         Some(world_from_body * self.seq.info().calibration.body_from_camera)
     }
 
@@ -390,10 +389,9 @@ impl<'a> Degrader<'a> {
         curr: &Frame,
         pairing: &PairingConfig,
     ) -> Result<(Vec<ImuSample>, Vec<Applied>)> {
-        let imu = self.seq.imu();
         let k = curr.index;
         let mut applied = Vec::new();
-        if imu.is_empty() {
+        if self.seq.imu_count() == 0 {
             return Ok((Vec::new(), applied));
         }
         let mut times = pairing.imu_window.sample_times_ns(prev.t_ns, curr.t_ns);
@@ -407,7 +405,9 @@ impl<'a> Degrader<'a> {
     /// inside the IMU stream).
     fn shift_window(&self, times: &mut [i64], k: usize, applied: &mut Vec<Applied>) {
         use Degradation::TemporalMisalignment;
-        let imu = self.seq.imu();
+        let Some((first, last)) = self.seq.imu_span_ns() else {
+            return;
+        };
         let Some(s) = self
             .active(TemporalMisalignment, k)
             .filter(|_| self.cfg.temporal == TemporalModel::Shift)
@@ -418,7 +418,6 @@ impl<'a> Degrader<'a> {
         let max_ns = TemporalMisalignment.magnitude(s) * 1e6;
         let sign = if r.random_bool(0.5) { 1.0 } else { -1.0 };
         let mut shift = (sign * r.random_range(0.5..=1.0) * max_ns) as i64;
-        let (first, last) = (imu[0].t_ns, imu[imu.len() - 1].t_ns);
         shift = shift.clamp(first - times[0], last - times[times.len() - 1]);
         for t in times.iter_mut() {
             *t += shift;
@@ -440,7 +439,8 @@ impl<'a> Degrader<'a> {
         applied: &mut Vec<Applied>,
     ) -> Result<Vec<ImuSample>> {
         use Degradation::ImuDropout;
-        let imu = self.seq.imu();
+        // Everything resampling at `times` reads: the samples inside and one on each side.
+        let imu = self.seq.imu_covering(times[0], times[times.len() - 1]);
         let window = if let Some(s) = self.active(ImuDropout, k) {
             let mut r = self.rng(ImuDropout, k);
             let p = ImuDropout.magnitude(s);
@@ -466,7 +466,7 @@ impl<'a> Degrader<'a> {
             });
             resample_imu_window(&kept, times)
         } else {
-            resample_imu_window(imu, times)
+            resample_imu_window(&imu, times)
         };
         window.ok_or_else(|| DataError::Frame {
             sequence: self.seq.info().name.clone(),
@@ -654,8 +654,9 @@ impl Iterator for DegradedPairs<'_> {
             }
             let prev_image = self.prev.as_ref().and_then(|(p, _)| p.image.as_ref());
             let (degraded, mut applied) = d.degrade_frame(&frame, prev_image);
-            let gt = PoseInterpolator::stamped(d.seq.ground_truth())
-                .at(frame.t_ns, self.pairing.ground_truth_max_gap_ns);
+            let gt = d
+                .seq
+                .ground_truth_at(frame.t_ns, self.pairing.ground_truth_max_gap_ns);
             let curr = Arc::new(degraded);
             let Some((prev, prev_gt)) = self.prev.replace((curr.clone(), gt)) else {
                 continue;

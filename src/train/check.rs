@@ -142,17 +142,18 @@ fn sequence_problems(seq: &dyn Sequence, cfg: &ModelConfig, recipe: &Recipe) -> 
 
 /// IMU samples must cover the frames (each pair's window is resampled from them).
 fn imu_coverage_problem(seq: &dyn Sequence) -> Option<String> {
-    let (imu, frames) = (seq.imu(), seq.frame_times_ns());
-    let (first, last) = (imu.first()?, imu.last()?);
+    let frames = seq.frame_times_ns();
+    let (first, last) = seq.imu_span_ns()?;
+    let count = seq.imu_count();
     let (f0, f1) = (*frames.first()?, *frames.last()?);
-    let span_s = (last.t_ns - first.t_ns) as f64 * 1e-9;
-    let rate = (imu.len() > 1 && span_s > 0.0).then(|| (imu.len() - 1) as f64 / span_s);
-    (first.t_ns > f0 || last.t_ns < f1).then(|| {
+    let span_s = (last - first) as f64 * 1e-9;
+    let rate = (count > 1 && span_s > 0.0).then(|| (count - 1) as f64 / span_s);
+    (first > f0 || last < f1).then(|| {
         format!(
             "IMU covers {:.3}-{:.3} s, frames {:.3}-{:.3} s (every pair needs IMU between its \
              frames; IMU rate {})",
-            first.t_ns as f64 * 1e-9,
-            last.t_ns as f64 * 1e-9,
+            first as f64 * 1e-9,
+            last as f64 * 1e-9,
             f0 as f64 * 1e-9,
             f1 as f64 * 1e-9,
             rate.map_or("-".into(), |r| format!("{r:.1} Hz"))

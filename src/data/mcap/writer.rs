@@ -167,7 +167,7 @@ fn write_to(
     put_calibration(&mut out, &ch, t0, &info.calibration)?;
 
     // Frames interleaved in time order with the IMU and ground-truth streams.
-    let (imu, gt) = (seq.imu(), seq.ground_truth());
+    let (imu, gt) = (seq.imu_all(), seq.ground_truth_all());
     let (mut next_imu, mut next_gt) = (0usize, 0usize);
     let mut stats = McapWriteStats::default();
     let mut flush_until = |out: &mut Out, t_ns: i64, stats: &mut McapWriteStats| -> Result<()> {

@@ -29,48 +29,111 @@ pub fn ideal_imu(traj: &SplineTrajectory, t_secs: f64) -> (Vector3<f64>, Vector3
 /// Samples the IMU at `rate_hz` from 0 to `t_end_secs` inclusive: ideal values plus discrete
 /// white noise (`density / sqrt(dt)`) and biases that start at a random turn-on value and
 /// random-walk (`random_walk * sqrt(dt)` per step).
-pub fn simulate_imu(
+pub fn simulate_imu<R: Rng>(
     traj: &SplineTrajectory,
     t_end_secs: f64,
     rate_hz: f64,
     noise: &ImuNoise,
-    rng: &mut impl Rng,
+    rng: R,
 ) -> Vec<ImuSample> {
-    let dt = 1.0 / rate_hz;
-    // Through the first sample at or after `t_end_secs`, so the last frame is covered even when
-    // the frame period is not a multiple of the IMU period (30 Hz camera, 100 Hz IMU).
-    let n = (t_end_secs * rate_hz - 1e-6).ceil().max(0.0) as usize + 1;
-    let normal3 = |rng: &mut dyn rand::RngCore| -> Vector3<f64> {
-        Vector3::new(
-            StandardNormal.sample(rng),
-            StandardNormal.sample(rng),
-            StandardNormal.sample(rng),
-        )
-    };
-    // Turn-on biases of a MEMS unit like the ADIS16448 (about 0.1 deg/s and 0.03 m/s^2).
-    let mut gyro_bias = normal3(rng) * 2e-3;
-    let mut accel_bias = normal3(rng) * 3e-2;
-    let (gw, aw) = (
-        noise.gyro_noise_density / dt.sqrt(),
-        noise.accel_noise_density / dt.sqrt(),
-    );
-    let (gb, ab) = (
-        noise.gyro_random_walk * dt.sqrt(),
-        noise.accel_random_walk * dt.sqrt(),
-    );
-    let period_ns = (1e9 / rate_hz).round() as i64;
-    (0..n)
-        .map(|k| {
-            let t = k as f64 * dt;
-            let (gyro, accel) = ideal_imu(traj, t);
-            let s = ImuSample {
-                t_ns: k as i64 * period_ns,
-                gyro_rad_per_s: gyro + gyro_bias + normal3(rng) * gw,
-                accel_m_per_s2: accel + accel_bias + normal3(rng) * aw,
-            };
-            gyro_bias += normal3(rng) * gb;
-            accel_bias += normal3(rng) * ab;
-            s
-        })
+    let mut sim = ImuSimulator::new(noise, rate_hz, rng);
+    (0..imu_sample_count(t_end_secs, rate_hz))
+        .map(|_| sim.next_sample(traj))
         .collect()
+}
+
+/// Samples from 0 to `t_end_secs` inclusive at `rate_hz`: through the first sample at or after
+/// `t_end_secs`, so the last frame is covered even when the frame period is not a multiple of
+/// the IMU period (30 Hz camera, 100 Hz IMU).
+pub fn imu_sample_count(t_end_secs: f64, rate_hz: f64) -> usize {
+    (t_end_secs * rate_hz - 1e-6).ceil().max(0.0) as usize + 1
+}
+
+/// The simulated IMU as a stream: the noise generator, the biases and the next sample's index.
+/// A clone taken at sample `k` produces samples `k, k + 1, ...` bit-identical to one pass from
+/// the start, so a long sequence keeps a few such states instead of all its samples.
+#[derive(Debug, Clone)]
+pub struct ImuSimulator<R> {
+    rng: R,
+    gyro_bias: Vector3<f64>,
+    accel_bias: Vector3<f64>,
+    /// Index of the next sample.
+    next: usize,
+    dt_secs: f64,
+    period_ns: i64,
+    /// White-noise standard deviations per sample (gyro, accel).
+    white: (f64, f64),
+    /// Bias random-walk standard deviations per step (gyro, accel).
+    walk: (f64, f64),
+}
+
+fn normal3(rng: &mut impl Rng) -> Vector3<f64> {
+    Vector3::new(
+        StandardNormal.sample(rng),
+        StandardNormal.sample(rng),
+        StandardNormal.sample(rng),
+    )
+}
+
+impl<R: Rng> ImuSimulator<R> {
+    /// Draws the turn-on biases of a MEMS unit like the ADIS16448 (about 0.1 deg/s and
+    /// 0.03 m/s^2) from `rng`; the first sample is at time 0.
+    pub fn new(noise: &ImuNoise, rate_hz: f64, mut rng: R) -> Self {
+        let dt = 1.0 / rate_hz;
+        let gyro_bias = normal3(&mut rng) * 2e-3;
+        let accel_bias = normal3(&mut rng) * 3e-2;
+        Self {
+            rng,
+            gyro_bias,
+            accel_bias,
+            next: 0,
+            dt_secs: dt,
+            period_ns: (1e9 / rate_hz).round() as i64,
+            white: (
+                noise.gyro_noise_density / dt.sqrt(),
+                noise.accel_noise_density / dt.sqrt(),
+            ),
+            walk: (
+                noise.gyro_random_walk * dt.sqrt(),
+                noise.accel_random_walk * dt.sqrt(),
+            ),
+        }
+    }
+
+    /// Index of the sample [`ImuSimulator::next_sample`] produces next.
+    pub fn next_index(&self) -> usize {
+        self.next
+    }
+
+    /// Time of sample `k`, nanoseconds.
+    pub fn sample_time_ns(&self, k: usize) -> i64 {
+        k as i64 * self.period_ns
+    }
+
+    /// The next sample along `traj`; the biases then take their random-walk step.
+    pub fn next_sample(&mut self, traj: &SplineTrajectory) -> ImuSample {
+        let k = self.next;
+        let (gyro, accel) = ideal_imu(traj, k as f64 * self.dt_secs);
+        let s = ImuSample {
+            t_ns: self.sample_time_ns(k),
+            gyro_rad_per_s: gyro + self.gyro_bias + normal3(&mut self.rng) * self.white.0,
+            accel_m_per_s2: accel + self.accel_bias + normal3(&mut self.rng) * self.white.1,
+        };
+        self.step_biases();
+        s
+    }
+
+    /// Moves past the next sample without evaluating the trajectory (the same draws as
+    /// [`ImuSimulator::next_sample`]).
+    pub fn skip_sample(&mut self) {
+        let _gyro_noise = normal3(&mut self.rng);
+        let _accel_noise = normal3(&mut self.rng);
+        self.step_biases();
+    }
+
+    fn step_biases(&mut self) {
+        self.gyro_bias += normal3(&mut self.rng) * self.walk.0;
+        self.accel_bias += normal3(&mut self.rng) * self.walk.1;
+        self.next += 1;
+    }
 }

@@ -10,8 +10,9 @@ pub mod scene;
 mod spline;
 pub mod texture;
 pub mod trajectory;
+mod windowed;
 
-pub use imu_sim::{GRAVITY_M_PER_S2, ideal_imu, simulate_imu};
+pub use imu_sim::{GRAVITY_M_PER_S2, ImuSimulator, ideal_imu, imu_sample_count, simulate_imu};
 pub use render::{CameraRig, LidarRig, Lighting};
 
 use super::{
@@ -20,12 +21,14 @@ use super::{
 };
 use crate::geometry::{Pose, body_from_camera_forward_rotation};
 use crate::rng::rng_for;
-use crate::sensors::{Calibration, ImuNoise, PixelFormat, PoseStamped, RangeProjection};
+use crate::sensors::{Calibration, ImuNoise, ImuSample, PixelFormat, PoseStamped, RangeProjection};
 use nalgebra::Translation3;
 use scene::Scene;
+use std::borrow::Cow;
 use std::path::PathBuf;
 use std::sync::Arc;
 use trajectory::SplineTrajectory;
+use windowed::WindowedStreams;
 
 /// Which synthetic world.
 #[derive(
@@ -176,7 +179,8 @@ impl SyntheticSpec {
     }
 }
 
-/// A synthetic sequence: scene, rigs, trajectory, simulated IMU; frames rendered on demand.
+/// A synthetic sequence: scene, rigs, trajectory; frames rendered on demand, the simulated IMU and
+/// the ground truth produced by time window ([`windowed`]), so memory does not grow with them.
 pub struct SyntheticSequence {
     streams: SequenceStreams,
     spec: SyntheticSpec,
@@ -185,6 +189,8 @@ pub struct SyntheticSequence {
     lidar: Option<LidarRig>,
     lighting: Lighting,
     trajectory: SplineTrajectory,
+    /// The 100 Hz IMU and ground truth, produced by window.
+    samples: WindowedStreams,
 }
 
 impl SyntheticSequence {
@@ -206,20 +212,12 @@ impl SyntheticSequence {
             World::Room => room_parts(&spec, t_end),
         };
         let noise = ImuNoise::ADIS16448;
-        let imu = simulate_imu(
-            &trajectory,
+        let samples = WindowedStreams::new(
             t_end,
             SYNTHETIC_IMU_RATE_HZ,
             &noise,
-            &mut rng_for(spec.seed, "imu", spec.take),
+            rng_for(spec.seed, "imu", spec.take),
         );
-        let ground_truth = imu
-            .iter()
-            .map(|s| PoseStamped {
-                t_ns: s.t_ns,
-                world_from_body: trajectory.world_from_body(s.t_ns as f64 * 1e-9),
-            })
-            .collect();
         let name = match spec.world {
             World::Driving => format!("driving-s{}", spec.seed),
             World::Room => format!("room-s{}-t{}", spec.seed, spec.take),
@@ -246,9 +244,10 @@ impl SyntheticSequence {
                     },
                 },
                 frame_times_ns,
-                imu,
-                ground_truth,
+                imu: Vec::new(),
+                ground_truth: Vec::new(),
             },
+            samples,
             spec,
             scene: Arc::new(scene),
             camera,
@@ -315,6 +314,30 @@ impl Sequence for SyntheticSequence {
     }
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {
         Box::new((start..self.streams.frame_times_ns.len()).map(move |i| Ok(self.render_frame(i))))
+    }
+    fn imu_count(&self) -> usize {
+        self.samples.len()
+    }
+    fn imu_span_ns(&self) -> Option<(i64, i64)> {
+        self.samples.span_ns()
+    }
+    fn imu_covering(&self, t0_ns: i64, t1_ns: i64) -> Cow<'_, [ImuSample]> {
+        Cow::Owned(self.samples.imu_covering(t0_ns, t1_ns, &self.trajectory))
+    }
+    fn imu_all(&self) -> Cow<'_, [ImuSample]> {
+        Cow::Owned(self.samples.imu_all(&self.trajectory))
+    }
+    fn ground_truth_count(&self) -> usize {
+        self.samples.len()
+    }
+    fn ground_truth_covering(&self, t0_ns: i64, t1_ns: i64) -> Cow<'_, [PoseStamped]> {
+        Cow::Owned(
+            self.samples
+                .ground_truth_covering(t0_ns, t1_ns, &self.trajectory),
+        )
+    }
+    fn ground_truth_all(&self) -> Cow<'_, [PoseStamped]> {
+        Cow::Owned(self.samples.ground_truth_all(&self.trajectory))
     }
 }
 
