@@ -476,8 +476,11 @@ pub fn run_into(
     degrade: DegradeConfig,
     sink: &mut dyn FrameSink,
 ) -> Result<Vec<FrameResult>, PipelineError> {
+    let stride = pairing_for(models)?.frame_stride.max(1);
     let mut stepper = Stepper::new(seq, models, degrade)?;
-    let mut out = Vec::new();
+    // One result per pair (fewer where frames are dropped): reserved once, so a long run's
+    // results do not carry a doubling vector's slack.
+    let mut out = Vec::with_capacity(seq.frame_count().div_ceil(stride).saturating_sub(1));
     while let Some(r) = stepper.step(models) {
         let r = r?;
         sink.frame(&r).map_err(|source| PipelineError::Sink {

@@ -419,8 +419,9 @@ mod tests {
         cells
     }
 
-    /// Samples of `kept` equal those of `full` wherever either is nearer than `near_m` and both
-    /// are at least `far_m` elsewhere; returns (samples on the road, samples beyond `near_m`).
+    /// Samples of `kept` equal those of `full` wherever either is nearer than `near_m` (the arc
+    /// length where the distance is under [`RoadField::ARC_LENGTH_M`], the only place the
+    /// ground reads it) and both are at least `far_m` elsewhere; returns (samples on the road, samples beyond `near_m`).
     fn samples_agree(
         full: &RoadField,
         kept: &RoadField,
@@ -437,7 +438,10 @@ mod tests {
             let (d, along) = full.sample(x, y);
             let (dk, along_k) = kept.sample(x, y);
             if d < near_m || dk < near_m {
-                assert_eq!((d, along), (dk, along_k), "seed {seed} at ({x}, {y})");
+                assert_eq!(d, dk, "seed {seed} at ({x}, {y})");
+                if d < RoadField::ARC_LENGTH_M {
+                    assert_eq!(along, along_k, "seed {seed} at ({x}, {y})");
+                }
                 near += usize::from(d < ROAD_HALF_WIDTH_M);
             } else {
                 assert!(
@@ -454,8 +458,9 @@ mod tests {
     /// tiles beyond the building clearance it places the same town (every sample nearer than
     /// the clearance margin exact, the rest still beyond the clearance); forgetting the far
     /// cells after placement keeps every sample nearer than the sidewalk margin exact
-    /// (distance and arc length, so asphalt, markings and sidewalk shade the same) and the
-    /// rest beyond the sidewalk (grass either way), while letting go of most tiles.
+    /// (distance, and the arc length near the centre line, so asphalt, markings and sidewalk
+    /// shade the same) and the rest beyond the sidewalk (grass either way), while letting go of
+    /// most tiles and of a good part of the kept tiles' arc lengths.
     #[test]
     fn road_field_without_far_tiles_keeps_placement_and_shading_exact() {
         for seed in [3u64, 101] {
@@ -482,6 +487,12 @@ mod tests {
             let mut forgotten_after = full.clone();
             let forgotten = forgotten_after.forget_beyond(GRASS_FIELD_M);
             assert_eq!(kept.tiles_with_cells(), before - forgotten);
+            assert!(
+                kept.tiles_with_arc_length() * 4 < kept.tiles_with_cells() * 3,
+                "seed {seed}: {} of {} kept tiles keep arc lengths",
+                kept.tiles_with_arc_length(),
+                kept.tiles_with_cells()
+            );
             assert!(
                 forgotten * 2 > before,
                 "seed {seed}: only {forgotten} of {before} tiles forgotten"

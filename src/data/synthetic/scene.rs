@@ -239,7 +239,16 @@ struct Grid {
     cell_m: f32,
     nx: usize,
     ny: usize,
-    cells: Vec<Vec<u32>>,
+    /// Cell `c`'s primitives are `members[starts[c]..starts[c + 1]]`, in primitive order.
+    starts: Vec<u32>,
+    members: Vec<u32>,
+}
+
+impl Grid {
+    /// The primitives overlapping cell `c`, in primitive order.
+    fn cell(&self, c: usize) -> &[u32] {
+        &self.members[self.starts[c] as usize..self.starts[c + 1] as usize]
+    }
 }
 
 impl Grid {
@@ -303,19 +312,43 @@ impl Scene {
         }
         let nx = (((max[0] - min[0]) / cell_m).ceil() as usize).max(1);
         let ny = (((max[1] - min[1]) / cell_m).ceil() as usize).max(1);
-        let mut cells = vec![Vec::new(); nx * ny];
-        for (i, p) in primitives.iter().enumerate() {
-            let (b, _) = p.shape.bounds_xy();
-            let cx0 = (((b[0] - min[0]) / cell_m).floor() as usize).min(nx - 1);
-            let cy0 = (((b[1] - min[1]) / cell_m).floor() as usize).min(ny - 1);
-            let cx1 = (((b[2] - min[0]) / cell_m).floor() as usize).min(nx - 1);
-            let cy1 = (((b[3] - min[1]) / cell_m).floor() as usize).min(ny - 1);
+        // Each primitive's cell rectangle, then the cells' lists in one array (compressed rows:
+        // a cell's primitives in primitive order, an empty cell costs one offset).
+        let rects: Vec<[usize; 4]> = primitives
+            .iter()
+            .map(|p| {
+                let (b, _) = p.shape.bounds_xy();
+                [
+                    (((b[0] - min[0]) / cell_m).floor() as usize).min(nx - 1),
+                    (((b[1] - min[1]) / cell_m).floor() as usize).min(ny - 1),
+                    (((b[2] - min[0]) / cell_m).floor() as usize).min(nx - 1),
+                    (((b[3] - min[1]) / cell_m).floor() as usize).min(ny - 1),
+                ]
+            })
+            .collect();
+        let mut starts = vec![0u32; nx * ny + 1];
+        for &[cx0, cy0, cx1, cy1] in &rects {
             for cy in cy0..=cy1 {
                 for cx in cx0..=cx1 {
-                    cells[cy * nx + cx].push(i as u32);
+                    starts[cy * nx + cx + 1] += 1;
                 }
             }
         }
+        for c in 0..nx * ny {
+            starts[c + 1] += starts[c];
+        }
+        let mut fill: Vec<u32> = starts[..nx * ny].to_vec();
+        let mut members = vec![0u32; starts[nx * ny] as usize];
+        for (i, &[cx0, cy0, cx1, cy1]) in rects.iter().enumerate() {
+            for cy in cy0..=cy1 {
+                for cx in cx0..=cx1 {
+                    let slot = &mut fill[cy * nx + cx];
+                    members[*slot as usize] = i as u32;
+                    *slot += 1;
+                }
+            }
+        }
+        drop((rects, fill));
         Self {
             primitives,
             ground,
@@ -325,7 +358,8 @@ impl Scene {
                 cell_m,
                 nx,
                 ny,
-                cells,
+                starts,
+                members,
             },
         }
     }
@@ -343,7 +377,7 @@ impl Scene {
         }
         let g = &self.grid;
         let test_cell = |cell: usize, t_best: &mut f32, best: &mut Option<Hit>| {
-            for &pi in &g.cells[cell] {
+            for &pi in g.cell(cell) {
                 let prim = &self.primitives[pi as usize];
                 if let Some((t, normal, uv)) = prim.shape.intersect(o, d, *t_best) {
                     *t_best = t;

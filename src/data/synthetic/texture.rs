@@ -97,24 +97,63 @@ pub struct RoadField {
     pub nx: usize,
     /// Rows.
     pub ny: usize,
-    /// Tiles of `TILE x TILE` cells, row-major over the field; a tile no segment came within
-    /// `CAP_M` of holds no cells (all at the cap), nor does one wholly far out on one side
-    /// ([`RoadField::fill`], [`RoadField::forget_beyond`]), so the field's memory follows the
-    /// drive's length, not the area of its bounding box.
-    tiles: Vec<Tile>,
+    /// Tiles of `TILE x TILE` cells, row-major over the field, each a [`TileRef`]: a tile no
+    /// segment came within `CAP_M` of holds no cells (all at the cap), nor does one wholly far
+    /// out on one side ([`RoadField::fill`], [`RoadField::forget_beyond`]), so the field's
+    /// memory follows the drive's length, not the area of its bounding box.
+    tiles: Vec<TileRef>,
     tiles_x: usize,
+    /// Cells of the tiles that hold distance and arc length, in tile order.
+    cells: Vec<RoadTile>,
+    /// Distances of the tiles whose arc length is never read (wholly on one side, at least
+    /// [`RoadField::ARC_LENGTH_M`] out, after [`RoadField::forget_beyond`]), in tile order.
+    dists: Vec<[f32; TILE * TILE]>,
 }
 
-/// A tile of the field: its cells, or one distance for all of them (arc length 0).
-#[derive(Debug, Clone)]
-enum Tile {
+/// Where a tile's cells are: four bytes per tile, because most of a drive's bounding box is
+/// far from the drive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct TileRef(u32);
+
+impl TileRef {
+    /// Every cell at `+CAP_M` (left of the drive, or beyond every segment).
+    const LEFT_CAP: Self = Self(u32::MAX);
+    /// Every cell at `-CAP_M`.
+    const RIGHT_CAP: Self = Self(u32::MAX - 1);
+    /// Index bit of the distance-only pool.
+    const DIST_ONLY: u32 = 1 << 31;
+
+    fn uniform(cap: f32) -> Self {
+        if cap < 0.0 {
+            Self::RIGHT_CAP
+        } else {
+            Self::LEFT_CAP
+        }
+    }
+
+    fn decode(self) -> TileData {
+        match self {
+            Self::LEFT_CAP => TileData::Uniform(RoadField::CAP_M),
+            Self::RIGHT_CAP => TileData::Uniform(-RoadField::CAP_M),
+            Self(r) if r & Self::DIST_ONLY != 0 => TileData::Dist((r & !Self::DIST_ONLY) as usize),
+            Self(r) => TileData::Cells(r as usize),
+        }
+    }
+}
+
+/// A decoded [`TileRef`].
+enum TileData {
     Uniform(f32),
-    Cells(Box<RoadTile>),
+    Cells(usize),
+    Dist(usize),
 }
 
 /// Cells per tile side (4 m): small enough that most of the field beyond the sidewalk can be
 /// let go once the town is placed ([`RoadField::forget_beyond`]).
 const TILE: usize = 8;
+
+/// Tiles filled at once by [`RoadField::fill`] (on all threads) before they are packed.
+const FILL_BATCH: usize = 4096;
 
 /// Signed distance to the centreline (left positive, metres, capped at `CAP_M`) and arc length
 /// of the nearest centreline point (metres) of a tile's cells.
@@ -128,6 +167,10 @@ impl RoadField {
     /// Distance cap, metres.
     pub const CAP_M: f32 = 30.0;
 
+    /// Beyond this distance the arc length is not kept by [`RoadField::forget_beyond`]: the
+    /// ground reads it only for the centre line's dashes (under 0.08 m), so a wide margin.
+    pub const ARC_LENGTH_M: f32 = 2.0;
+
     /// A field of `nx x ny` cells of `res_m` metres from `origin`, every cell at the cap.
     pub fn new(origin: [f32; 2], res_m: f32, nx: usize, ny: usize) -> Self {
         let tiles_x = nx.div_ceil(TILE);
@@ -136,8 +179,10 @@ impl RoadField {
             res_m,
             nx,
             ny,
-            tiles: vec![Tile::Uniform(Self::CAP_M); tiles_x * ny.div_ceil(TILE)],
+            tiles: vec![TileRef::LEFT_CAP; tiles_x * ny.div_ceil(TILE)],
             tiles_x,
+            cells: Vec::new(),
+            dists: Vec::new(),
         }
     }
 
@@ -148,21 +193,24 @@ impl RoadField {
         )
     }
 
-    /// Cell `(i, j)`: signed distance and arc length.
+    /// Cell `(i, j)`: signed distance and arc length (0 where the tile keeps no arc length).
     pub fn cell(&self, i: usize, j: usize) -> (f32, f32) {
         let (t, c) = self.index(i, j);
-        match &self.tiles[t] {
-            Tile::Cells(tile) => (tile.dist_m[c], tile.along_m[c]),
-            Tile::Uniform(d) => (*d, 0.0),
+        match self.tiles[t].decode() {
+            TileData::Cells(k) => (self.cells[k].dist_m[c], self.cells[k].along_m[c]),
+            TileData::Dist(k) => (self.dists[k][c], 0.0),
+            TileData::Uniform(d) => (d, 0.0),
         }
     }
 
-    /// Tiles that hold their cells.
+    /// Tiles that hold their cells (distances, with or without arc lengths).
     pub fn tiles_with_cells(&self) -> usize {
-        self.tiles
-            .iter()
-            .filter(|t| matches!(t, Tile::Cells(_)))
-            .count()
+        self.cells.len() + self.dists.len()
+    }
+
+    /// Tiles that hold arc lengths.
+    pub fn tiles_with_arc_length(&self) -> usize {
+        self.cells.len()
     }
 
     /// Lets go of the cells of every tile that lies, with the one-cell ring around it, wholly on
@@ -170,60 +218,103 @@ impl RoadField {
     /// that side. Every bilinear sample touching such a tile reads corners on one side at least
     /// `min_m` away, before and after, so [`RoadField::sample`] stays exact wherever it returns
     /// less than `min_m` and stays at least `min_m` elsewhere (there the nearest arc length
-    /// reads 0). Returns the tiles let go.
+    /// reads 0). The tiles that, with their ring, lie wholly on one side at least
+    /// [`RoadField::ARC_LENGTH_M`] out keep their distances only: the arc length `sample`
+    /// returns stays exact wherever its distance is under that. Returns the tiles let go.
     pub fn forget_beyond(&mut self, min_m: f32) -> usize {
-        let far: Vec<Option<f32>> = (0..self.tiles.len())
+        let dist = |i: usize, j: usize| self.cell(i, j).0;
+        // Per tile holding cells: its cap when it goes, whether it keeps its arc lengths.
+        let verdicts: Vec<(usize, Option<f32>, bool)> = (0..self.tiles.len())
+            .filter(|&t| !matches!(self.tiles[t].decode(), TileData::Uniform(_)))
             .map(|t| {
-                if !matches!(self.tiles[t], Tile::Cells(_)) {
-                    return None;
-                }
-                self.far_side(t, min_m, |i, j| self.cell(i, j).0)
+                let cap = self.far_side(t, min_m, dist);
+                let arc = matches!(self.tiles[t].decode(), TileData::Cells(_))
+                    && self.far_side(t, Self::ARC_LENGTH_M, dist).is_none();
+                (t, cap, arc)
             })
             .collect();
+        // The cells pool is in tile order and only shrinks, so it compacts in place; the
+        // distance-only tiles go to a new pool.
+        let mut dists = Vec::with_capacity(self.dists.len());
+        let mut cells_kept = 0usize;
         let mut forgotten = 0;
-        for (tile, cap) in self.tiles.iter_mut().zip(far) {
+        for (t, cap, arc) in verdicts {
+            let data = self.tiles[t].decode();
             if let Some(cap) = cap {
-                *tile = Tile::Uniform(cap);
+                self.tiles[t] = TileRef::uniform(cap);
                 forgotten += 1;
+                continue;
             }
+            let dist_only = |d: [f32; TILE * TILE], dists: &mut Vec<_>| {
+                dists.push(d);
+                TileRef(TileRef::DIST_ONLY | (dists.len() - 1) as u32)
+            };
+            self.tiles[t] = match data {
+                TileData::Cells(k) if arc => {
+                    self.cells.swap(cells_kept, k);
+                    cells_kept += 1;
+                    TileRef((cells_kept - 1) as u32)
+                }
+                TileData::Cells(k) => dist_only(self.cells[k].dist_m, &mut dists),
+                TileData::Dist(k) => dist_only(self.dists[k], &mut dists),
+                TileData::Uniform(d) => TileRef::uniform(d),
+            };
         }
+        self.cells.truncate(cells_kept);
+        self.cells.shrink_to_fit();
+        dists.shrink_to_fit();
+        self.dists = dists;
         forgotten
     }
-
     /// Fills every tile from `cell(i, j)` (signed distance, arc length; `(CAP_M, 0)` where no
     /// segment reaches), keeping no cells for the tiles [`RoadField::forget_beyond`] would let
     /// go at `min_m`, so those are never held (the same field as filling all and then
-    /// forgetting). Tiles are filled in parallel; `cell` must not depend on the order.
+    /// forgetting). Tiles are filled in parallel, in batches packed in tile order; `cell` must
+    /// not depend on the order.
     pub fn fill(&mut self, min_m: f32, cell: impl Fn(usize, usize) -> (f32, f32) + Sync) {
         use rayon::prelude::*;
-        let tiles: Vec<Tile> = (0..self.tiles.len())
-            .into_par_iter()
-            .map(|t| {
-                let (tx, ty) = (t % self.tiles_x, t / self.tiles_x);
-                let mut tile = RoadTile {
-                    dist_m: [Self::CAP_M; TILE * TILE],
-                    along_m: [0.0; TILE * TILE],
-                };
-                let mut reached = false;
-                for j in ty * TILE..((ty + 1) * TILE).min(self.ny) {
-                    for i in tx * TILE..((tx + 1) * TILE).min(self.nx) {
-                        let (d, along) = cell(i, j);
-                        let c = (j % TILE) * TILE + i % TILE;
-                        tile.dist_m[c] = d;
-                        tile.along_m[c] = along;
-                        reached |= d != Self::CAP_M || along != 0.0;
+        self.cells.clear();
+        self.dists.clear();
+        for batch in (0..self.tiles.len()).step_by(FILL_BATCH) {
+            let end = (batch + FILL_BATCH).min(self.tiles.len());
+            let filled: Vec<(usize, Result<RoadTile, f32>)> = (batch..end)
+                .into_par_iter()
+                .filter_map(|t| {
+                    let (tx, ty) = (t % self.tiles_x, t / self.tiles_x);
+                    let mut tile = RoadTile {
+                        dist_m: [Self::CAP_M; TILE * TILE],
+                        along_m: [0.0; TILE * TILE],
+                    };
+                    let mut reached = false;
+                    for j in ty * TILE..((ty + 1) * TILE).min(self.ny) {
+                        for i in tx * TILE..((tx + 1) * TILE).min(self.nx) {
+                            let (d, along) = cell(i, j);
+                            let c = (j % TILE) * TILE + i % TILE;
+                            tile.dist_m[c] = d;
+                            tile.along_m[c] = along;
+                            reached |= d != Self::CAP_M || along != 0.0;
+                        }
                     }
-                }
-                if !reached {
-                    return Tile::Uniform(Self::CAP_M);
-                }
-                match self.far_side(t, min_m, |i, j| cell(i, j).0) {
-                    Some(cap) => Tile::Uniform(cap),
-                    None => Tile::Cells(Box::new(tile)),
-                }
-            })
-            .collect();
-        self.tiles = tiles;
+                    if !reached {
+                        return Some((t, Err(Self::CAP_M)));
+                    }
+                    Some(match self.far_side(t, min_m, |i, j| cell(i, j).0) {
+                        Some(cap) => (t, Err(cap)),
+                        None => (t, Ok(tile)),
+                    })
+                })
+                .collect();
+            for (t, tile) in filled {
+                self.tiles[t] = match tile {
+                    Ok(cells) => {
+                        self.cells.push(cells);
+                        TileRef((self.cells.len() - 1) as u32)
+                    }
+                    Err(cap) => TileRef::uniform(cap),
+                };
+            }
+        }
+        self.cells.shrink_to_fit();
     }
 
     /// The cap on tile `t`'s side when the tile's cells and the one-cell ring around it (as
