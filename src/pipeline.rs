@@ -244,8 +244,73 @@ pub struct ModelFrame {
     /// Selection rate per modality (concatenation order), fused models only.
     pub selection_rates: Option<Vec<f32>>,
     /// The whole mask `[a1; a2]`, fused models only, in 256 levels ([`mask_levels`]): what
-    /// the heatmap and the panel draw, a quarter of the floats' memory over a long run.
-    pub mask: Option<Vec<u8>>,
+    /// the heatmap and the panel draw; a hard mask's levels are kept as bits.
+    pub mask: Option<MaskLevels>,
+}
+
+/// A mask in 256 levels ([`mask_levels`]) as a long run keeps it: a hard mask, whose levels are
+/// all 0 or 255, packed eight values per byte (a sixteenth of its levels' memory).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum MaskLevels {
+    /// Every value 0 or 255: bit `i % 8` of byte `i / 8` set where value `i` is 255.
+    Binary {
+        /// Number of values.
+        len: usize,
+        /// The packed bits.
+        bits: Box<[u8]>,
+    },
+    /// The levels themselves.
+    Levels(Box<[u8]>),
+}
+
+impl MaskLevels {
+    /// The levels of `mask`, packed when they are all 0 or 255.
+    pub fn new(mask: &[f32]) -> Self {
+        let levels = mask_levels(mask);
+        if levels.iter().all(|&v| v == 0 || v == 255) {
+            let mut bits = vec![0u8; levels.len().div_ceil(8)];
+            for (i, &v) in levels.iter().enumerate() {
+                bits[i / 8] |= u8::from(v == 255) << (i % 8);
+            }
+            Self::Binary {
+                len: levels.len(),
+                bits: bits.into_boxed_slice(),
+            }
+        } else {
+            Self::Levels(levels.into_boxed_slice())
+        }
+    }
+
+    /// Number of values.
+    pub fn len(&self) -> usize {
+        match self {
+            Self::Binary { len, .. } => *len,
+            Self::Levels(v) => v.len(),
+        }
+    }
+
+    /// Whether the mask has no values.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Value `i`'s level.
+    pub fn level(&self, i: usize) -> u8 {
+        match self {
+            Self::Binary { bits, .. } => 255 * ((bits[i / 8] >> (i % 8)) & 1),
+            Self::Levels(v) => v[i],
+        }
+    }
+
+    /// Every level, in order.
+    pub fn iter(&self) -> impl Iterator<Item = u8> + '_ {
+        (0..self.len()).map(|i| self.level(i))
+    }
+
+    /// Every level as a vector.
+    pub fn to_levels(&self) -> Vec<u8> {
+        self.iter().collect()
+    }
 }
 
 /// A mask's values in `[0, 1]` as levels 0-255 (rounded; a hard mask's 0 and 1 stay exact).
@@ -548,7 +613,7 @@ fn step_models(
         let (selection_rates, mask) = match &step.masks {
             Some(masks) => (
                 masks.selection_rates()?.into_iter().next(),
-                Some(mask_levels(&masks.full.flatten_all()?.to_vec1()?)),
+                Some(MaskLevels::new(&masks.full.flatten_all()?.to_vec1()?)),
             ),
             None => (None, None),
         };

@@ -76,12 +76,16 @@ fn run_results_keep_one_light_frame_per_frame_and_masks_in_levels() {
     for r in &results {
         let hard = r.models[0].mask.as_ref().unwrap();
         assert!(
-            hard.iter().all(|&v| v == 0 || v == 255),
+            hard.iter().all(|v| v == 0 || v == 255),
             "a hard mask is 0 or 1"
+        );
+        assert!(
+            matches!(hard, selectfusion::pipeline::MaskLevels::Binary { .. }),
+            "a hard mask is kept as bits"
         );
         let soft = r.models[1].mask.as_ref().unwrap();
         assert!(
-            soft.iter().any(|&v| v != 0 && v != 255),
+            soft.iter().any(|v| v != 0 && v != 255),
             "a soft mask has levels between"
         );
     }
@@ -90,6 +94,24 @@ fn run_results_keep_one_light_frame_per_frame_and_masks_in_levels() {
     assert_eq!(
         selectfusion::pipeline::mask_levels(&[-0.5, 0.0, 0.1, 0.5, 0.999, 1.0, 2.0]),
         vec![0, 0, 26, 128, 255, 255, 255]
+    );
+    // Packed and unpacked masks read back their levels, across byte boundaries.
+    let binary: Vec<f32> = (0..19).map(|i| ((i * 7 % 3) == 0) as u8 as f32).collect();
+    let packed = selectfusion::pipeline::MaskLevels::new(&binary);
+    assert!(matches!(
+        packed,
+        selectfusion::pipeline::MaskLevels::Binary { .. }
+    ));
+    assert_eq!(
+        packed.to_levels(),
+        selectfusion::pipeline::mask_levels(&binary)
+    );
+    let levels = [0.0, 0.3, 1.0];
+    let kept = selectfusion::pipeline::MaskLevels::new(&levels);
+    assert_eq!(kept.len(), 3);
+    assert_eq!(
+        kept.to_levels(),
+        selectfusion::pipeline::mask_levels(&levels)
     );
 }
 

@@ -207,7 +207,7 @@ fn view(r: &FrameResult, t0_ns: i64) -> FrameView {
                 ModelView {
                     position: p(&m.world_from_body),
                     rates: m.selection_rates.clone(),
-                    mask: m.mask.clone(),
+                    mask: m.mask.as_ref().map(|m| m.to_levels()),
                     translation_error_m,
                     rotation_error_deg,
                 }

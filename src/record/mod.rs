@@ -499,7 +499,20 @@ fn lidar_points(scan: &crate::sensors::LidarScan) -> rerun::Points3D {
         .with_radii([0.05f32])
 }
 
-/// Per masked model: the mask as a features x frames heatmap, and the selection rates against
+/// A grey image as PNG bytes.
+fn png_l8(pixels: &[u8], width: u32, height: u32) -> LogResult<Vec<u8>> {
+    use image::ImageEncoder;
+    let mut png = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut png).write_image(
+        pixels,
+        width,
+        height,
+        image::ExtendedColorType::L8,
+    )?;
+    Ok(png)
+}
+
+/// Per masked model: the mask as a features x frames heatmap (a PNG), and the selection rates against
 /// rotation and translation per frame as scatter plots (x: motion, y: rate, drawn upwards) and
 /// binned bar charts (the paper's correlation figure).
 fn log_masks(
@@ -508,7 +521,7 @@ fn log_masks(
     models: &[ModelRunner],
 ) -> LogResult {
     for (i, m) in models.iter().enumerate() {
-        let masks: Vec<&Vec<u8>> = results
+        let masks: Vec<&crate::pipeline::MaskLevels> = results
             .iter()
             .filter_map(|r| r.models[i].mask.as_ref())
             .collect();
@@ -518,13 +531,17 @@ fn log_masks(
         let (frames, features) = (masks.len(), masks[0].len());
         let mut pixels = vec![0u8; frames * features];
         for (x, mask) in masks.iter().enumerate() {
-            for (y, &level) in mask.iter().enumerate().take(features) {
+            for (y, level) in mask.iter().enumerate().take(features) {
                 pixels[y * frames + x] = level;
             }
         }
+        // PNG, lossless: a long run's heatmap is megabytes of raw levels that the recording's
+        // encoder would copy several times over; the levels of a hard mask compress to little.
+        let png = png_l8(&pixels, frames as u32, features as u32)?;
+        drop(pixels);
         rec.log_static(
             mask_heatmap(&m.name),
-            &rerun::Image::from_l8(pixels, [frames as u32, features as u32]),
+            &rerun::EncodedImage::from_file_contents(png).with_media_type(rerun::MediaType::png()),
         )?;
         let names: Vec<&str> = m.config().modalities().iter().map(|x| x.name()).collect();
         let Some(corr) = crate::analysis::masks::motion_correlation(results, i, &names) else {
