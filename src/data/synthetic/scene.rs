@@ -348,7 +348,6 @@ impl Scene {
                 }
             }
         }
-        drop((rects, fill));
         Self {
             primitives,
             ground,

@@ -279,7 +279,7 @@ impl RoadField {
             let end = (batch + FILL_BATCH).min(self.tiles.len());
             let filled: Vec<(usize, Result<RoadTile, f32>)> = (batch..end)
                 .into_par_iter()
-                .filter_map(|t| {
+                .map(|t| {
                     let (tx, ty) = (t % self.tiles_x, t / self.tiles_x);
                     let mut tile = RoadTile {
                         dist_m: [Self::CAP_M; TILE * TILE],
@@ -296,12 +296,12 @@ impl RoadField {
                         }
                     }
                     if !reached {
-                        return Some((t, Err(Self::CAP_M)));
+                        return (t, Err(Self::CAP_M));
                     }
-                    Some(match self.far_side(t, min_m, |i, j| cell(i, j).0) {
+                    match self.far_side(t, min_m, |i, j| cell(i, j).0) {
                         Some(cap) => (t, Err(cap)),
                         None => (t, Ok(tile)),
-                    })
+                    }
                 })
                 .collect();
             for (t, tile) in filled {

@@ -31,9 +31,8 @@ pub struct WindowedStreams {
 }
 
 impl WindowedStreams {
-    /// Runs the simulation once from 0 to `t_end_secs` at `rate_hz` along `trajectory`, saving
-    /// its state at every chunk start (the draws only: the trajectory is evaluated when a
-    /// chunk is made).
+    /// Runs the simulation's draws once from 0 to `t_end_secs` at `rate_hz`, saving its state
+    /// at every chunk start (the trajectory is evaluated only when a chunk is made).
     pub fn new(t_end_secs: f64, rate_hz: f64, noise: &ImuNoise, rng: ChaCha8Rng) -> Self {
         let len = imu_sample_count(t_end_secs, rate_hz);
         let mut sim = ImuSimulator::new(noise, rate_hz, rng);
@@ -71,17 +70,22 @@ impl WindowedStreams {
         covering_indices(self.len, |k| self.time_ns(k), t0_ns, t1_ns)
     }
 
+    /// Chunk `c`'s samples, simulated from its saved state.
+    fn make_chunk(&self, c: usize, trajectory: &SplineTrajectory) -> Vec<ImuSample> {
+        let mut sim = self.chunk_starts[c].clone();
+        let end = ((c + 1) * CHUNK).min(self.len);
+        (sim.next_index()..end)
+            .map(|_| sim.next_sample(trajectory))
+            .collect()
+    }
+
     /// Chunk `c`, made from its saved state or taken from the cache.
     fn chunk(&self, c: usize, trajectory: &SplineTrajectory) -> Arc<[ImuSample]> {
         let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
         if let Some((_, samples)) = cache.iter().find(|(k, _)| *k == c) {
             return samples.clone();
         }
-        let mut sim = self.chunk_starts[c].clone();
-        let end = ((c + 1) * CHUNK).min(self.len);
-        let samples: Arc<[ImuSample]> = (sim.next_index()..end)
-            .map(|_| sim.next_sample(trajectory))
-            .collect();
+        let samples: Arc<[ImuSample]> = self.make_chunk(c, trajectory).into();
         if cache.len() == CACHED_CHUNKS {
             cache.remove(0);
         }
@@ -118,19 +122,12 @@ impl WindowedStreams {
 
     /// Every IMU sample.
     pub fn imu_all(&self, trajectory: &SplineTrajectory) -> Vec<ImuSample> {
-        match self.len {
-            0 => Vec::new(),
-            n => {
-                // Chunk by chunk without the cache, so the whole stream is made once.
-                let mut out = Vec::with_capacity(n);
-                for start in &self.chunk_starts {
-                    let mut sim = start.clone();
-                    let end = (sim.next_index() + CHUNK).min(n);
-                    out.extend((sim.next_index()..end).map(|_| sim.next_sample(trajectory)));
-                }
-                out
-            }
+        // Chunk by chunk without the cache, so the whole stream is made once.
+        let mut out = Vec::with_capacity(self.len);
+        for c in 0..self.chunk_starts.len() {
+            out.extend(self.make_chunk(c, trajectory));
         }
+        out
     }
 
     fn pose(&self, k: usize, trajectory: &SplineTrajectory) -> PoseStamped {
