@@ -44,67 +44,110 @@ fn sample_path(traj: &SplineTrajectory, t_end: f64) -> Vec<PathPoint> {
 struct Segment {
     a: PathPoint,
     b: PathPoint,
-    i: (usize, usize),
-    j: (usize, usize),
+    i: (u32, u32),
+    j: (u32, u32),
 }
 
-/// The road field of `path`, without the cells of tiles that lie wholly beyond `forget_m` on
-/// one side ([`RoadField::fill`]). Each cell takes, of the segments whose cap-wide box holds
-/// it and in path order, the first nearest one (signed: left of the drive positive, so
-/// bilinear sampling stays exact across the centreline, where the lane marking is drawn).
-fn build_road_field(path: &[PathPoint], forget_m: f32) -> RoadField {
-    const RES_M: f32 = 0.5;
-    // Cells per side of a bucket of the segment index.
-    const BUCKET: usize = 32;
-    let cap = RoadField::CAP_M;
-    let (mut minx, mut miny, mut maxx, mut maxy) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
-    for p in path {
-        minx = minx.min(p.x);
-        miny = miny.min(p.y);
-        maxx = maxx.max(p.x);
-        maxy = maxy.max(p.y);
-    }
-    let origin = [minx - cap - 2.0, miny - cap - 2.0];
-    let nx = ((maxx - minx + 2.0 * cap + 4.0) / RES_M).ceil() as usize;
-    let ny = ((maxy - miny + 2.0 * cap + 4.0) / RES_M).ceil() as usize;
-    let mut field = RoadField::new(origin, RES_M, nx, ny);
-    let pairs: Vec<(PathPoint, PathPoint)> = if path.len() == 1 {
-        vec![(path[0], path[0])]
-    } else {
-        path.windows(2).map(|w| (w[0], w[1])).collect()
-    };
-    let segments: Vec<Segment> = pairs
-        .into_iter()
-        .map(|(a, b)| {
-            let i0 = (((a.x.min(b.x) - cap - origin[0]) / RES_M).floor().max(0.0)) as usize;
-            let i1 = (((a.x.max(b.x) + cap - origin[0]) / RES_M).ceil() as usize).min(nx - 1);
-            let j0 = (((a.y.min(b.y) - cap - origin[1]) / RES_M).floor().max(0.0)) as usize;
-            let j1 = (((a.y.max(b.y) + cap - origin[1]) / RES_M).ceil() as usize).min(ny - 1);
-            Segment {
-                a,
-                b,
-                i: (i0, i1),
-                j: (j0, j1),
-            }
-        })
-        .collect();
-    // Which segments reach each bucket, in path order.
-    let buckets_x = nx.div_ceil(BUCKET);
-    let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); buckets_x * ny.div_ceil(BUCKET)];
-    for (k, s) in segments.iter().enumerate() {
-        for bj in s.j.0 / BUCKET..=s.j.1 / BUCKET {
-            for bi in s.i.0 / BUCKET..=s.i.1 / BUCKET {
-                buckets[bj * buckets_x + bi].push(k as u32);
+/// The drive's centreline as the road field's cells are made from it: the segments, and per
+/// bucket of cells the segments whose cap-wide box reaches it, in path order. What a town keeps
+/// to make the road field's tiles around the camera while it renders ([`RoadWindow`]).
+pub struct RoadSource {
+    /// Geometry of the field (origin, cell size, cells); holds no tiles.
+    geometry: RoadField,
+    segments: Vec<Segment>,
+    buckets_x: usize,
+    /// Segments of bucket `b`: `members[starts[b]..starts[b + 1]]`.
+    starts: Vec<u32>,
+    members: Vec<u32>,
+}
+
+/// Cells per side of a bucket of the segment index (32 m).
+const BUCKET: usize = 64;
+
+impl RoadSource {
+    /// The source of `path`'s road field.
+    fn new(path: &[PathPoint]) -> Self {
+        const RES_M: f32 = 0.5;
+        let cap = RoadField::CAP_M;
+        let (mut minx, mut miny, mut maxx, mut maxy) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
+        for p in path {
+            minx = minx.min(p.x);
+            miny = miny.min(p.y);
+            maxx = maxx.max(p.x);
+            maxy = maxy.max(p.y);
+        }
+        let origin = [minx - cap - 2.0, miny - cap - 2.0];
+        let nx = ((maxx - minx + 2.0 * cap + 4.0) / RES_M).ceil() as usize;
+        let ny = ((maxy - miny + 2.0 * cap + 4.0) / RES_M).ceil() as usize;
+        let pairs: Vec<(PathPoint, PathPoint)> = if path.len() == 1 {
+            vec![(path[0], path[0])]
+        } else {
+            path.windows(2).map(|w| (w[0], w[1])).collect()
+        };
+        let segments: Vec<Segment> = pairs
+            .into_iter()
+            .map(|(a, b)| {
+                let i0 = (((a.x.min(b.x) - cap - origin[0]) / RES_M).floor().max(0.0)) as usize;
+                let i1 = (((a.x.max(b.x) + cap - origin[0]) / RES_M).ceil() as usize).min(nx - 1);
+                let j0 = (((a.y.min(b.y) - cap - origin[1]) / RES_M).floor().max(0.0)) as usize;
+                let j1 = (((a.y.max(b.y) + cap - origin[1]) / RES_M).ceil() as usize).min(ny - 1);
+                Segment {
+                    a,
+                    b,
+                    i: (i0 as u32, i1 as u32),
+                    j: (j0 as u32, j1 as u32),
+                }
+            })
+            .collect();
+        // Which segments reach each bucket, in path order, as compressed rows.
+        let buckets_x = nx.div_ceil(BUCKET);
+        let n_buckets = buckets_x * ny.div_ceil(BUCKET);
+        let buckets_of = |s: &Segment| {
+            let (i, j) = (s.i, s.j);
+            (j.0 as usize / BUCKET..=j.1 as usize / BUCKET).flat_map(move |bj| {
+                (i.0 as usize / BUCKET..=i.1 as usize / BUCKET).map(move |bi| bj * buckets_x + bi)
+            })
+        };
+        let mut starts = vec![0u32; n_buckets + 1];
+        for s in &segments {
+            for b in buckets_of(s) {
+                starts[b + 1] += 1;
             }
         }
+        for b in 0..n_buckets {
+            starts[b + 1] += starts[b];
+        }
+        let mut fill: Vec<u32> = starts[..n_buckets].to_vec();
+        let mut members = vec![0u32; starts[n_buckets] as usize];
+        for (k, s) in segments.iter().enumerate() {
+            for b in buckets_of(s) {
+                members[fill[b] as usize] = k as u32;
+                fill[b] += 1;
+            }
+        }
+        Self {
+            geometry: RoadField::new(origin, RES_M, nx, ny),
+            segments,
+            buckets_x,
+            starts,
+            members,
+        }
     }
-    let cell = |i: usize, j: usize| -> (f32, f32) {
-        let mut best = (cap, 0.0f32);
-        let cx = origin[0] + (i as f32 + 0.5) * RES_M;
-        let cy = origin[1] + (j as f32 + 0.5) * RES_M;
-        for &k in &buckets[(j / BUCKET) * buckets_x + i / BUCKET] {
-            let Segment { a, b, i: ir, j: jr } = &segments[k as usize];
-            if i < ir.0 || i > ir.1 || j < jr.0 || j > jr.1 {
+
+    /// Cell `(i, j)`: of the segments whose cap-wide box holds it, in path order, the first
+    /// nearest one's signed distance (left of the drive positive, so bilinear sampling stays
+    /// exact across the centreline, where the lane marking is drawn) and arc length;
+    /// `(CAP_M, 0)` where none reaches.
+    fn cell(&self, i: usize, j: usize) -> (f32, f32) {
+        let g = &self.geometry;
+        let mut best = (RoadField::CAP_M, 0.0f32);
+        let cx = g.origin[0] + (i as f32 + 0.5) * g.res_m;
+        let cy = g.origin[1] + (j as f32 + 0.5) * g.res_m;
+        let b = (j / BUCKET) * self.buckets_x + i / BUCKET;
+        for &k in &self.members[self.starts[b] as usize..self.starts[b + 1] as usize] {
+            let Segment { a, b, i: ir, j: jr } = &self.segments[k as usize];
+            let (iu, ju) = (i as u32, j as u32);
+            if iu < ir.0 || iu > ir.1 || ju < jr.0 || ju > jr.1 {
                 continue;
             }
             let (sx, sy) = (b.x - a.x, b.y - a.y);
@@ -121,9 +164,61 @@ fn build_road_field(path: &[PathPoint], forget_m: f32) -> RoadField {
             }
         }
         best
-    };
-    field.fill(forget_m, cell);
-    field
+    }
+
+    /// The whole field, without the cells of tiles that lie wholly beyond `forget_m` on one
+    /// side ([`RoadField::fill`]).
+    fn whole_field(&self, forget_m: f32) -> RoadField {
+        let g = &self.geometry;
+        let mut field = RoadField::new(g.origin, g.res_m, g.nx, g.ny);
+        field.fill(forget_m, |i, j| self.cell(i, j));
+        field
+    }
+}
+
+/// The road field of `path`, without the cells of tiles that lie wholly beyond `forget_m` on
+/// one side ([`RoadField::fill`]).
+#[cfg(test)]
+fn build_road_field(path: &[PathPoint], forget_m: f32) -> RoadField {
+    RoadSource::new(path).whole_field(forget_m)
+}
+
+/// The road field the town's ground is shaded with, around the camera: a window of the field
+/// as the whole drive's field would be after placement ([`RoadField::forget_beyond`] at the
+/// sidewalk's margin), made again from the [`RoadSource`] when the camera nears its edge,
+/// keeping the tiles the old window and the new one share.
+pub struct RoadWindow {
+    source: Arc<RoadSource>,
+    field: Option<RoadField>,
+    /// Farthest distance from the camera a sample is read at (the camera's range).
+    range_m: f32,
+}
+
+/// How far the camera may move from a window's centre before the window is made again.
+const WINDOW_SLACK_M: f32 = 8.0;
+
+impl RoadWindow {
+    /// An empty window over `source` for a camera that reads the ground up to `range_m` away.
+    pub fn new(source: Arc<RoadSource>, range_m: f32) -> Self {
+        Self {
+            source,
+            field: None,
+            range_m,
+        }
+    }
+
+    /// The field around world `(x, y)`: every sample up to `range_m` from there reads what the
+    /// whole drive's field gives.
+    pub fn around(&mut self, x: f32, y: f32) -> &RoadField {
+        let reach = self.range_m + 1.0;
+        if self.field.as_ref().is_some_and(|f| f.covers(x, y, reach)) {
+            return self.field.as_ref().expect("checked above");
+        }
+        let mut next = RoadField::window(&self.source.geometry, x, y, reach + WINDOW_SLACK_M);
+        let source = &self.source;
+        next.fill_window(GRASS_FIELD_M, self.field.as_ref(), |i, j| source.cell(i, j));
+        self.field.insert(next)
+    }
 }
 
 const FACADE_COLOURS: [[f32; 3]; 8] = [
@@ -172,16 +267,29 @@ fn clear_of_road(
 /// distance the town's placement compares the road field against.
 const BUILDING_CLEARANCE_M: f32 = 8.5;
 
-/// Distance from the centreline beyond which the road field keeps no cells once the town is
-/// placed: the sidewalk's outer edge plus a margin.
+/// Distance from the centreline beyond which the road field the ground is shaded with keeps no
+/// cells ([`RoadWindow`]): the ground's shading only tells grass from sidewalk beyond the road,
+/// so the cells far out on one side can go (exact with a margin for rounding in the bilinear
+/// sample). The sidewalk's outer edge plus a margin.
 const GRASS_FIELD_M: f32 = SIDEWALK_OUTER_M + 0.5;
 
+/// A town: its scene (the ground shaded from a road field the caller passes to the renderer)
+/// and the source of its road field.
+pub struct Town {
+    /// Primitives and the ground.
+    pub scene: Scene,
+    /// What the ground's road field is made from ([`RoadWindow`]).
+    pub road: RoadSource,
+}
+
 /// Builds the town around `traj` (covering `t_end` seconds of it).
-pub fn build_town(traj: &SplineTrajectory, t_end: f64, rng: &mut impl Rng) -> Scene {
+pub fn build_town(traj: &SplineTrajectory, t_end: f64, rng: &mut impl Rng) -> Town {
     let path = sample_path(traj, t_end);
+    let road = RoadSource::new(&path);
     // Placement reads the field up to the building clearance; beyond it only "farther" counts,
-    // so the tiles wholly beyond it (with a margin for rounding) are never held.
-    let mut field = build_road_field(&path, BUILDING_CLEARANCE_M + 0.5);
+    // so the tiles wholly beyond it (with a margin for rounding) are never held. The whole
+    // field goes once the town is placed: the rendering makes windows of it.
+    let field = road.whole_field(BUILDING_CLEARANCE_M + 0.5);
     let mut prims: Vec<Primitive> = Vec::new();
     // Each side of the road gets its own frontage walk.
     for side in [1.0f32, -1.0] {
@@ -216,15 +324,14 @@ pub fn build_town(traj: &SplineTrajectory, t_end: f64, rng: &mut impl Rng) -> Sc
             }
         }
     }
-    // Placement is done; the ground's shading only tells grass from sidewalk beyond the road,
-    // so the cells far out on one side can go (exact with a margin for rounding in the
-    // bilinear sample).
-    field.forget_beyond(GRASS_FIELD_M);
+    drop(field);
     let ground = Material::TownGround {
-        field: Arc::new(field),
         seed: rng_seed(rng),
     };
-    Scene::new(prims, Some(ground), 4.0)
+    Town {
+        scene: Scene::new(prims, Some(ground), 4.0),
+        road,
+    }
 }
 
 /// A point of the drive with the directions to place things beside it.
@@ -452,6 +559,47 @@ mod tests {
             }
         }
         (near, far)
+    }
+
+    /// A road window, moved along the drive, samples what the whole drive's field after
+    /// placement samples (distance and arc length, bit for bit) everywhere within the camera's
+    /// range of where it was asked for, while holding fewer tiles than the whole field.
+    #[test]
+    fn road_window_samples_the_whole_field_within_range() {
+        for seed in [3u64, 101] {
+            let traj =
+                super::super::trajectory::generate_route(&mut rng_for(seed, "route", 0), 120.0);
+            let path = sample_path(&traj, 120.0);
+            let mut whole = build_road_field(&path, BUILDING_CLEARANCE_M + 0.5);
+            whole.forget_beyond(GRASS_FIELD_M);
+            let range_m = 90.0;
+            let mut window = RoadWindow::new(Arc::new(RoadSource::new(&path)), range_m);
+            let mut rng = rng_for(seed, "window-samples", 0);
+            let (mut made, mut last_origin) = (0, None);
+            for p in path.iter().step_by(7) {
+                let field = window.around(p.x, p.y);
+                assert!(field.covers(p.x, p.y, range_m + 1.0));
+                assert!(field.tiles_with_cells() < whole.tiles_with_cells());
+                let key = (field.tiles_with_cells(), field.tiles_with_arc_length());
+                if last_origin != Some(key) {
+                    made += 1;
+                    last_origin = Some(key);
+                }
+                for _ in 0..2000 {
+                    let r = range_m * rng.random::<f32>().sqrt();
+                    let a = rng.random_range(0.0..std::f32::consts::TAU);
+                    let (x, y) = (p.x + r * a.cos(), p.y + r * a.sin());
+                    assert_eq!(
+                        whole.sample(x, y),
+                        field.sample(x, y),
+                        "seed {seed} at ({x}, {y}), camera at ({}, {})",
+                        p.x,
+                        p.y
+                    );
+                }
+            }
+            assert!(made > 3, "seed {seed}: the window was made {made} times");
+        }
     }
 
     /// The tiled build equals the segment-by-segment raster in every cell; built without the

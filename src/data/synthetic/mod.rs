@@ -191,6 +191,8 @@ pub struct SyntheticSequence {
     trajectory: SplineTrajectory,
     /// The 100 Hz IMU and ground truth, produced by window.
     samples: WindowedStreams,
+    /// What the town's road field is made from, in windows around the camera (driving world).
+    road: Option<Arc<driving::RoadSource>>,
 }
 
 impl SyntheticSequence {
@@ -201,6 +203,7 @@ impl SyntheticSequence {
         let t_end = *frame_times_ns.last().unwrap_or(&0) as f64 * 1e-9;
         let WorldParts {
             scene,
+            road,
             trajectory,
             camera,
             lidar,
@@ -248,6 +251,7 @@ impl SyntheticSequence {
                 ground_truth: Vec::new(),
             },
             samples,
+            road: road.map(Arc::new),
             spec,
             scene: Arc::new(scene),
             camera,
@@ -272,16 +276,37 @@ impl SyntheticSequence {
         &self.trajectory
     }
 
-    /// Renders frame `index`.
+    /// Renders frame `index` (the road field made for this frame alone; [`Sequence::frames_from`]
+    /// carries it from frame to frame).
     pub fn render_frame(&self, index: usize) -> Frame {
+        self.render_frame_with(index, &mut self.road_window())
+    }
+
+    /// A road-field window for this sequence's camera, when the world has a road.
+    fn road_window(&self) -> Option<driving::RoadWindow> {
+        let source = self.road.as_ref()?;
+        Some(driving::RoadWindow::new(
+            Arc::clone(source),
+            self.camera.max_range_m,
+        ))
+    }
+
+    /// Renders frame `index`, shading the ground from `road` moved to the camera.
+    fn render_frame_with(&self, index: usize, road: &mut Option<driving::RoadWindow>) -> Frame {
         let t_ns = self.streams.frame_times_ns[index];
         let world_from_body = self.trajectory.world_from_body(t_ns as f64 * 1e-9);
         let cal = &self.streams.info.calibration;
+        let world_from_camera = world_from_body * cal.body_from_camera;
+        let at = world_from_camera.translation.vector;
+        let field = road
+            .as_mut()
+            .map(|w| w.around(at.x as f32, at.y as f32));
         let (image, depth) = render::render_camera(
             &self.scene,
             &self.camera,
-            &(world_from_body * cal.body_from_camera),
+            &world_from_camera,
             self.lighting,
+            field,
         );
         Frame {
             index,
@@ -313,7 +338,11 @@ impl Sequence for SyntheticSequence {
         &self.streams
     }
     fn frames_from(&self, start: usize) -> Box<dyn Iterator<Item = Result<Frame>> + Send + '_> {
-        Box::new((start..self.streams.frame_times_ns.len()).map(move |i| Ok(self.render_frame(i))))
+        let mut road = self.road_window();
+        Box::new(
+            (start..self.streams.frame_times_ns.len())
+                .map(move |i| Ok(self.render_frame_with(i, &mut road))),
+        )
     }
     fn imu_count(&self) -> usize {
         self.samples.len()
@@ -345,6 +374,7 @@ impl Sequence for SyntheticSequence {
 /// rigs and their mounting, the lighting.
 struct WorldParts {
     scene: Scene,
+    road: Option<driving::RoadSource>,
     trajectory: SplineTrajectory,
     camera: CameraRig,
     lidar: Option<LidarRig>,
@@ -388,7 +418,7 @@ fn route(spec: &SyntheticSpec) -> Result<(SplineTrajectory, usize, i64)> {
 
 /// The town built around the drive, the car's camera and LIDAR.
 fn driving_parts(spec: &SyntheticSpec, trajectory: SplineTrajectory, t_end: f64) -> WorldParts {
-    let scene = driving::build_town(&trajectory, t_end + 0.5, &mut rng_for(spec.seed, "town", 0));
+    let town = driving::build_town(&trajectory, t_end + 0.5, &mut rng_for(spec.seed, "town", 0));
     let camera = CameraRig::with_fov(spec.width, spec.height, DRIVING_HFOV_DEG, 90.0);
     let lidar = spec
         .lidar
@@ -399,7 +429,8 @@ fn driving_parts(spec: &SyntheticSpec, trajectory: SplineTrajectory, t_end: f64)
     );
     let body_from_lidar = Pose::translation(0.0, 0.0, 0.8);
     WorldParts {
-        scene,
+        scene: town.scene,
+        road: Some(town.road),
         trajectory,
         camera,
         lidar,
@@ -425,6 +456,7 @@ fn room_parts(spec: &SyntheticSpec, t_end: f64) -> WorldParts {
     );
     WorldParts {
         scene: room.scene,
+        road: None,
         trajectory: traj,
         camera,
         lidar: None,

@@ -1,7 +1,7 @@
 //! Ray-cast rendering of a [`Scene`]: pinhole camera (RGB + z-depth) and a spinning LIDAR.
 
 use super::scene::{Scene, V3};
-use super::texture::Rgb;
+use super::texture::{RoadField, Rgb};
 use crate::geometry::Pose;
 use crate::sensors::{
     CameraIntrinsics, DepthImage, Image, LidarScan, PixelFormat, RangeProjection,
@@ -102,12 +102,14 @@ fn to_srgb8(c: f32) -> u8 {
 }
 
 /// Renders an RGB image and its z-depth (metres, 0 = nothing within range) from
-/// `world_from_camera`.
+/// `world_from_camera`; a town's ground is shaded from `road`, which must serve every sample
+/// within the rig's range of the camera ([`super::driving::RoadWindow::around`]).
 pub fn render_camera(
     scene: &Scene,
     rig: &CameraRig,
     world_from_camera: &Pose,
     lighting: Lighting,
+    road: Option<&RoadField>,
 ) -> (Image, DepthImage) {
     let (w, h) = (
         rig.intrinsics.width as usize,
@@ -140,7 +142,7 @@ pub fn render_camera(
                         let footprint = hit.t * rig.pixel_angle_rad / cos.sqrt();
                         let albedo = scene
                             .material(&hit)
-                            .map(|m| m.albedo(p, hit.uv, footprint))
+                            .map(|m| m.albedo(p, hit.uv, footprint, road))
                             .unwrap_or([0.5, 0.5, 0.5]);
                         let light = match lighting {
                             Lighting::Outdoor => super::texture::sun_shading(hit.normal),

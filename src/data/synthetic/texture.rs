@@ -2,8 +2,6 @@
 //! structured patterns (windows, planks, tiles, lane markings), filtered by the pixel footprint
 //! to limit aliasing.
 
-use std::sync::Arc;
-
 /// Linear RGB in `[0, 1]`.
 pub type Rgb = [f32; 3];
 
@@ -86,7 +84,10 @@ fn resolve(period_m: f32, footprint_m: f32) -> f32 {
     ((period_m / footprint_m.max(1e-6) - 2.0) / 2.0).clamp(0.0, 1.0)
 }
 
-/// Distance from each ground point to the drive's centreline, rastered once per world.
+/// Distance from each ground point to the drive's centreline, rastered in tiles: over the
+/// whole drive (the town's placement), or over a window of tiles around the camera (the
+/// rendering, [`RoadField::window`]), so what a drive holds while it renders does not grow with
+/// its length.
 #[derive(Debug, Clone)]
 pub struct RoadField {
     /// World xy of cell (0, 0).
@@ -97,12 +98,14 @@ pub struct RoadField {
     pub nx: usize,
     /// Rows.
     pub ny: usize,
-    /// Tiles of `TILE x TILE` cells, row-major over the field, each a [`TileRef`]: a tile no
+    /// Tiles of `TILE x TILE` cells, row-major over the window, each a [`TileRef`]: a tile no
     /// segment came within `CAP_M` of holds no cells (all at the cap), nor does one wholly far
     /// out on one side ([`RoadField::fill`], [`RoadField::forget_beyond`]), so the field's
     /// memory follows the drive's length, not the area of its bounding box.
     tiles: Vec<TileRef>,
-    tiles_x: usize,
+    /// The window's first tile column and row, and its size in tiles (the whole field's tiles
+    /// for a field made by [`RoadField::new`]).
+    window: TileRect,
     /// Cells of the tiles that hold distance and arc length, in tile order.
     cells: Vec<RoadTile>,
     /// Distances of the tiles whose arc length is never read (wholly on one side, at least
@@ -141,11 +144,41 @@ impl TileRef {
     }
 }
 
+/// A tile's data on its own (carried from one window to the next; boxed, so a window's
+/// uniform tiles take a few bytes each while it is made).
+enum TileValue {
+    Uniform(f32),
+    Cells(Box<RoadTile>),
+    Dist(Box<[f32; TILE * TILE]>),
+}
+
 /// A decoded [`TileRef`].
 enum TileData {
     Uniform(f32),
     Cells(usize),
     Dist(usize),
+}
+
+/// A rectangle of tiles: first column and row, columns and rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct TileRect {
+    x0: usize,
+    y0: usize,
+    nx: usize,
+    ny: usize,
+}
+
+impl TileRect {
+    fn contains(&self, tx: usize, ty: usize) -> bool {
+        tx >= self.x0 && ty >= self.y0 && tx < self.x0 + self.nx && ty < self.y0 + self.ny
+    }
+    fn len(&self) -> usize {
+        self.nx * self.ny
+    }
+    /// The whole-field tile of window tile `k`.
+    fn tile_xy(&self, k: usize) -> (usize, usize) {
+        (self.x0 + k % self.nx, self.y0 + k / self.nx)
+    }
 }
 
 /// Cells per tile side (4 m): small enough that most of the field beyond the sidewalk can be
@@ -173,33 +206,201 @@ impl RoadField {
 
     /// A field of `nx x ny` cells of `res_m` metres from `origin`, every cell at the cap.
     pub fn new(origin: [f32; 2], res_m: f32, nx: usize, ny: usize) -> Self {
-        let tiles_x = nx.div_ceil(TILE);
+        let window = TileRect {
+            x0: 0,
+            y0: 0,
+            nx: nx.div_ceil(TILE),
+            ny: ny.div_ceil(TILE),
+        };
         Self {
             origin,
             res_m,
             nx,
             ny,
-            tiles: vec![TileRef::LEFT_CAP; tiles_x * ny.div_ceil(TILE)],
-            tiles_x,
+            tiles: vec![TileRef::LEFT_CAP; window.len()],
+            window,
             cells: Vec::new(),
             dists: Vec::new(),
         }
     }
 
-    fn index(&self, i: usize, j: usize) -> (usize, usize) {
-        (
-            (j / TILE) * self.tiles_x + i / TILE,
-            (j % TILE) * TILE + i % TILE,
-        )
+    /// An empty window of the field `like` (same origin, cell size and cells) over the tiles
+    /// that hold the square of half side `half_m` around world `(x, y)`: a sample of a point in
+    /// that square reads only the window's cells. Fill it with [`RoadField::fill_window`].
+    pub fn window(like: &RoadField, x: f32, y: f32, half_m: f32) -> Self {
+        let tile_m = TILE as f32 * like.res_m;
+        let (all_x, all_y) = (like.nx.div_ceil(TILE), like.ny.div_ceil(TILE));
+        // A sample reads the cells up to one cell beyond its point.
+        let reach = half_m + like.res_m;
+        let range = |c: f32, o: f32, n: usize| {
+            let lo = ((c - reach - o) / tile_m).floor().max(0.0) as usize;
+            let hi = (((c + reach - o) / tile_m).floor().max(0.0) as usize + 1).min(n);
+            (lo.min(hi), hi)
+        };
+        let (x0, x1) = range(x, like.origin[0], all_x);
+        let (y0, y1) = range(y, like.origin[1], all_y);
+        let window = TileRect {
+            x0,
+            y0,
+            nx: x1 - x0,
+            ny: y1 - y0,
+        };
+        Self {
+            origin: like.origin,
+            res_m: like.res_m,
+            nx: like.nx,
+            ny: like.ny,
+            tiles: vec![TileRef::LEFT_CAP; window.len()],
+            window,
+            cells: Vec::new(),
+            dists: Vec::new(),
+        }
     }
 
-    /// Cell `(i, j)`: signed distance and arc length (0 where the tile keeps no arc length).
+    /// Whether world `(x, y)` lies in the square a window was made for at least `margin_m`
+    /// inside its edge (always for a whole field): the window can serve samples up to
+    /// `margin_m` away from there.
+    pub fn covers(&self, x: f32, y: f32, margin_m: f32) -> bool {
+        let tile_m = TILE as f32 * self.res_m;
+        let w = &self.window;
+        let inside = |c: f32, o: f32, t0: usize, n: usize, all: usize| {
+            let lo = o + t0 as f32 * tile_m;
+            let hi = o + (t0 + n) as f32 * tile_m;
+            (t0 == 0 || c - margin_m - self.res_m >= lo)
+                && (t0 + n >= all || c + margin_m + self.res_m < hi)
+        };
+        inside(x, self.origin[0], w.x0, w.nx, self.nx.div_ceil(TILE))
+            && inside(y, self.origin[1], w.y0, w.ny, self.ny.div_ceil(TILE))
+    }
+
+    /// Window tile and cell of cell `(i, j)`, when the window holds it.
+    fn index(&self, i: usize, j: usize) -> Option<(usize, usize)> {
+        let (tx, ty) = (i / TILE, j / TILE);
+        let w = &self.window;
+        w.contains(tx, ty).then(|| {
+            (
+                (ty - w.y0) * w.nx + tx - w.x0,
+                (j % TILE) * TILE + i % TILE,
+            )
+        })
+    }
+
+    /// Cell `(i, j)`: signed distance and arc length (0 where the tile keeps no arc length; the
+    /// cap and 0 outside a window).
     pub fn cell(&self, i: usize, j: usize) -> (f32, f32) {
-        let (t, c) = self.index(i, j);
+        let Some((t, c)) = self.index(i, j) else {
+            return (Self::CAP_M, 0.0);
+        };
         match self.tiles[t].decode() {
             TileData::Cells(k) => (self.cells[k].dist_m[c], self.cells[k].along_m[c]),
             TileData::Dist(k) => (self.dists[k][c], 0.0),
             TileData::Uniform(d) => (d, 0.0),
+        }
+    }
+
+    /// Tile `t`'s data (`t` a window tile) as a standalone value.
+    fn tile_value(&self, t: usize) -> TileValue {
+        match self.tiles[t].decode() {
+            TileData::Cells(k) => TileValue::Cells(Box::new(self.cells[k].clone())),
+            TileData::Dist(k) => TileValue::Dist(Box::new(self.dists[k])),
+            TileData::Uniform(d) => TileValue::Uniform(d),
+        }
+    }
+
+    /// Window tile `t`'s value taken from `other`, when `other`'s window holds that tile.
+    fn tile_from(&self, other: &RoadField, t: usize) -> Option<TileValue> {
+        let (tx, ty) = self.window.tile_xy(t);
+        let w = &other.window;
+        w.contains(tx, ty)
+            .then(|| other.tile_value((ty - w.y0) * w.nx + tx - w.x0))
+    }
+
+    /// Fills the window's tiles as [`RoadField::fill`] at `min_m` followed by
+    /// [`RoadField::forget_beyond`] at `min_m` would leave them (tiles wholly on one side at
+    /// least [`RoadField::ARC_LENGTH_M`] out keep their distances only), taking the tiles that
+    /// `previous` (a window of the same field, filled the same way) holds from it and computing
+    /// the others from `cell`.
+    pub fn fill_window(
+        &mut self,
+        min_m: f32,
+        previous: Option<&RoadField>,
+        cell: impl Fn(usize, usize) -> (f32, f32) + Sync,
+    ) {
+        use rayon::prelude::*;
+        let values: Vec<TileValue> = (0..self.tiles.len())
+            .into_par_iter()
+            .map(|t| {
+                if let Some(v) = previous.and_then(|p| self.tile_from(p, t)) {
+                    return v;
+                }
+                let (tx, ty) = self.window.tile_xy(t);
+                match self.compute_tile(tx, ty, min_m, &cell) {
+                    Err(cap) => TileValue::Uniform(cap),
+                    Ok(tile) => {
+                        let dist = |i: usize, j: usize| cell(i, j).0;
+                        if self.far_side(tx, ty, Self::ARC_LENGTH_M, dist).is_some() {
+                            TileValue::Dist(Box::new(tile.dist_m))
+                        } else {
+                            TileValue::Cells(Box::new(tile))
+                        }
+                    }
+                }
+            })
+            .collect();
+        let cells = values
+            .iter()
+            .filter(|v| matches!(v, TileValue::Cells(_)))
+            .count();
+        let dists = values
+            .iter()
+            .filter(|v| matches!(v, TileValue::Dist(_)))
+            .count();
+        self.cells = Vec::with_capacity(cells);
+        self.dists = Vec::with_capacity(dists);
+        for (t, v) in values.into_iter().enumerate() {
+            self.tiles[t] = match v {
+                TileValue::Uniform(d) => TileRef::uniform(d),
+                TileValue::Dist(d) => {
+                    self.dists.push(*d);
+                    TileRef(TileRef::DIST_ONLY | (self.dists.len() - 1) as u32)
+                }
+                TileValue::Cells(c) => {
+                    self.cells.push(*c);
+                    TileRef((self.cells.len() - 1) as u32)
+                }
+            };
+        }
+    }
+
+    /// Tile `(tx, ty)` (whole-field tile) from `cell`: its cells, or the cap on its side when no
+    /// segment reaches it or it lies, with its ring, wholly on one side at least `min_m` out.
+    fn compute_tile(
+        &self,
+        tx: usize,
+        ty: usize,
+        min_m: f32,
+        cell: &(impl Fn(usize, usize) -> (f32, f32) + Sync),
+    ) -> Result<RoadTile, f32> {
+        let mut tile = RoadTile {
+            dist_m: [Self::CAP_M; TILE * TILE],
+            along_m: [0.0; TILE * TILE],
+        };
+        let mut reached = false;
+        for j in ty * TILE..((ty + 1) * TILE).min(self.ny) {
+            for i in tx * TILE..((tx + 1) * TILE).min(self.nx) {
+                let (d, along) = cell(i, j);
+                let c = (j % TILE) * TILE + i % TILE;
+                tile.dist_m[c] = d;
+                tile.along_m[c] = along;
+                reached |= d != Self::CAP_M || along != 0.0;
+            }
+        }
+        if !reached {
+            return Err(Self::CAP_M);
+        }
+        match self.far_side(tx, ty, min_m, |i, j| cell(i, j).0) {
+            Some(cap) => Err(cap),
+            None => Ok(tile),
         }
     }
 
@@ -227,9 +428,10 @@ impl RoadField {
         let verdicts: Vec<(usize, Option<f32>, bool)> = (0..self.tiles.len())
             .filter(|&t| !matches!(self.tiles[t].decode(), TileData::Uniform(_)))
             .map(|t| {
-                let cap = self.far_side(t, min_m, dist);
+                let (tx, ty) = self.window.tile_xy(t);
+                let cap = self.far_side(tx, ty, min_m, dist);
                 let arc = matches!(self.tiles[t].decode(), TileData::Cells(_))
-                    && self.far_side(t, Self::ARC_LENGTH_M, dist).is_none();
+                    && self.far_side(tx, ty, Self::ARC_LENGTH_M, dist).is_none();
                 (t, cap, arc)
             })
             .collect();
@@ -280,28 +482,8 @@ impl RoadField {
             let filled: Vec<(usize, Result<RoadTile, f32>)> = (batch..end)
                 .into_par_iter()
                 .map(|t| {
-                    let (tx, ty) = (t % self.tiles_x, t / self.tiles_x);
-                    let mut tile = RoadTile {
-                        dist_m: [Self::CAP_M; TILE * TILE],
-                        along_m: [0.0; TILE * TILE],
-                    };
-                    let mut reached = false;
-                    for j in ty * TILE..((ty + 1) * TILE).min(self.ny) {
-                        for i in tx * TILE..((tx + 1) * TILE).min(self.nx) {
-                            let (d, along) = cell(i, j);
-                            let c = (j % TILE) * TILE + i % TILE;
-                            tile.dist_m[c] = d;
-                            tile.along_m[c] = along;
-                            reached |= d != Self::CAP_M || along != 0.0;
-                        }
-                    }
-                    if !reached {
-                        return (t, Err(Self::CAP_M));
-                    }
-                    match self.far_side(t, min_m, |i, j| cell(i, j).0) {
-                        Some(cap) => (t, Err(cap)),
-                        None => (t, Ok(tile)),
-                    }
+                    let (tx, ty) = self.window.tile_xy(t);
+                    (t, self.compute_tile(tx, ty, min_m, &cell))
                 })
                 .collect();
             for (t, tile) in filled {
@@ -317,10 +499,15 @@ impl RoadField {
         self.cells.shrink_to_fit();
     }
 
-    /// The cap on tile `t`'s side when the tile's cells and the one-cell ring around it (as
+    /// The cap on tile `(tx, ty)`'s side when the tile's cells and the one-cell ring around it (as
     /// `dist(i, j)` gives them) all lie on one side at least `min_m` out.
-    fn far_side(&self, t: usize, min_m: f32, dist: impl Fn(usize, usize) -> f32) -> Option<f32> {
-        let (tx, ty) = (t % self.tiles_x, t / self.tiles_x);
+    fn far_side(
+        &self,
+        tx: usize,
+        ty: usize,
+        min_m: f32,
+        dist: impl Fn(usize, usize) -> f32,
+    ) -> Option<f32> {
         let i0 = (tx * TILE).saturating_sub(1);
         let i1 = ((tx + 1) * TILE).min(self.nx - 1);
         let j0 = (ty * TILE).saturating_sub(1);
@@ -428,10 +615,9 @@ pub enum Material {
         /// Noise seed.
         seed: u32,
     },
-    /// The town's ground: asphalt, lane markings, sidewalk, grass, from the road field.
+    /// The town's ground: asphalt, lane markings, sidewalk, grass, from the road field the
+    /// renderer passes ([`Material::albedo`]).
     TownGround {
-        /// Distance field of the drive.
-        field: Arc<RoadField>,
         /// Noise seed.
         seed: u32,
     },
@@ -439,8 +625,14 @@ pub enum Material {
 
 impl Material {
     /// Albedo at world point `p` with surface coordinates `uv` (metres), seen with a pixel
-    /// footprint of `footprint_m` metres.
-    pub fn albedo(&self, p: [f32; 3], uv: [f32; 2], footprint_m: f32) -> Rgb {
+    /// footprint of `footprint_m` metres; the town's ground reads `road` (grass without one).
+    pub fn albedo(
+        &self,
+        p: [f32; 3],
+        uv: [f32; 2],
+        footprint_m: f32,
+        road: Option<&RoadField>,
+    ) -> Rgb {
         match self {
             Material::Solid { rgb } => *rgb,
             Material::Noise { a, b, freq, seed } => {
@@ -492,7 +684,7 @@ impl Material {
                     scale(*paint, 0.8 + 0.3 * n)
                 }
             }
-            Material::TownGround { field, seed } => town_ground(field, p, footprint_m, *seed),
+            Material::TownGround { seed } => town_ground(road, p, footprint_m, *seed),
         }
     }
 }
@@ -576,8 +768,8 @@ fn pattern(
 /// The town's ground: asphalt with lane markings, sidewalk tiles, grass, by the distance to
 /// the road.
 #[inline]
-fn town_ground(field: &RoadField, p: [f32; 3], footprint_m: f32, seed: u32) -> Rgb {
-    let (d, along) = field.sample(p[0], p[1]);
+fn town_ground(field: Option<&RoadField>, p: [f32; 3], footprint_m: f32, seed: u32) -> Rgb {
+    let (d, along) = field.map_or((RoadField::CAP_M, 0.0), |f| f.sample(p[0], p[1]));
     let n = fbm(p, 2.5, footprint_m, 6, seed);
     if d < ROAD_HALF_WIDTH_M {
         let asphalt = scale([0.24, 0.24, 0.25], 0.45 + 1.1 * n);
