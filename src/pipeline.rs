@@ -2,11 +2,11 @@
 //! results. Headless runs, the study, evaluation and the panel share it ([`Stepper`]).
 //!
 //! Memory stays flat over a run's length: sinks (a recording, the panel) see each whole
-//! [`FrameResult`] while the loop runs, and what the run keeps for the analysis is the same
-//! result without its sensor data ([`FrameResult::without_sensor_data`]: frame indices, times,
-//! ground truth, degradations and every model's output).
+//! [`FrameResult`] while the loop runs, and what the run keeps for the analysis is a
+//! [`FrameRecord`] per pair: frame indices, times, ground truth, degradations and every model's
+//! output, no sensor data.
 
-use crate::data::{DataError, FramePair, ImuWindowConfig, PairingConfig, Sequence};
+use crate::data::{DataError, FramePair, ImuWindowConfig, PairStamps, PairingConfig, Sequence};
 use crate::degrade::{Applied, DegradeConfig, DegradedPairs};
 use crate::geometry::Pose;
 use crate::model::input::{modality_input, output_pose};
@@ -332,39 +332,46 @@ pub struct FrameResult {
 }
 
 impl FrameResult {
-    /// The result without its sensor data: both frames keep their index and time but drop
-    /// image, depth and LIDAR, and the IMU window is emptied. Everything the analysis reads
-    /// (ground truth, degradations, model outputs) stays. The earlier frame is shared with
-    /// `previous`'s later frame where they are the same frame (consecutive pairs), so a run's
-    /// results hold one light frame per frame.
-    pub fn without_sensor_data(mut self, previous: Option<&FrameResult>) -> Self {
-        let light = |f: &crate::data::Frame| {
-            std::sync::Arc::new(crate::data::Frame {
-                index: f.index,
-                t_ns: f.t_ns,
-                image: None,
-                depth: None,
-                lidar: None,
-            })
-        };
-        self.pair.prev = match previous.map(|p| &p.pair.curr) {
-            Some(c) if c.index == self.pair.prev.index && c.t_ns == self.pair.prev.t_ns => {
-                c.clone()
-            }
-            _ => light(&self.pair.prev),
-        };
-        self.pair.curr = light(&self.pair.curr);
-        self.pair.imu_window = Vec::new();
-        self
+    /// What a run keeps of this result: everything but the sensor data.
+    pub fn into_record(self) -> FrameRecord {
+        FrameRecord {
+            pair: self.pair.stamps(),
+            applied: self.applied,
+            models: self.models,
+        }
     }
 
     /// Model `i`'s position (m) and orientation (deg) error at the later frame; zero without
     /// ground truth.
     pub fn pose_error(&self, i: usize) -> (f64, f64) {
-        match (self.pair.world_from_curr, self.models.get(i)) {
-            (Some(gt), Some(m)) => crate::geometry::pose_error(&gt, &m.world_from_body),
-            _ => (0.0, 0.0),
-        }
+        pose_error_at(self.pair.world_from_curr, &self.models, i)
+    }
+}
+
+/// One frame pair through every model as a run keeps it: the pair's indices, times and ground
+/// truth, the degradations applied and every model's output; no sensor data.
+#[derive(Debug, Clone)]
+pub struct FrameRecord {
+    /// The pair without its sensor data.
+    pub pair: PairStamps,
+    /// Degradations applied.
+    pub applied: Vec<Applied>,
+    /// Per model, in the order given.
+    pub models: Vec<ModelFrame>,
+}
+
+impl FrameRecord {
+    /// Model `i`'s position (m) and orientation (deg) error at the later frame; zero without
+    /// ground truth.
+    pub fn pose_error(&self, i: usize) -> (f64, f64) {
+        pose_error_at(self.pair.world_from_curr, &self.models, i)
+    }
+}
+
+fn pose_error_at(world_from_curr: Option<Pose>, models: &[ModelFrame], i: usize) -> (f64, f64) {
+    match (world_from_curr, models.get(i)) {
+        (Some(gt), Some(m)) => crate::geometry::pose_error(&gt, &m.world_from_body),
+        _ => (0.0, 0.0),
     }
 }
 
@@ -523,14 +530,14 @@ impl<'a> Stepper<'a> {
 }
 
 /// Runs `models` over `seq` degraded by `degrade`, calling `on_frame` with each whole pair
-/// result; returns the results without their sensor data
-/// ([`FrameResult::without_sensor_data`]), so memory does not grow with images.
+/// result; returns what the run keeps of each ([`FrameRecord`]), so memory does not grow with
+/// images.
 pub fn run(
     seq: &dyn Sequence,
     models: &mut [ModelRunner],
     degrade: DegradeConfig,
     on_frame: impl FnMut(&FrameResult),
-) -> Result<Vec<FrameResult>, PipelineError> {
+) -> Result<Vec<FrameRecord>, PipelineError> {
     run_into(seq, models, degrade, &mut Callback(on_frame))
 }
 
@@ -540,7 +547,7 @@ pub fn run_into(
     models: &mut [ModelRunner],
     degrade: DegradeConfig,
     sink: &mut dyn FrameSink,
-) -> Result<Vec<FrameResult>, PipelineError> {
+) -> Result<Vec<FrameRecord>, PipelineError> {
     let stride = pairing_for(models)?.frame_stride.max(1);
     let mut stepper = Stepper::new(seq, models, degrade)?;
     // One result per pair (fewer where frames are dropped): reserved once, so a long run's
@@ -552,8 +559,7 @@ pub fn run_into(
             frame: r.pair.curr.index,
             source,
         })?;
-        let light = r.without_sensor_data(out.last());
-        out.push(light);
+        out.push(r.into_record());
     }
     Ok(out)
 }

@@ -52,26 +52,34 @@ fn a_model_alone_matches_itself_beside_models_sharing_its_encoders() {
 }
 
 #[test]
-fn run_results_keep_one_light_frame_per_frame_and_masks_in_levels() {
+fn run_results_keep_each_pairs_stamps_and_masks_in_levels() {
     let seq = open_sequence(SEQUENCE, &Default::default()).unwrap();
     let mut seen_mask = Vec::new();
+    let mut seen_stamps = Vec::new();
     let results = run(
         seq.as_ref(),
         &mut load(&["vio-hard", "vio-soft"]),
         degradation(),
         |r| {
             seen_mask.push(r.models[1].mask.clone());
+            assert!(r.pair.curr.image.is_some(), "sinks see the whole pair");
+            seen_stamps.push((r.pair.stamps(), r.applied.len()));
         },
     )
     .unwrap();
     assert!(results.len() > 20);
+    assert_eq!(results.len(), seen_stamps.len());
+    for (r, (s, applied)) in results.iter().zip(&seen_stamps) {
+        assert_eq!((r.pair.index, r.pair.prev, r.pair.curr), (s.index, s.prev, s.curr));
+        assert_eq!(r.pair.world_from_curr, s.world_from_curr);
+        assert_eq!(r.applied.len(), *applied);
+    }
     for w in results.windows(2) {
-        assert!(
-            std::sync::Arc::ptr_eq(&w[0].pair.curr, &w[1].pair.prev),
-            "pair {}: the earlier frame is shared with the pair before",
+        assert_eq!(
+            w[0].pair.curr, w[1].pair.prev,
+            "pair {}: consecutive pairs share a frame",
             w[1].pair.index
         );
-        assert!(w[1].pair.prev.image.is_none() && w[1].pair.curr.image.is_none());
     }
     for r in &results {
         let hard = r.models[0].mask.as_ref().unwrap();

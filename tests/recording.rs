@@ -6,7 +6,7 @@ use selectfusion::analysis::{ModelMetrics, model_metrics};
 use selectfusion::data::{Sequence, open_sequence};
 use selectfusion::degrade::DegradeConfig;
 use selectfusion::eval::KittiConfig;
-use selectfusion::pipeline::{FrameResult, ModelRunner, run, run_into};
+use selectfusion::pipeline::{FrameRecord, ModelRunner, run, run_into};
 use selectfusion::record;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -30,7 +30,7 @@ struct Run {
     seq: Box<dyn Sequence>,
     model_paths: Vec<PathBuf>,
     runners: Vec<ModelRunner>,
-    results: Vec<FrameResult>,
+    results: Vec<FrameRecord>,
     cfg: DegradeConfig,
 }
 

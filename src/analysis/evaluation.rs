@@ -12,7 +12,7 @@ use super::{
 };
 use crate::eval::KittiConfig;
 use crate::model::Task;
-use crate::pipeline::{FrameResult, ModelRunner};
+use crate::pipeline::{FrameRecord, ModelRunner};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -58,7 +58,7 @@ impl SequenceReport {
     /// The report of one run of `runners` over `sequence`.
     pub fn compute(
         sequence: &str,
-        results: &[FrameResult],
+        results: &[FrameRecord],
         runners: &[ModelRunner],
         kitti: &KittiConfig,
     ) -> Self {

@@ -2,7 +2,7 @@
 //! per degradation type, as the paper's interpretation figures.
 
 use crate::degrade::Degradation;
-use crate::pipeline::FrameResult;
+use crate::pipeline::FrameRecord;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -106,7 +106,7 @@ fn binned(motion: &[f64], rates: &[Vec<f64>], width: f64, bins: usize) -> Binned
 
 /// Selection rates of model `i` against the ground-truth motion of each pair.
 pub fn motion_correlation(
-    results: &[FrameResult],
+    results: &[FrameRecord],
     i: usize,
     modalities: &[&str],
 ) -> Option<MotionCorrelation> {
@@ -164,7 +164,7 @@ impl From<PairRates> for (Vec<f64>, usize) {
 
 /// Mean selection rates of model `i` on pairs where each degradation type was active, and on
 /// pairs with no degradation at all (`"clean"`), by type name.
-pub fn rates_by_degradation(results: &[FrameResult], i: usize) -> BTreeMap<String, PairRates> {
+pub fn rates_by_degradation(results: &[FrameRecord], i: usize) -> BTreeMap<String, PairRates> {
     let mut acc: BTreeMap<String, PairRates> = BTreeMap::new();
     for r in results {
         let Some(rate) = r.models.get(i).and_then(|m| m.selection_rates.as_ref()) else {
@@ -199,7 +199,7 @@ pub fn rates_by_degradation(results: &[FrameResult], i: usize) -> BTreeMap<Strin
 }
 
 /// Names of the degradation types in a result set, for reports.
-pub fn degradation_names(results: &[FrameResult]) -> Vec<&'static str> {
+pub fn degradation_names(results: &[FrameRecord]) -> Vec<&'static str> {
     let set: std::collections::BTreeSet<Degradation> = results
         .iter()
         .flat_map(|r| r.applied.iter().map(|a| a.kind))
@@ -225,24 +225,18 @@ mod tests {
         assert!(pearson(&[1.0, 1.0], &[2.0, 3.0]).is_none());
     }
 
-    fn result(index: usize, degraded: bool, rates: [f32; 2]) -> FrameResult {
-        use crate::data::{Frame, FramePair};
+    fn result(index: usize, degraded: bool, rates: [f32; 2]) -> FrameRecord {
+        use crate::data::{FrameStamp, PairStamps};
         use crate::geometry::Pose;
-        let frame = |i| {
-            std::sync::Arc::new(Frame {
-                index: i,
-                t_ns: i as i64,
-                image: None,
-                depth: None,
-                lidar: None,
-            })
+        let frame = |i| FrameStamp {
+            index: i,
+            t_ns: i as i64,
         };
-        FrameResult {
-            pair: FramePair {
+        FrameRecord {
+            pair: PairStamps {
                 index,
                 prev: frame(index),
                 curr: frame(index + 1),
-                imu_window: Vec::new(),
                 world_from_prev: None,
                 world_from_curr: None,
             },
@@ -329,7 +323,7 @@ pub struct SplitErrors {
 }
 
 /// Relative errors inside and outside degradations for model `i`.
-pub fn errors_inside_outside(results: &[FrameResult], i: usize) -> SplitErrors {
+pub fn errors_inside_outside(results: &[FrameRecord], i: usize) -> SplitErrors {
     let (mut d, mut c) = ((0.0, 0.0, 0usize), (0.0, 0.0, 0usize));
     for r in results {
         let (Some(gt), Some(m)) = (r.pair.prev_from_curr(), r.models.get(i)) else {
@@ -397,7 +391,7 @@ fn first_run(values: &[f64], hold: usize, pred: impl Fn(f64) -> bool) -> Option<
 /// `degradation`: the reference band is the mean of the preceding clean pairs plus or minus
 /// `max(3 std, RESPONSE_MIN_BAND)`.
 pub fn mask_response(
-    results: &[FrameResult],
+    results: &[FrameRecord],
     i: usize,
     degradation: Degradation,
     modalities: &[&str],

@@ -9,7 +9,7 @@ pub mod report;
 use crate::eval::{KittiConfig, ate, kitti_errors};
 use crate::geometry::Pose;
 use crate::model::{ModelKind, Task};
-use crate::pipeline::{FrameResult, ModelRunner};
+use crate::pipeline::{FrameRecord, ModelRunner};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -193,8 +193,9 @@ pub fn metrics_table(metrics: &[ModelMetrics]) -> report::Table {
 
 /// Ground-truth poses of the later frame of each pair, with the first pair's earlier frame
 /// prepended (the reference trajectory of a run).
-pub fn reference_poses(results: &[FrameResult]) -> Option<Vec<Pose>> {
-    let mut v = vec![results.first()?.pair.world_from_prev?];
+pub fn reference_poses(results: &[FrameRecord]) -> Option<Vec<Pose>> {
+    let mut v = Vec::with_capacity(results.len() + 1);
+    v.push(results.first()?.pair.world_from_prev?);
     for r in results {
         v.push(r.pair.world_from_curr?);
     }
@@ -203,7 +204,7 @@ pub fn reference_poses(results: &[FrameResult]) -> Option<Vec<Pose>> {
 
 /// Model `i`'s trajectory over a run, starting at `start` (the reference's first pose, as the
 /// metrics pair an estimate with the reference), then the estimate after each pair.
-pub fn estimate_poses(results: &[FrameResult], i: usize, start: Pose) -> Vec<Pose> {
+pub fn estimate_poses(results: &[FrameRecord], i: usize, start: Pose) -> Vec<Pose> {
     let mut poses = Vec::with_capacity(results.len() + 1);
     poses.push(start);
     poses.extend(results.iter().map(|r| r.models[i].world_from_body));
@@ -216,7 +217,7 @@ pub fn estimate_poses(results: &[FrameResult], i: usize, start: Pose) -> Vec<Pos
 /// pose of the first frame, as the metrics align them; relocalization estimates are the
 /// regressed poses.
 pub fn run_trajectories(
-    results: &[FrameResult],
+    results: &[FrameRecord],
     models: &[ModelRunner],
 ) -> Vec<(String, crate::eval::Trajectory)> {
     let Some(first) = results.first() else {
@@ -263,7 +264,7 @@ pub fn trajectory_metrics(
 
 /// Metrics of every model of a run.
 pub fn model_metrics(
-    results: &[FrameResult],
+    results: &[FrameRecord],
     models: &[ModelRunner],
     kitti: &KittiConfig,
 ) -> Vec<ModelMetrics> {
@@ -342,7 +343,7 @@ pub struct RelocBaseline {
 
 /// Trivial baselines on the same run: zero motion, and constant velocity (the first pair's
 /// true motion repeated for every pair).
-pub fn baseline_metrics(results: &[FrameResult], kitti: &KittiConfig) -> Vec<OdometryBaseline> {
+pub fn baseline_metrics(results: &[FrameRecord], kitti: &KittiConfig) -> Vec<OdometryBaseline> {
     let Some(reference) = reference_poses(results) else {
         return Vec::new();
     };
@@ -371,7 +372,7 @@ pub fn baseline_metrics(results: &[FrameResult], kitti: &KittiConfig) -> Vec<Odo
 /// Trivial relocalization baselines on a run: `first-pose` (the first ground-truth pose for every frame) and `mean-pose` (an oracle
 /// that knows the test trajectory: its mean position and mean orientation for every frame). A
 /// model that learned from the images beats both.
-pub fn reloc_baselines(results: &[FrameResult]) -> Vec<RelocBaseline> {
+pub fn reloc_baselines(results: &[FrameRecord]) -> Vec<RelocBaseline> {
     let Some(reference) = reference_poses(results) else {
         return Vec::new();
     };

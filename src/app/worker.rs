@@ -8,7 +8,7 @@ use crate::data::{OpenOptions, Sequence, open_sequence};
 use crate::degrade::DegradeConfig;
 use crate::eval::KittiConfig;
 use crate::geometry::Pose;
-use crate::pipeline::{FrameResult, ModelDescriptor, ModelRunner, Stepper};
+use crate::pipeline::{FrameRecord, FrameResult, ModelDescriptor, ModelRunner, Stepper};
 use crate::record::{ImageOptions, RecordSink, RecordedImage, RunContext, RunRecorder};
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, Sender, SyncSender, TryRecvError, channel, sync_channel};
@@ -320,7 +320,7 @@ struct WorkerState<'a> {
     current: DegradeConfig,
     /// Every pair so far without its sensor data, and its camera image as a saved recording
     /// logs it (JPEG): what saving or streaming the run later needs, and no more.
-    results: Vec<FrameResult>,
+    results: Vec<FrameRecord>,
     images: Vec<Option<RecordedImage>>,
     clean: Option<CleanBranch<'a>>,
     playing: bool,
@@ -409,8 +409,7 @@ impl<'a> WorkerState<'a> {
             None => None,
         };
         self.images.push(image);
-        let light = r.without_sensor_data(self.results.last());
-        self.results.push(light);
+        self.results.push(r.into_record());
         if let Some(b) = self.clean.as_mut() {
             match b.stepper.step(&mut b.runners) {
                 Some(c) => {
@@ -428,7 +427,7 @@ impl<'a> WorkerState<'a> {
 
 fn record(
     seq: &dyn Sequence,
-    results: &[FrameResult],
+    results: &[FrameRecord],
     images: &[Option<RecordedImage>],
     runners: &[ModelRunner],
     degrade: &DegradeConfig,
@@ -460,7 +459,7 @@ fn record(
     };
     let written = RunRecorder::start(&sink, &ctx, runners).and_then(|mut recorder| {
         for (r, image) in results.iter().zip(images) {
-            recorder.log_frame_with_image(r, image.as_ref())?;
+            recorder.log_record_with_image(r, image.as_ref())?;
         }
         recorder.finish(results, runners, &metrics)
     });

@@ -8,7 +8,7 @@ use selectfusion::analysis::evaluation::SequenceReport;
 use selectfusion::analysis::run_trajectories;
 use selectfusion::data::kitti::write_atomically;
 use selectfusion::eval::{KittiConfig, TrajectoryFormat, write_trajectory};
-use selectfusion::pipeline::{FrameResult, ModelRunner, run};
+use selectfusion::pipeline::{FrameRecord, ModelRunner, run};
 use std::path::{Path, PathBuf};
 
 /// Run trained models over held-out sequences (optionally degraded) and report each
@@ -109,7 +109,7 @@ impl EvaluateArgs {
 fn write_run_trajectories(
     dir: &Path,
     seq_index: usize,
-    results: &[FrameResult],
+    results: &[FrameRecord],
     runners: &[ModelRunner],
 ) -> Result<()> {
     for (name, traj) in run_trajectories(results, runners) {

@@ -192,6 +192,8 @@ pub fn run_and_record(job: RunJob) -> Result<()> {
     )?;
     let RecordingProgress { recorder, bar } = sink_and_bar;
     bar.finish_and_clear();
+    // What follows reads the results only: the sequence (a synthetic world) goes first.
+    drop(seq);
     let metrics = model_metrics(&results, &runners, &KittiConfig::default());
     recorder.finish(&results, &runners, &metrics)?;
     if let Some(path) = metrics_path {

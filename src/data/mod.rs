@@ -22,7 +22,7 @@ pub use error::{DataError, Result};
 pub use image_io::{load_depth_png, load_image};
 pub use imu_window::{ImuWindowConfig, WindowEndpoints, resample_imu_window};
 pub use open::{OpenOptions, open_sequence};
-pub use pairs::{FramePair, FramePairs, PairMotion, PairingConfig};
+pub use pairs::{FramePair, FramePairs, FrameStamp, PairMotion, PairStamps, PairingConfig};
 pub use summary::SequenceSummary;
 
 use crate::geometry::{Pose, PoseInterpolator};

@@ -47,6 +47,65 @@ pub struct FramePair {
 impl FramePair {
     /// Ground-truth relative body motion `prev_from_curr`, when both poses are known.
     pub fn prev_from_curr(&self) -> Option<Pose> {
+        self.stamps().prev_from_curr()
+    }
+
+    /// How far the body turned and moved over the pair (ground truth), when both poses are
+    /// known: what the mask analysis correlates selection rates with.
+    pub fn motion(&self) -> Option<PairMotion> {
+        self.stamps().motion()
+    }
+
+    /// The pair without its sensor data: indices, times and ground truth.
+    pub fn stamps(&self) -> PairStamps {
+        PairStamps {
+            index: self.index,
+            prev: FrameStamp::of(&self.prev),
+            curr: FrameStamp::of(&self.curr),
+            world_from_prev: self.world_from_prev,
+            world_from_curr: self.world_from_curr,
+        }
+    }
+}
+
+/// A frame's index and capture time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameStamp {
+    /// 0-based index in the sequence.
+    pub index: usize,
+    /// Capture time in nanoseconds.
+    pub t_ns: i64,
+}
+
+impl FrameStamp {
+    /// The stamp of `frame`.
+    pub fn of(frame: &Frame) -> Self {
+        Self {
+            index: frame.index,
+            t_ns: frame.t_ns,
+        }
+    }
+}
+
+/// A frame pair without its sensor data: what a run keeps of each pair once its sinks have
+/// taken the whole pair (fields as in [`FramePair`]).
+#[derive(Debug, Clone, Copy)]
+pub struct PairStamps {
+    /// Index of the pair (0 for the first two frames used).
+    pub index: usize,
+    /// The earlier frame.
+    pub prev: FrameStamp,
+    /// The later frame.
+    pub curr: FrameStamp,
+    /// Ground-truth body pose at `prev`.
+    pub world_from_prev: Option<Pose>,
+    /// Ground-truth body pose at `curr`.
+    pub world_from_curr: Option<Pose>,
+}
+
+impl PairStamps {
+    /// Ground-truth relative body motion `prev_from_curr`, when both poses are known.
+    pub fn prev_from_curr(&self) -> Option<Pose> {
         Some(relative_pose(
             &self.world_from_prev?,
             &self.world_from_curr?,

@@ -9,7 +9,7 @@ pub use images::{ImageOptions, RecordedImage};
 pub use recorder::{RunContext, RunRecorder};
 
 use crate::geometry::{Pose, quaternion_xyzw};
-use crate::pipeline::{FrameResult, ModelRunner};
+use crate::pipeline::{FrameRecord, ModelRunner};
 use std::path::PathBuf;
 
 /// Depth image of the camera (recorded on request, [`ImageOptions::depth_scale`]).
@@ -302,7 +302,7 @@ impl Clock {
 /// rates as columnar series.
 fn log_trajectories_and_series(
     rec: &rerun::RecordingStream,
-    results: &[FrameResult],
+    results: &[FrameRecord],
     models: &[ModelRunner],
     clock: &Clock,
 ) -> LogResult {
@@ -359,7 +359,7 @@ fn log_trajectories_and_series(
 /// last segment start before it). Nothing where no segment of `kitti`'s lengths fits.
 pub(crate) fn log_segment_errors(
     rec: &rerun::RecordingStream,
-    results: &[FrameResult],
+    results: &[FrameRecord],
     models: &[ModelRunner],
     kitti: &crate::eval::KittiConfig,
 ) -> LogResult {
@@ -443,7 +443,7 @@ pub(crate) fn log_segment_errors(
 /// A 0/1 lane per degradation type that occurred.
 fn log_degradation_lanes(
     rec: &rerun::RecordingStream,
-    results: &[FrameResult],
+    results: &[FrameRecord],
     clock: &Clock,
 ) -> LogResult {
     let kinds: std::collections::BTreeSet<_> = results
@@ -517,7 +517,7 @@ fn png_l8(pixels: &[u8], width: u32, height: u32) -> LogResult<Vec<u8>> {
 /// binned bar charts (the paper's correlation figure).
 fn log_masks(
     rec: &rerun::RecordingStream,
-    results: &[FrameResult],
+    results: &[FrameRecord],
     models: &[ModelRunner],
 ) -> LogResult {
     for (i, m) in models.iter().enumerate() {

@@ -13,7 +13,7 @@ use super::{
 use crate::analysis::ModelMetrics;
 use crate::degrade::DegradeConfig;
 use crate::geometry::Pose;
-use crate::pipeline::{FrameResult, FrameSink, ModelRunner};
+use crate::pipeline::{FrameRecord, FrameResult, FrameSink, ModelFrame, ModelRunner};
 use crate::sensors::Calibration;
 use std::path::PathBuf;
 
@@ -142,20 +142,36 @@ impl RunRecorder {
             }
             None => None,
         };
-        self.log_frame_with_image(r, image.as_ref())
+        let frame = FrameParts {
+            pair: &r.pair.stamps(),
+            applied: &r.applied,
+            models: &r.models,
+            depth: r.pair.curr.depth.as_ref(),
+            lidar: r.pair.curr.lidar.as_ref(),
+        };
+        self.log_frame_inner(&frame, image.as_ref())
+            .map_err(|e| self.error(e))
     }
 
-    /// Logs one frame pair with its camera image already encoded (the panel keeps encoded
-    /// images, not frames); depth and LIDAR come from `r` where it still has them.
-    pub fn log_frame_with_image(
+    /// Logs one kept frame pair (no depth or LIDAR left) with its camera image already encoded
+    /// (the panel keeps encoded images, not frames).
+    pub fn log_record_with_image(
         &mut self,
-        r: &FrameResult,
+        r: &FrameRecord,
         image: Option<&RecordedImage>,
     ) -> Result<(), RecordError> {
-        self.log_frame_inner(r, image).map_err(|e| self.error(e))
+        let frame = FrameParts {
+            pair: &r.pair,
+            applied: &r.applied,
+            models: &r.models,
+            depth: None,
+            lidar: None,
+        };
+        self.log_frame_inner(&frame, image)
+            .map_err(|e| self.error(e))
     }
 
-    fn log_frame_inner(&mut self, r: &FrameResult, image: Option<&RecordedImage>) -> LogResult {
+    fn log_frame_inner(&mut self, r: &FrameParts, image: Option<&RecordedImage>) -> LogResult {
         let rec = &self.rec;
         let t0 = *self.t0_ns.get_or_insert(r.pair.prev.t_ns);
         if self.clock.frames.is_empty() {
@@ -183,7 +199,7 @@ impl RunRecorder {
             }
             rec.log(CAMERA_IMAGE, img.to_rerun().as_ref())?;
         }
-        if let (Some(depth), Some(scale)) = (&r.pair.curr.depth, self.images.depth_scale) {
+        if let (Some(depth), Some(scale)) = (r.depth, self.images.depth_scale) {
             let (mm, size) = depth_millimetres(depth, scale);
             rec.log(
                 CAMERA_DEPTH,
@@ -193,21 +209,21 @@ impl RunRecorder {
         self.log_poses_and_events(r)
     }
 
-    fn log_poses_and_events(&self, r: &FrameResult) -> LogResult {
+    fn log_poses_and_events(&self, r: &FrameParts) -> LogResult {
         let (rec, calib) = (&self.rec, &self.calibration);
         if let Some(gt) = &r.pair.world_from_curr {
             rec.log(WORLD_GROUND_TRUTH_POSE, &transform(gt))?;
             if calib.camera.is_some() {
                 rec.log(WORLD_CAMERA, &transform(&(gt * calib.body_from_camera)))?;
             }
-            if let (Some(scan), Some(body_from_lidar)) = (&r.pair.curr.lidar, calib.body_from_lidar)
+            if let (Some(scan), Some(body_from_lidar)) = (r.lidar, calib.body_from_lidar)
                 && r.pair.curr.index.is_multiple_of(LIDAR_FRAME_STRIDE)
             {
                 rec.log(WORLD_LIDAR, &transform(&(gt * body_from_lidar)))?;
                 rec.log(WORLD_LIDAR_POINTS, &lidar_points(scan))?;
             }
         }
-        for (name, mf) in self.model_names.iter().zip(&r.models) {
+        for (name, mf) in self.model_names.iter().zip(r.models) {
             rec.log(strategy_pose(name), &transform(&mf.world_from_body))?;
         }
         if !r.applied.is_empty() {
@@ -229,7 +245,7 @@ impl RunRecorder {
     /// and renames a file into place.
     pub fn finish(
         mut self,
-        results: &[FrameResult],
+        results: &[FrameRecord],
         models: &[ModelRunner],
         metrics: &[ModelMetrics],
     ) -> Result<(), RecordError> {
@@ -250,7 +266,7 @@ impl RunRecorder {
 
     fn finish_inner(
         &self,
-        results: &[FrameResult],
+        results: &[FrameRecord],
         models: &[ModelRunner],
         metrics: &[ModelMetrics],
     ) -> LogResult {
@@ -268,6 +284,15 @@ impl RunRecorder {
         )?;
         Ok(())
     }
+}
+
+/// What one frame pair's logging reads, from a whole result or a kept record.
+struct FrameParts<'a> {
+    pair: &'a crate::data::PairStamps,
+    applied: &'a [crate::degrade::Applied],
+    models: &'a [ModelFrame],
+    depth: Option<&'a crate::sensors::DepthImage>,
+    lidar: Option<&'a crate::sensors::LidarScan>,
 }
 
 impl Drop for RunRecorder {

@@ -441,7 +441,7 @@ fn open_sequences(cfg: &StudyConfig) -> Result<Vec<Box<dyn crate::data::Sequence
 
 /// Every model's metrics and mask analysis on one run of test set `set`.
 fn model_runs(
-    results: &[crate::pipeline::FrameResult],
+    results: &[crate::pipeline::FrameRecord],
     runners: &[ModelRunner],
     set: &TestSet,
     kitti: &crate::eval::KittiConfig,
@@ -478,7 +478,7 @@ fn model_runs(
 /// The task's trivial baselines on one run.
 fn baseline_runs(
     task: Task,
-    results: &[crate::pipeline::FrameResult],
+    results: &[crate::pipeline::FrameRecord],
     kitti: &crate::eval::KittiConfig,
 ) -> Vec<BaselineRun> {
     if task == Task::Reloc {

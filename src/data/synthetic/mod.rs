@@ -298,9 +298,7 @@ impl SyntheticSequence {
         let cal = &self.streams.info.calibration;
         let world_from_camera = world_from_body * cal.body_from_camera;
         let at = world_from_camera.translation.vector;
-        let field = road
-            .as_mut()
-            .map(|w| w.around(at.x as f32, at.y as f32));
+        let field = road.as_mut().map(|w| w.around(at.x as f32, at.y as f32));
         let (image, depth) = render::render_camera(
             &self.scene,
             &self.camera,

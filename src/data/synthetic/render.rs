@@ -1,7 +1,7 @@
 //! Ray-cast rendering of a [`Scene`]: pinhole camera (RGB + z-depth) and a spinning LIDAR.
 
 use super::scene::{Scene, V3};
-use super::texture::{RoadField, Rgb};
+use super::texture::{Rgb, RoadField};
 use crate::geometry::Pose;
 use crate::sensors::{
     CameraIntrinsics, DepthImage, Image, LidarScan, PixelFormat, RangeProjection,

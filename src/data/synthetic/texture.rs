@@ -277,12 +277,8 @@ impl RoadField {
     fn index(&self, i: usize, j: usize) -> Option<(usize, usize)> {
         let (tx, ty) = (i / TILE, j / TILE);
         let w = &self.window;
-        w.contains(tx, ty).then(|| {
-            (
-                (ty - w.y0) * w.nx + tx - w.x0,
-                (j % TILE) * TILE + i % TILE,
-            )
-        })
+        w.contains(tx, ty)
+            .then(|| ((ty - w.y0) * w.nx + tx - w.x0, (j % TILE) * TILE + i % TILE))
     }
 
     /// Cell `(i, j)`: signed distance and arc length (0 where the tile keeps no arc length; the
