@@ -70,7 +70,10 @@ fn run_results_keep_each_pairs_stamps_and_masks_in_levels() {
     assert!(results.len() > 20);
     assert_eq!(results.len(), seen_stamps.len());
     for (r, (s, applied)) in results.iter().zip(&seen_stamps) {
-        assert_eq!((r.pair.index, r.pair.prev, r.pair.curr), (s.index, s.prev, s.curr));
+        assert_eq!(
+            (r.pair.index, r.pair.prev, r.pair.curr),
+            (s.index, s.prev, s.curr)
+        );
         assert_eq!(r.pair.world_from_curr, s.world_from_curr);
         assert_eq!(r.applied.len(), *applied);
     }

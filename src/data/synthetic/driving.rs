@@ -61,8 +61,8 @@ pub struct RoadSource {
     members: Vec<u32>,
 }
 
-/// Cells per side of a bucket of the segment index (32 m).
-const BUCKET: usize = 64;
+/// Cells per side of a bucket of the segment index (16 m).
+const BUCKET: usize = 32;
 
 impl RoadSource {
     /// The source of `path`'s road field.

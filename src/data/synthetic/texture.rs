@@ -330,17 +330,7 @@ impl RoadField {
                     return v;
                 }
                 let (tx, ty) = self.window.tile_xy(t);
-                match self.compute_tile(tx, ty, min_m, &cell) {
-                    Err(cap) => TileValue::Uniform(cap),
-                    Ok(tile) => {
-                        let dist = |i: usize, j: usize| cell(i, j).0;
-                        if self.far_side(tx, ty, Self::ARC_LENGTH_M, dist).is_some() {
-                            TileValue::Dist(Box::new(tile.dist_m))
-                        } else {
-                            TileValue::Cells(Box::new(tile))
-                        }
-                    }
-                }
+                self.compute_tile(tx, ty, min_m, Some(Self::ARC_LENGTH_M), &cell)
             })
             .collect();
         let cells = values
@@ -368,35 +358,59 @@ impl RoadField {
         }
     }
 
-    /// Tile `(tx, ty)` (whole-field tile) from `cell`: its cells, or the cap on its side when no
-    /// segment reaches it or it lies, with its ring, wholly on one side at least `min_m` out.
+    /// Tile `(tx, ty)` (whole-field tile) from `cell`: the cap on its side when no segment
+    /// reaches it or it lies, with its ring, wholly on one side at least `min_m` out; its
+    /// distances only when `arc_m` is given and it lies so at least `arc_m` out; else its cells.
+    /// Each cell of the tile and its ring is computed once.
     fn compute_tile(
         &self,
         tx: usize,
         ty: usize,
         min_m: f32,
+        arc_m: Option<f32>,
         cell: &(impl Fn(usize, usize) -> (f32, f32) + Sync),
-    ) -> Result<RoadTile, f32> {
+    ) -> TileValue {
+        const SIDE: usize = TILE + 2;
+        let i0 = (tx * TILE).saturating_sub(1);
+        let i1 = ((tx + 1) * TILE).min(self.nx - 1);
+        let j0 = (ty * TILE).saturating_sub(1);
+        let j1 = ((ty + 1) * TILE).min(self.ny - 1);
+        let mut block = [0.0f32; SIDE * SIDE];
         let mut tile = RoadTile {
             dist_m: [Self::CAP_M; TILE * TILE],
             along_m: [0.0; TILE * TILE],
         };
         let mut reached = false;
-        for j in ty * TILE..((ty + 1) * TILE).min(self.ny) {
-            for i in tx * TILE..((tx + 1) * TILE).min(self.nx) {
+        for j in j0..=j1 {
+            for i in i0..=i1 {
                 let (d, along) = cell(i, j);
-                let c = (j % TILE) * TILE + i % TILE;
-                tile.dist_m[c] = d;
-                tile.along_m[c] = along;
-                reached |= d != Self::CAP_M || along != 0.0;
+                block[(j - j0) * SIDE + i - i0] = d;
+                if i / TILE == tx && j / TILE == ty {
+                    let c = (j % TILE) * TILE + i % TILE;
+                    tile.dist_m[c] = d;
+                    tile.along_m[c] = along;
+                    reached |= d != Self::CAP_M || along != 0.0;
+                }
             }
         }
         if !reached {
-            return Err(Self::CAP_M);
+            return TileValue::Uniform(Self::CAP_M);
         }
-        match self.far_side(tx, ty, min_m, |i, j| cell(i, j).0) {
-            Some(cap) => Err(cap),
-            None => Ok(tile),
+        let side = block[(ty * TILE - j0) * SIDE + tx * TILE - i0].signum();
+        let far = |m: f32| {
+            (j0..=j1).all(|j| {
+                (i0..=i1).all(|i| {
+                    let d = block[(j - j0) * SIDE + i - i0];
+                    d.signum() == side && d.abs() >= m
+                })
+            })
+        };
+        if far(min_m) {
+            TileValue::Uniform(side * Self::CAP_M)
+        } else if arc_m.is_some_and(far) {
+            TileValue::Dist(Box::new(tile.dist_m))
+        } else {
+            TileValue::Cells(Box::new(tile))
         }
     }
 
@@ -475,20 +489,24 @@ impl RoadField {
         self.dists.clear();
         for batch in (0..self.tiles.len()).step_by(FILL_BATCH) {
             let end = (batch + FILL_BATCH).min(self.tiles.len());
-            let filled: Vec<(usize, Result<RoadTile, f32>)> = (batch..end)
+            let filled: Vec<(usize, TileValue)> = (batch..end)
                 .into_par_iter()
                 .map(|t| {
                     let (tx, ty) = self.window.tile_xy(t);
-                    (t, self.compute_tile(tx, ty, min_m, &cell))
+                    (t, self.compute_tile(tx, ty, min_m, None, &cell))
                 })
                 .collect();
             for (t, tile) in filled {
                 self.tiles[t] = match tile {
-                    Ok(cells) => {
-                        self.cells.push(cells);
+                    TileValue::Cells(cells) => {
+                        self.cells.push(*cells);
                         TileRef((self.cells.len() - 1) as u32)
                     }
-                    Err(cap) => TileRef::uniform(cap),
+                    TileValue::Dist(d) => {
+                        self.dists.push(*d);
+                        TileRef(TileRef::DIST_ONLY | (self.dists.len() - 1) as u32)
+                    }
+                    TileValue::Uniform(cap) => TileRef::uniform(cap),
                 };
             }
         }
