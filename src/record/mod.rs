@@ -293,6 +293,8 @@ struct Clock {
 }
 
 impl Clock {
+    /// The three timelines' columns; clones share their buffers, so every series logged at the
+    /// end of a run reads one copy of the run's times.
     fn columns(&self) -> [rerun::TimeColumn; 3] {
         timelines(&self.frames, &self.seconds, &self.distances_cm)
     }
@@ -304,7 +306,7 @@ fn log_trajectories_and_series(
     rec: &rerun::RecordingStream,
     results: &[FrameRecord],
     models: &[ModelRunner],
-    clock: &Clock,
+    clock: &[rerun::TimeColumn; 3],
 ) -> LogResult {
     let gt: Vec<[f32; 3]> = crate::analysis::reference_poses(results)
         .unwrap_or_default()
@@ -329,12 +331,12 @@ fn log_trajectories_and_series(
         let (terr, rerr): (Vec<f64>, Vec<f64>) = results.iter().map(|r| r.pose_error(i)).unzip();
         rec.send_columns(
             error_series(&m.name, "translation"),
-            clock.columns(),
+            clock.clone(),
             rerun::Scalars::new(terr).columns_of_unit_batches()?,
         )?;
         rec.send_columns(
             error_series(&m.name, "rotation"),
-            clock.columns(),
+            clock.clone(),
             rerun::Scalars::new(rerr).columns_of_unit_batches()?,
         )?;
         for (k, md) in m.config().modalities().iter().enumerate() {
@@ -345,7 +347,7 @@ fn log_trajectories_and_series(
             if rates.len() == results.len() {
                 rec.send_columns(
                     mask_rate(&m.name, md.name()),
-                    clock.columns(),
+                    clock.clone(),
                     rerun::Scalars::new(rates).columns_of_unit_batches()?,
                 )?;
             }
@@ -444,7 +446,7 @@ pub(crate) fn log_segment_errors(
 fn log_degradation_lanes(
     rec: &rerun::RecordingStream,
     results: &[FrameRecord],
-    clock: &Clock,
+    clock: &[rerun::TimeColumn; 3],
 ) -> LogResult {
     let kinds: std::collections::BTreeSet<_> = results
         .iter()
@@ -457,7 +459,7 @@ fn log_degradation_lanes(
             .collect();
         rec.send_columns(
             degradation_lane(kind.name()),
-            clock.columns(),
+            clock.clone(),
             rerun::Scalars::new(lane).columns_of_unit_batches()?,
         )?;
     }

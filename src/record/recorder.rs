@@ -273,10 +273,11 @@ impl RunRecorder {
         if results.is_empty() {
             return Ok(());
         }
-        super::log_trajectories_and_series(&self.rec, results, models, &self.clock)?;
+        let clock = self.clock.columns();
+        super::log_trajectories_and_series(&self.rec, results, models, &clock)?;
         super::log_segment_errors(&self.rec, results, models, &self.kitti)?;
         super::log_masks(&self.rec, results, models)?;
-        super::log_degradation_lanes(&self.rec, results, &self.clock)?;
+        super::log_degradation_lanes(&self.rec, results, &clock)?;
         let doc = crate::analysis::metrics_table(metrics).to_markdown();
         self.rec.log_static(
             super::ANALYSIS_METRICS,
