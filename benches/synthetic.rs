@@ -1,6 +1,7 @@
 //! Synthetic rendering and sequence generation speed (run: `cargo bench --bench synthetic`).
 //! Prints one table; docs/performance.md quotes it with the machine it ran on.
 
+use selectfusion::data::Sequence;
 use selectfusion::data::mcap::{McapTopics, write_sequence_mcap};
 use selectfusion::data::synthetic::{SyntheticSpec, World};
 use std::time::Instant;
@@ -11,11 +12,13 @@ fn frames_per_second(world: World, width: u32, height: u32, lidar: bool, frames:
     spec.height = height;
     spec.lidar = lidar;
     let seq = spec.build().expect("world builds");
-    // Warm up (page in the scene), then time.
-    let _ = seq.render_frame(0);
+    // Frames as a run reads them (the road field's window carried from frame to frame); the
+    // first warms up (pages in the scene, makes the first window), then the rest are timed.
+    let mut stream = seq.frames_from(0);
+    let _ = stream.next();
     let start = Instant::now();
-    for i in 1..=frames {
-        std::hint::black_box(seq.render_frame(i));
+    for frame in stream.take(frames) {
+        std::hint::black_box(frame.expect("synthetic frames render"));
     }
     frames as f64 / start.elapsed().as_secs_f64()
 }

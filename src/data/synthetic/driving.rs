@@ -52,7 +52,7 @@ struct Segment {
 /// bucket of cells the segments whose cap-wide box reaches it, in path order. What a town keeps
 /// to make the road field's tiles around the camera while it renders ([`RoadWindow`]).
 pub struct RoadSource {
-    /// Geometry of the field (origin, cell size, cells); holds no tiles.
+    /// Geometry of the field (origin, cell size, cells), without tiles.
     geometry: RoadField,
     segments: Vec<Segment>,
     buckets_x: usize,
@@ -126,7 +126,7 @@ impl RoadSource {
             }
         }
         Self {
-            geometry: RoadField::new(origin, RES_M, nx, ny),
+            geometry: RoadField::without_tiles(origin, RES_M, nx, ny),
             segments,
             buckets_x,
             starts,

@@ -224,6 +224,26 @@ impl RoadField {
         }
     }
 
+    /// The geometry of a field of `nx x ny` cells of `res_m` metres from `origin` without any
+    /// tile (every cell reads as the cap): what [`RoadField::window`] takes its windows of.
+    pub fn without_tiles(origin: [f32; 2], res_m: f32, nx: usize, ny: usize) -> Self {
+        Self {
+            origin,
+            res_m,
+            nx,
+            ny,
+            tiles: Vec::new(),
+            window: TileRect {
+                x0: 0,
+                y0: 0,
+                nx: 0,
+                ny: 0,
+            },
+            cells: Vec::new(),
+            dists: Vec::new(),
+        }
+    }
+
     /// An empty window of the field `like` (same origin, cell size and cells) over the tiles
     /// that hold the square of half side `half_m` around world `(x, y)`: a sample of a point in
     /// that square reads only the window's cells. Fill it with [`RoadField::fill_window`].
