@@ -13,7 +13,8 @@ Sources (the licences are the sources' own; nothing is copied into the repositor
 - trajectories/: the evo project's test data (github.com/MichaelGrupp/evo, test/data/).
 - kitti_poses/: KITTI odometry ground-truth poses (data_odometry_poses.zip, dataset/poses/).
 - euroc_v1_01_micro/: the Kimera-VIO project's test fixture (tests/data/MicroEurocDataset/,
-  EuRoC V1_01_easy), with the two ground-truth files from OpenVINS (ov_data/euroc_mav/).
+  EuRoC V1_01_easy), with the two ground-truth files from OpenVINS (ov_data/euroc_mav/; the
+  20 Hz vicon2gt CSV from sqrtVINS's copy of that folder, at a pinned commit).
 - 7scenes_redkitchen_excerpt/: the tsdf-fusion-python project's demo data (data/; Microsoft
   7-Scenes redkitchen).
 """
@@ -30,12 +31,14 @@ MANIFEST = os.path.join(ROOT, "tests", "test-data.sha256")
 GITHUB = "https://raw.githubusercontent.com"
 KITTI_POSES_ZIP = "https://s3.eu-central-1.amazonaws.com/avg-kitti/data_odometry_poses.zip"
 OPENVINS = f"{GITHUB}/rpng/open_vins/master/ov_data/euroc_mav"
+# The 20 Hz vicon2gt CSV as RPNG's sqrtVINS (built on OpenVINS) keeps it, at a pinned commit.
+SQRTVINS = f"{GITHUB}/rpng/sqrtVINS/89eb3449bfef5d72349cbebb9f526bcb83607165/ov_data/euroc_mav"
 EUROC_GT = "euroc_v1_01_micro/mav0/state_groundtruth_estimate0/"
 
 # Exact files first, then folders (the first rule whose prefix matches wins).
 RULES = [
     (EUROC_GT + "groundtruth_tum_euroc_original__from_openvins.txt", f"{OPENVINS}/V1_01_easy_original.txt"),
-    (EUROC_GT + "groundtruth_vicon2gt_20hz__from_openvins.csv", f"{OPENVINS}/V1_01_easy.csv"),
+    (EUROC_GT + "groundtruth_vicon2gt_20hz__from_openvins.csv", f"{SQRTVINS}/V1_01_easy.csv"),
     ("euroc_v1_01_micro/", f"{GITHUB}/MIT-SPARK/Kimera-VIO/master/tests/data/MicroEurocDataset/{{rest}}"),
     ("trajectories/", f"{GITHUB}/MichaelGrupp/evo/master/test/data/{{rest}}"),
     ("7scenes_redkitchen_excerpt/", f"{GITHUB}/andyzeng/tsdf-fusion-python/master/data/{{rest}}"),
