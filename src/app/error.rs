@@ -62,6 +62,9 @@ pub enum AppError {
         #[source]
         source: image::ImageError,
     },
+    /// The temporary file the panel keeps its camera images in failed.
+    #[error("the panel's image spool (a temporary file): {0}")]
+    Spool(#[source] std::io::Error),
     /// The run loop failed.
     #[error(transparent)]
     Run(#[from] crate::pipeline::PipelineError),

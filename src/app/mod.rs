@@ -4,6 +4,7 @@
 
 mod error;
 pub mod settings;
+pub mod spool;
 pub mod worker;
 
 use crate::pipeline::ModelDescriptor;

@@ -265,7 +265,7 @@ fn work(
         runners,
         current: degrade,
         results: Vec::new(),
-        images: Vec::new(),
+        images: super::spool::ImageSpool::new().map_err(AppError::Spool)?,
         clean: None,
         playing: false,
         pending_steps: 0,
@@ -319,9 +319,10 @@ struct WorkerState<'a> {
     /// The degradation config in force (recorded with a saved run).
     current: DegradeConfig,
     /// Every pair so far without its sensor data, and its camera image as a saved recording
-    /// logs it (JPEG): what saving or streaming the run later needs, and no more.
+    /// logs it (JPEG, in a temporary file): what saving or streaming the run later needs, and
+    /// no more in memory.
     results: Vec<FrameRecord>,
-    images: Vec<Option<RecordedImage>>,
+    images: super::spool::ImageSpool,
     clean: Option<CleanBranch<'a>>,
     playing: bool,
     pending_steps: usize,
@@ -372,11 +373,11 @@ impl<'a> WorkerState<'a> {
         Ok(())
     }
 
-    fn record(&self, sink: RecordSink) -> Update {
+    fn record(&mut self, sink: RecordSink) -> Update {
         record(
             self.seq,
             &self.results,
-            &self.images,
+            &mut self.images,
             &self.runners,
             &self.current,
             self.seed,
@@ -408,7 +409,7 @@ impl<'a> WorkerState<'a> {
             ),
             None => None,
         };
-        self.images.push(image);
+        self.images.push(image).map_err(AppError::Spool)?;
         self.results.push(r.into_record());
         if let Some(b) = self.clean.as_mut() {
             match b.stepper.step(&mut b.runners) {
@@ -428,7 +429,7 @@ impl<'a> WorkerState<'a> {
 fn record(
     seq: &dyn Sequence,
     results: &[FrameRecord],
-    images: &[Option<RecordedImage>],
+    images: &mut super::spool::ImageSpool,
     runners: &[ModelRunner],
     degrade: &DegradeConfig,
     seed: u64,
@@ -457,14 +458,27 @@ fn record(
         images: ImageOptions::default(),
         kitti: Default::default(),
     };
-    let written = RunRecorder::start(&sink, &ctx, runners).and_then(|mut recorder| {
-        for (r, image) in results.iter().zip(images) {
-            recorder.log_record_with_image(r, image.as_ref())?;
-        }
-        recorder.finish(results, runners, &metrics)
-    });
+    let written = RunRecorder::start(&sink, &ctx, runners)
+        .map_err(|e| e.to_string())
+        .and_then(|mut recorder| {
+            for (i, r) in results.iter().enumerate() {
+                let image = images.get(i).map_err(|e| {
+                    format!(
+                        "reading back the camera image of frame {}: {}",
+                        r.pair.curr.index,
+                        AppError::Spool(e)
+                    )
+                })?;
+                recorder
+                    .log_record_with_image(r, image.as_ref())
+                    .map_err(|e| e.to_string())?;
+            }
+            recorder
+                .finish(results, runners, &metrics)
+                .map_err(|e| e.to_string())
+        });
     match written {
         Ok(()) => Update::Info(format!("{} frame pairs written to {target}", results.len())),
-        Err(e) => Update::Error(e.to_string()),
+        Err(e) => Update::Error(e),
     }
 }
