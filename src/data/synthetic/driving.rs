@@ -184,7 +184,7 @@ fn build_road_field(path: &[PathPoint], forget_m: f32) -> RoadField {
 }
 
 /// The road field the town's ground is shaded with, around the camera: a window of the field
-/// as the whole drive's field would be after placement ([`RoadField::forget_beyond`] at the
+/// as the whole drive's field would be after placement ([`RoadField::fill_window`] at the
 /// sidewalk's margin), made again from the [`RoadSource`] when the camera nears its edge,
 /// keeping the tiles the old window and the new one share.
 pub struct RoadWindow {

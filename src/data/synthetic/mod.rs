@@ -276,12 +276,6 @@ impl SyntheticSequence {
         &self.trajectory
     }
 
-    /// Renders frame `index` (the road field made for this frame alone; [`Sequence::frames_from`]
-    /// carries it from frame to frame).
-    pub fn render_frame(&self, index: usize) -> Frame {
-        self.render_frame_with(index, &mut self.road_window())
-    }
-
     /// A road-field window for this sequence's camera, when the world has a road.
     fn road_window(&self) -> Option<driving::RoadWindow> {
         let source = self.road.as_ref()?;
@@ -292,7 +286,7 @@ impl SyntheticSequence {
     }
 
     /// Renders frame `index`, shading the ground from `road` moved to the camera.
-    fn render_frame_with(&self, index: usize, road: &mut Option<driving::RoadWindow>) -> Frame {
+    fn render_frame(&self, index: usize, road: &mut Option<driving::RoadWindow>) -> Frame {
         let t_ns = self.streams.frame_times_ns[index];
         let world_from_body = self.trajectory.world_from_body(t_ns as f64 * 1e-9);
         let cal = &self.streams.info.calibration;
@@ -339,7 +333,7 @@ impl Sequence for SyntheticSequence {
         let mut road = self.road_window();
         Box::new(
             (start..self.streams.frame_times_ns.len())
-                .map(move |i| Ok(self.render_frame_with(i, &mut road))),
+                .map(move |i| Ok(self.render_frame(i, &mut road))),
         )
     }
     fn imu_count(&self) -> usize {

@@ -100,7 +100,7 @@ pub struct RoadField {
     pub ny: usize,
     /// Tiles of `TILE x TILE` cells, row-major over the window, each a [`TileRef`]: a tile no
     /// segment came within `CAP_M` of holds no cells (all at the cap), nor does one wholly far
-    /// out on one side ([`RoadField::fill`], [`RoadField::forget_beyond`]), so the field's
+    /// out on one side ([`RoadField::fill`], [`RoadField::fill_window`]), so the field's
     /// memory follows the drive's length, not the area of its bounding box.
     tiles: Vec<TileRef>,
     /// The window's first tile column and row, and its size in tiles (the whole field's tiles
@@ -109,7 +109,7 @@ pub struct RoadField {
     /// Cells of the tiles that hold distance and arc length, in tile order.
     cells: Vec<RoadTile>,
     /// Distances of the tiles whose arc length is never read (wholly on one side, at least
-    /// [`RoadField::ARC_LENGTH_M`] out, after [`RoadField::forget_beyond`]), in tile order.
+    /// [`RoadField::ARC_LENGTH_M`] out, [`RoadField::fill_window`]), in tile order.
     dists: Vec<[f32; TILE * TILE]>,
 }
 
@@ -182,7 +182,7 @@ impl TileRect {
 }
 
 /// Cells per tile side (4 m): small enough that most of the field beyond the sidewalk can be
-/// let go once the town is placed ([`RoadField::forget_beyond`]).
+/// let go ([`RoadField::fill`], [`RoadField::fill_window`]).
 const TILE: usize = 8;
 
 /// Tiles filled at once by [`RoadField::fill`] (on all threads) before they are packed.
@@ -200,7 +200,7 @@ impl RoadField {
     /// Distance cap, metres.
     pub const CAP_M: f32 = 30.0;
 
-    /// Beyond this distance the arc length is not kept by [`RoadField::forget_beyond`]: the
+    /// Beyond this distance the arc length is not kept by [`RoadField::fill_window`]: the
     /// ground reads it only for the centre line's dashes (under 0.08 m), so a wide margin.
     pub const ARC_LENGTH_M: f32 = 2.0;
 
@@ -331,11 +331,15 @@ impl RoadField {
             .then(|| other.tile_value((ty - w.y0) * w.nx + tx - w.x0))
     }
 
-    /// Fills the window's tiles as [`RoadField::fill`] at `min_m` followed by
-    /// [`RoadField::forget_beyond`] at `min_m` would leave them (tiles wholly on one side at
-    /// least [`RoadField::ARC_LENGTH_M`] out keep their distances only), taking the tiles that
-    /// `previous` (a window of the same field, filled the same way) holds from it and computing
-    /// the others from `cell`.
+    /// Fills the window's tiles from `cell`, as the whole field is after the town's placement:
+    /// a tile that lies, with the one-cell ring around it, wholly on one side of the centreline
+    /// and at least `min_m` from it is the cap on that side (every bilinear sample touching it
+    /// reads corners on one side at least `min_m` away, so [`RoadField::sample`] stays exact
+    /// wherever it returns less than `min_m` and stays at least `min_m` elsewhere, where the
+    /// nearest arc length reads 0); one that lies so at least [`RoadField::ARC_LENGTH_M`] out
+    /// keeps its distances only (the arc length `sample` returns stays exact wherever its
+    /// distance is under that); the others keep their cells. The tiles that `previous` (a
+    /// window of the same field, filled the same way) holds are taken from it.
     pub fn fill_window(
         &mut self,
         min_m: f32,
@@ -364,17 +368,22 @@ impl RoadField {
         self.cells = Vec::with_capacity(cells);
         self.dists = Vec::with_capacity(dists);
         for (t, v) in values.into_iter().enumerate() {
-            self.tiles[t] = match v {
-                TileValue::Uniform(d) => TileRef::uniform(d),
-                TileValue::Dist(d) => {
-                    self.dists.push(*d);
-                    TileRef(TileRef::DIST_ONLY | (self.dists.len() - 1) as u32)
-                }
-                TileValue::Cells(c) => {
-                    self.cells.push(*c);
-                    TileRef((self.cells.len() - 1) as u32)
-                }
-            };
+            self.tiles[t] = self.push_tile(v);
+        }
+    }
+
+    /// Puts `v`'s cells into their pool (none for a uniform tile) and returns its reference.
+    fn push_tile(&mut self, v: TileValue) -> TileRef {
+        match v {
+            TileValue::Uniform(d) => TileRef::uniform(d),
+            TileValue::Dist(d) => {
+                self.dists.push(*d);
+                TileRef(TileRef::DIST_ONLY | (self.dists.len() - 1) as u32)
+            }
+            TileValue::Cells(c) => {
+                self.cells.push(*c);
+                TileRef((self.cells.len() - 1) as u32)
+            }
         }
     }
 
@@ -391,10 +400,7 @@ impl RoadField {
         cell: &(impl Fn(usize, usize) -> (f32, f32) + Sync),
     ) -> TileValue {
         const SIDE: usize = TILE + 2;
-        let i0 = (tx * TILE).saturating_sub(1);
-        let i1 = ((tx + 1) * TILE).min(self.nx - 1);
-        let j0 = (ty * TILE).saturating_sub(1);
-        let j1 = ((ty + 1) * TILE).min(self.ny - 1);
+        let (i0, i1, j0, j1) = self.ring(tx, ty);
         let mut block = [0.0f32; SIDE * SIDE];
         let mut tile = RoadTile {
             dist_m: [Self::CAP_M; TILE * TILE],
@@ -416,18 +422,10 @@ impl RoadField {
         if !reached {
             return TileValue::Uniform(Self::CAP_M);
         }
-        let side = block[(ty * TILE - j0) * SIDE + tx * TILE - i0].signum();
-        let far = |m: f32| {
-            (j0..=j1).all(|j| {
-                (i0..=i1).all(|i| {
-                    let d = block[(j - j0) * SIDE + i - i0];
-                    d.signum() == side && d.abs() >= m
-                })
-            })
-        };
-        if far(min_m) {
-            TileValue::Uniform(side * Self::CAP_M)
-        } else if arc_m.is_some_and(far) {
+        let dist = |i: usize, j: usize| block[(j - j0) * SIDE + i - i0];
+        if let Some(cap) = self.far_side(tx, ty, min_m, dist) {
+            TileValue::Uniform(cap)
+        } else if arc_m.is_some_and(|m| self.far_side(tx, ty, m, dist).is_some()) {
             TileValue::Dist(Box::new(tile.dist_m))
         } else {
             TileValue::Cells(Box::new(tile))
@@ -444,14 +442,11 @@ impl RoadField {
         self.cells.len()
     }
 
-    /// Lets go of the cells of every tile that lies, with the one-cell ring around it, wholly on
-    /// one side of the centreline and at least `min_m` from it: the tile becomes the cap on
-    /// that side. Every bilinear sample touching such a tile reads corners on one side at least
-    /// `min_m` away, before and after, so [`RoadField::sample`] stays exact wherever it returns
-    /// less than `min_m` and stays at least `min_m` elsewhere (there the nearest arc length
-    /// reads 0). The tiles that, with their ring, lie wholly on one side at least
-    /// [`RoadField::ARC_LENGTH_M`] out keep their distances only: the arc length `sample`
-    /// returns stays exact wherever its distance is under that. Returns the tiles let go.
+    /// Lets go of the cells of every tile [`RoadField::fill_window`] would make the cap at
+    /// `min_m`, and of the arc lengths of those it would keep as distances only: the whole
+    /// field after placement, which the tests check the fills and the windows against.
+    /// Returns the tiles let go.
+    #[cfg(test)]
     pub fn forget_beyond(&mut self, min_m: f32) -> usize {
         let dist = |i: usize, j: usize| self.cell(i, j).0;
         // Per tile holding cells: its cap when it goes, whether it keeps its arc lengths.
@@ -499,9 +494,8 @@ impl RoadField {
         forgotten
     }
     /// Fills every tile from `cell(i, j)` (signed distance, arc length; `(CAP_M, 0)` where no
-    /// segment reaches), keeping no cells for the tiles [`RoadField::forget_beyond`] would let
-    /// go at `min_m`, so those are never held (the same field as filling all and then
-    /// forgetting). Tiles are filled in parallel, in batches packed in tile order; `cell` must
+    /// segment reaches), keeping no cells for the tiles that lie, with their ring, wholly on
+    /// one side at least `min_m` out (the cap on their side), so those are never held. Tiles are filled in parallel, in batches packed in tile order; `cell` must
     /// not depend on the order.
     pub fn fill(&mut self, min_m: f32, cell: impl Fn(usize, usize) -> (f32, f32) + Sync) {
         use rayon::prelude::*;
@@ -517,20 +511,21 @@ impl RoadField {
                 })
                 .collect();
             for (t, tile) in filled {
-                self.tiles[t] = match tile {
-                    TileValue::Cells(cells) => {
-                        self.cells.push(*cells);
-                        TileRef((self.cells.len() - 1) as u32)
-                    }
-                    TileValue::Dist(d) => {
-                        self.dists.push(*d);
-                        TileRef(TileRef::DIST_ONLY | (self.dists.len() - 1) as u32)
-                    }
-                    TileValue::Uniform(cap) => TileRef::uniform(cap),
-                };
+                self.tiles[t] = self.push_tile(tile);
             }
         }
         self.cells.shrink_to_fit();
+    }
+
+    /// The cells of tile `(tx, ty)` and the one-cell ring around it, clipped to the field:
+    /// columns `i0..=i1`, rows `j0..=j1`.
+    fn ring(&self, tx: usize, ty: usize) -> (usize, usize, usize, usize) {
+        (
+            (tx * TILE).saturating_sub(1),
+            ((tx + 1) * TILE).min(self.nx - 1),
+            (ty * TILE).saturating_sub(1),
+            ((ty + 1) * TILE).min(self.ny - 1),
+        )
     }
 
     /// The cap on tile `(tx, ty)`'s side when the tile's cells and the one-cell ring around it (as
@@ -542,10 +537,7 @@ impl RoadField {
         min_m: f32,
         dist: impl Fn(usize, usize) -> f32,
     ) -> Option<f32> {
-        let i0 = (tx * TILE).saturating_sub(1);
-        let i1 = ((tx + 1) * TILE).min(self.nx - 1);
-        let j0 = (ty * TILE).saturating_sub(1);
-        let j1 = ((ty + 1) * TILE).min(self.ny - 1);
+        let (i0, i1, j0, j1) = self.ring(tx, ty);
         let side = dist(tx * TILE, ty * TILE).signum();
         let one_side_far = (j0..=j1).all(|j| {
             (i0..=i1).all(|i| {
