@@ -1,12 +1,13 @@
 //! Training throughput of the compact vision-only VIO model, the most expensive shipped recipe
 //! per pair (run: `cargo bench --bench training`): one optimiser step (forward over windows,
 //! the paper's loss, backward, Adam) on a batch of 8 windows of 5 frame pairs at 64x192, with
-//! our im2col + gemm convolution and with candle's conv2d, side by side in one run (median step
-//! over interleaved rounds, each round starting with an untimed step).
+//! our convolution (its weight gradients straight from the input, the default, and through the
+//! im2col columns, as the shipped models trained) and with candle's conv2d, side by side in one
+//! run (median step over interleaved rounds, each round starting with an untimed step).
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
-use selectfusion::model::conv::ConvImpl;
+use selectfusion::model::conv::{ConvImpl, WeightGradient, set_weight_gradient};
 use selectfusion::model::heads::odometry_loss;
 use selectfusion::model::{
     ForwardContext, Modality, ModelConfig, ModelInputs, ModelKind, Preset, SelectFusion, Task,
@@ -27,10 +28,12 @@ struct Case {
     target: Tensor,
     rng: rand_chacha::ChaCha8Rng,
     step_ms: Vec<f64>,
+    /// How its convolutions sum their weight gradients (set before each of its steps).
+    weight_gradient: WeightGradient,
 }
 
 impl Case {
-    fn new(name: &'static str, imp: ConvImpl) -> Self {
+    fn new(name: &'static str, imp: ConvImpl, weight_gradient: WeightGradient) -> Self {
         let d = Device::Cpu;
         let mut cfg = ModelConfig::preset(
             Preset::Compact,
@@ -69,6 +72,7 @@ impl Case {
             target,
             rng: selectfusion::rng::rng_for(0, "bench", 0),
             step_ms: Vec::new(),
+            weight_gradient,
         };
         case.step(); // warm-up
         case.step_ms.clear();
@@ -91,6 +95,7 @@ impl Case {
     }
 
     fn step(&mut self) {
+        set_weight_gradient(self.weight_gradient);
         let start = Instant::now();
         let loss = self.loss();
         self.opt.backward_step(&loss).expect("step");
@@ -121,11 +126,24 @@ fn main() {
     );
     let only_ours = std::env::args().any(|a| a == "--ours");
     let mut cases: Vec<Case> = if only_ours {
-        vec![Case::new("ours (ConvGemm, default)", ConvImpl::Im2colGemm)]
+        vec![Case::new(
+            "ours (ConvGemm, default)",
+            ConvImpl::Im2colGemm,
+            WeightGradient::Direct,
+        )]
     } else {
         vec![
-            Case::new("candle's conv2d", ConvImpl::Candle),
-            Case::new("ours (ConvGemm, default)", ConvImpl::Im2colGemm),
+            Case::new("candle's conv2d", ConvImpl::Candle, WeightGradient::Columns),
+            Case::new(
+                "ours, weight gradients through the columns",
+                ConvImpl::Im2colGemm,
+                WeightGradient::Columns,
+            ),
+            Case::new(
+                "ours (ConvGemm, default)",
+                ConvImpl::Im2colGemm,
+                WeightGradient::Direct,
+            ),
         ]
     };
     // Rounds of one untimed step (the other case's allocations and weights leave this one's
@@ -195,9 +213,10 @@ fn profile() -> Vec<(String, f64, f64)> {
     const ROUNDS: usize = 9;
     let d = Device::Cpu;
     let mut rows = Vec::new();
-    let mut case = Case::new("ours", ConvImpl::Im2colGemm);
+    let mut case = Case::new("ours", ConvImpl::Im2colGemm, WeightGradient::Direct);
     let (mut fwd, mut bwd, mut opt) = (Vec::new(), Vec::new(), Vec::new());
-    for _ in 0..ROUNDS {
+    let conv_only = std::env::args().any(|a| a == "--conv");
+    for _ in 0..if conv_only { 1 } else { ROUNDS } {
         let t = Instant::now();
         let loss = case.loss();
         fwd.push(ms_since(t));
@@ -226,7 +245,7 @@ fn profile() -> Vec<(String, f64, f64)> {
     let (mut h, mut w, mut c_in) = (fl.height, fl.width, fl.in_channels);
     const KERNELS: [usize; 10] = [7, 5, 5, 3, 3, 3, 3, 3, 3, 3];
     const STRIDES: [usize; 10] = [2, 2, 2, 1, 2, 1, 2, 1, 2, 1];
-    for i in 0..10 {
+    for i in 0..if conv_only { 3 } else { 10 } {
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &d);
         let spec = selectfusion::model::conv::ConvSpec {
@@ -261,13 +280,22 @@ fn profile() -> Vec<(String, f64, f64)> {
             std::hint::black_box(candle_core::Module::forward(&conv, &x).expect("forward"));
             ms_since(t)
         });
-        let b = median_of(ROUNDS, || {
-            let y = candle_core::Module::forward(&conv, &x).expect("forward");
-            let loss = (y * &g).expect("mul").sum_all().expect("sum");
-            let t = Instant::now();
-            std::hint::black_box(loss.backward().expect("backward"));
-            ms_since(t)
-        });
+        let backward = || {
+            median_of(ROUNDS, || {
+                let y = candle_core::Module::forward(&conv, &x).expect("forward");
+                let loss = (y * &g).expect("mul").sum_all().expect("sum");
+                let t = Instant::now();
+                std::hint::black_box(loss.backward().expect("backward"));
+                ms_since(t)
+            })
+        };
+        // The weight gradient through the columns beside the default, for the layers where
+        // the default sums it straight from the input.
+        use selectfusion::model::conv::{WeightGradient, set_weight_gradient};
+        set_weight_gradient(WeightGradient::Columns);
+        let b_columns = backward();
+        set_weight_gradient(WeightGradient::Direct);
+        let b = backward();
         rows.push((
             format!(
                 "{} {c_in}->{} k{} s{} at {h}x{w}",
@@ -279,9 +307,19 @@ fn profile() -> Vec<(String, f64, f64)> {
             f,
             b,
         ));
+        if oh * ow > 256 {
+            rows.push((
+                "  the same, weight gradient through the columns".to_string(),
+                f,
+                b_columns,
+            ));
+        }
         (h, w, c_in) = (oh, ow, fl.widths[i]);
     }
 
+    if conv_only {
+        return rows;
+    }
     let vm = VarMap::new();
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &d);
     let flat = fl.flat_dim();

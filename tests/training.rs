@@ -39,6 +39,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         window_translation_weight: None,
         carry_state: None,
         conv_init: Default::default(),
+        conv_weight_gradient: Default::default(),
         checkpoint: Default::default(),
         reverse_sequences: false,
         flow_pretrain: None,
@@ -261,17 +262,30 @@ fn mask_penalty_lowers_the_kept_fraction() {
 /// repeat bit for bit.
 #[test]
 fn vision_training_repeats_exactly() {
+    use selectfusion::model::conv::{WeightGradient, direct_weight_gradient_available};
     let stop = AtomicBool::new(false);
-    let weights = || {
+    let weights = |mode: WeightGradient| {
         let dir = tempfile::tempdir().unwrap();
-        let r = recipe(ModelKind::Single(Modality::Visual), dir.path(), 2);
+        let mut r = recipe(ModelKind::Single(Modality::Visual), dir.path(), 2);
+        r.conv_weight_gradient = mode;
         let out = train(&r, false, &stop).unwrap();
         std::fs::read(&out.weights).unwrap()
     };
+    let direct = weights(WeightGradient::Direct);
+    let columns = weights(WeightGradient::Columns);
     assert!(
-        weights() == weights(),
+        direct == weights(WeightGradient::Direct),
         "two runs of one recipe gave different weights"
     );
+    assert!(
+        columns == weights(WeightGradient::Columns),
+        "two runs of one recipe with the columns' weight gradients gave different weights"
+    );
+    // The option reaches the kernels: other float sums, other weights (where the direct
+    // kernel runs; elsewhere both are the columns').
+    if direct_weight_gradient_available() {
+        assert!(direct != columns, "conv_weight_gradient changed nothing");
+    }
 }
 
 #[test]

@@ -7,6 +7,8 @@
 use candle_core::{Module, Tensor};
 use candle_nn::VarBuilder;
 
+mod direct;
+
 /// How convolutions run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -16,6 +18,47 @@ pub enum ConvImpl {
     Im2colGemm,
     /// candle's built-in conv2d.
     Candle,
+}
+
+/// How a training batch's convolution weight gradients are summed. Both give the same
+/// gradient up to float rounding; each repeats bit for bit, but not the other's bits, so a
+/// recipe names the one its shipped weights were trained with (`conv_weight_gradient`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WeightGradient {
+    /// Straight from the input, without im2col columns, where the CPU has AVX2 and FMA and a
+    /// layer has more than 256 output positions (`conv/direct.rs`);
+    /// elsewhere through the columns (default).
+    #[default]
+    Direct,
+    /// A gemm of the output gradients and the im2col columns, for every layer.
+    Columns,
+}
+
+thread_local! {
+    /// This thread's [`WeightGradient`]: a backward pass reads it on the thread that runs it
+    /// (the trainer's), whatever threads then share the work.
+    static WEIGHT_GRADIENT: std::cell::Cell<WeightGradient> =
+        const { std::cell::Cell::new(WeightGradient::Direct) };
+}
+
+/// Sets how the convolutions whose backward passes this thread runs sum their weight
+/// gradients from now on (the trainer sets it from each recipe before its first step).
+pub fn set_weight_gradient(mode: WeightGradient) {
+    WEIGHT_GRADIENT.set(mode);
+}
+
+/// How the convolutions whose backward passes this thread runs sum their weight gradients
+/// ([`set_weight_gradient`]).
+pub fn weight_gradient() -> WeightGradient {
+    WEIGHT_GRADIENT.get()
+}
+
+/// Whether [`WeightGradient::Direct`] runs its own kernel on this CPU (AVX2 with FMA) for a
+/// training batch of at least twice as many images as threads; elsewhere it falls back to the
+/// columns.
+pub fn direct_weight_gradient_available() -> bool {
+    direct::available() && rayon::current_num_threads() > 1
 }
 
 /// Geometry of a square-kernel convolution.
@@ -393,6 +436,15 @@ fn image_runs(
     }
     runs
 }
+
+/// One run of [`ConvGemm::backward`]: its weight-gradient partial, its images' input
+/// gradients (empty without them), its images, its bias-gradient partial (the direct path's).
+type Run<'a> = (
+    &'a mut [f32],
+    &'a mut [f32],
+    std::ops::Range<usize>,
+    &'a mut [f32],
+);
 
 /// A strided f32 matrix view for [`gemm_f32`]: pointer, row stride, column stride (elements).
 type View<T> = (T, isize, isize);
@@ -826,8 +878,18 @@ impl ConvGemm {
                 grad.len()
             );
         }
-        // Through the activation: the output's sign is the pre-activation's (slope > 0).
+        let per_image = Self::per_image(b);
+        let grouped = per_image && self.grouped();
+        let direct = per_image
+            && !grouped
+            && weight_gradient() == WeightGradient::Direct
+            && direct::available();
+        // Through the activation: the output's sign is the pre-activation's (slope > 0). The
+        // direct path takes each image's share on its thread ([`ConvGemm::backward_direct`]);
+        // the others take the batch's here, and the bias gradient as each channel's sum, in
+        // image order.
         let gy: std::borrow::Cow<[f32]> = match self.leaky_slope {
+            _ if direct => (&[][..]).into(),
             Some(slope) => grad
                 .iter()
                 .zip(y)
@@ -851,23 +913,28 @@ impl ConvGemm {
         // partials in run order (a work-stealing reduction would change the float sums between
         // runs, and training must repeat exactly by seed).
         let groups = b.clamp(1, DW_GROUPS);
-        let per_image = Self::per_image(b);
         let mut partials = vec![0f32; groups * nw];
-        let mut runs: Vec<(&mut [f32], &mut [f32], std::ops::Range<usize>)> =
-            Vec::with_capacity(groups);
+        let mut bias_partials = vec![0f32; groups * self.c_out];
+        let mut runs: Vec<Run<'_>> = Vec::with_capacity(groups);
         {
             let (mut dx_rest, mut first) = (&mut dx[..], 0);
-            for (gi, partial) in partials.chunks_mut(nw).enumerate() {
+            let partials = partials
+                .chunks_mut(nw)
+                .zip(bias_partials.chunks_mut(self.c_out));
+            for (gi, (partial, bias_partial)) in partials.enumerate() {
                 let end = (gi + 1) * b / groups;
                 let (run, rest) = dx_rest.split_at_mut((end - first) * dx_plane);
-                runs.push((partial, run, first..end));
+                runs.push((partial, run, first..end, bias_partial));
                 dx_rest = rest;
                 first = end;
             }
         }
-        let grouped = per_image && self.grouped();
-        let run = |(partial, dx_run, images): (&mut [f32], &mut [f32], std::ops::Range<usize>),
-                   parallel: bool| {
+        let run = |(partial, dx_run, images, bias_partial): Run<'_>, parallel: bool| {
+            if direct {
+                let outputs = (y, grad);
+                self.backward_direct(x, w, outputs, images, dx_run, (partial, bias_partial));
+                return;
+            }
             if grouped {
                 let gy_run = &gy[images.start * self.c_out * l..images.end * self.c_out * l];
                 let x_run = &x[images.start * plane..images.end * plane];
@@ -897,6 +964,11 @@ impl ConvGemm {
         let mut dw = vec![0f32; nw];
         for partial in partials.chunks(nw) {
             dw.iter_mut().zip(partial).for_each(|(a, b)| *a += b);
+        }
+        if direct {
+            for partial in bias_partials.chunks(self.c_out) {
+                dbias.iter_mut().zip(partial).for_each(|(a, b)| *a += b);
+            }
         }
         Ok((dx, dw, dbias))
     }
@@ -930,6 +1002,78 @@ impl ConvGemm {
                 g.col2im_rows(&dcols[..kk * lc], r0, r1, dx, parallel);
             }
         });
+        COLUMN_GRADIENTS.set(dcols);
+    }
+
+    /// [`ConvGemm::backward_image`] for a run of images with the weight gradient straight from
+    /// the input ([`direct`]); `x` and `outputs` (the layer's output and its gradient) are the
+    /// whole batch's. Per image, on this thread: the gradient through the activation, its
+    /// channels' sums onto the bias partial (8 lanes, then the lanes in order), the weight
+    /// gradient's sums in lanes; where `dx` holds the run's images, their input gradients
+    /// through column gradients and col2im. The lanes are folded into `dw` at the end.
+    fn backward_direct(
+        &self,
+        x: &[f32],
+        w: &[f32],
+        (y, grad): (&[f32], &[f32]),
+        images: std::ops::Range<usize>,
+        dx: &mut [f32],
+        (dw, dbias): (&mut [f32], &mut [f32]),
+    ) {
+        let g = &self.geo;
+        let (oh, ow) = g.out_hw();
+        let (l, kk, plane) = (oh * ow, g.c * g.k * g.k, g.c * g.h * g.w);
+        let (nw, per_out) = (self.c_out * kk, self.c_out * l);
+        let (mut lanes, mut tail) = (vec![0f32; nw * direct::LANES], vec![0f32; nw]);
+        let (mut phase_buf, mut gy) = (SPLIT.take(), GROUP_PRODUCT.take());
+        gy.resize(per_out, 0.0);
+        let mut dcols = COLUMN_GRADIENTS.take();
+        let rows = self.chunk_rows(false);
+        if !dx.is_empty() && dcols.len() < kk * rows * ow {
+            dcols = vec![0f32; kk * rows * ow];
+        }
+        let slope = self.leaky_slope.unwrap_or(1.0);
+        let mut dx_images = dx.chunks_mut(plane);
+        for bi in images {
+            let at = bi * per_out;
+            let (grad_b, y_b) = (&grad[at..at + per_out], &y[at..at + per_out]);
+            for (co, bias) in dbias.iter_mut().enumerate() {
+                let span = co * l..(co + 1) * l;
+                let mut sum = [0f32; direct::LANES];
+                let (gy_c, grad_c, y_c) =
+                    (&mut gy[span.clone()], &grad_b[span.clone()], &y_b[span]);
+                let mut chunks = gy_c.chunks_exact_mut(direct::LANES);
+                for ((d, g), y) in (&mut chunks)
+                    .zip(grad_c.chunks_exact(direct::LANES))
+                    .zip(y_c.chunks_exact(direct::LANES))
+                {
+                    for i in 0..direct::LANES {
+                        d[i] = if y[i] < 0.0 { g[i] * slope } else { g[i] };
+                        sum[i] += d[i];
+                    }
+                }
+                let done = l / direct::LANES * direct::LANES;
+                for (i, d) in chunks.into_remainder().iter_mut().enumerate() {
+                    let (g, y) = (grad_c[done + i], y_c[done + i]);
+                    *d = if y < 0.0 { g * slope } else { g };
+                    sum[0] += *d;
+                }
+                *bias += sum.iter().sum::<f32>();
+            }
+            let phases = direct::padded_phases(g, &x[bi * plane..(bi + 1) * plane], &mut phase_buf);
+            direct::accumulate(g, self.c_out, phases, &gy, &mut lanes, &mut tail);
+            if let Some(dx_b) = dx_images.next() {
+                for r0 in (0..oh).step_by(rows) {
+                    let r1 = (r0 + rows).min(oh);
+                    let lc = (r1 - r0) * ow;
+                    self.column_gradient(w, (&gy[r0 * ow..], l), lc, &mut dcols, false);
+                    g.col2im_rows(&dcols[..kk * lc], r0, r1, dx_b, false);
+                }
+            }
+        }
+        direct::finish(&lanes, &tail, dw);
+        SPLIT.set(phase_buf);
+        GROUP_PRODUCT.set(gy);
         COLUMN_GRADIENTS.set(dcols);
     }
 
@@ -1206,10 +1350,16 @@ mod tests {
             (2, 7, 2, 3, true, Some(0.2), 1),
             (6, 3, 3, 1, true, None, 2),
             (6, 1, 1, 0, false, Some(0.1), 1),
+            // Over 256 output positions: one image per thread, the weight gradient direct.
+            (6, 7, 2, 3, true, Some(0.2), 100),
         ] {
             // Sizes where (size + 2 * padding - k) divides by the stride: candle's own conv2d
             // gradient (the reference) has the wrong input shape otherwise.
-            let (h, w) = if stride == 3 { (10, 10) } else { (11, 9) };
+            let (h, w) = match (stride, k, batch) {
+                (3, _, _) => (10, 10),
+                (2, 7, 6) => (25, 41),
+                _ => (11, 9),
+            };
             let x = candle_core::Var::from_tensor(
                 &Tensor::randn(0f32, 1.0, (batch, 3, h, w), &d).unwrap(),
             )
@@ -1261,6 +1411,88 @@ mod tests {
                     "batch {batch} k{k} s{stride} rows {rows}: {diff}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn direct_weight_gradient_matches_the_columns_and_leaves_the_input_gradient_as_it_is() {
+        if !direct::available() {
+            eprintln!("no AVX2 + FMA here: the direct kernel does not run");
+            return;
+        }
+        let d = Device::Cpu;
+        for (k, stride, padding, h, w) in [(7, 2, 3, 24, 40), (5, 2, 2, 17, 30), (3, 1, 1, 20, 21)]
+        {
+            let (c, c_out, b) = (3, 5, 3);
+            let op = ConvGemm {
+                geo: Im2Col {
+                    k,
+                    stride,
+                    padding,
+                    c,
+                    h,
+                    w,
+                },
+                c_out,
+                chunk_floats: CONV_CHUNK_FLOATS,
+                leaky_slope: None,
+            };
+            let (oh, ow) = op.geo.out_hw();
+            let values = |n: usize| -> Vec<f32> {
+                Tensor::randn(0f32, 1.0, n, &d).unwrap().to_vec1().unwrap()
+            };
+            let (x, wt, gy) = (
+                values(b * c * h * w),
+                values(c_out * c * k * k),
+                values(b * c_out * oh * ow),
+            );
+            let plane = c * h * w;
+            let (mut dx_direct, mut dw_direct) =
+                (vec![0f32; b * plane], vec![0f32; c_out * c * k * k]);
+            // The layer's output all positive: no activation, so `gy` is the output gradient.
+            let y_pos = vec![1f32; gy.len()];
+            let mut db_direct = vec![0f32; c_out];
+            op.backward_direct(
+                &x,
+                &wt,
+                (&y_pos, &gy),
+                0..b,
+                &mut dx_direct,
+                (&mut dw_direct, &mut db_direct),
+            );
+            for (co, db) in db_direct.iter().enumerate() {
+                let want: f32 = gy.chunks(oh * ow).skip(co).step_by(c_out).flatten().sum();
+                assert!(
+                    (db - want).abs() < 1e-3,
+                    "k{k} s{stride}: bias {db} vs {want}"
+                );
+            }
+            let (mut dx_cols, mut dw_cols) = (vec![0f32; b * plane], vec![0f32; c_out * c * k * k]);
+            for (bi, dx_b) in dx_cols.chunks_mut(plane).enumerate() {
+                let gy_b = &gy[bi * c_out * oh * ow..(bi + 1) * c_out * oh * ow];
+                op.backward_image(
+                    &x[bi * plane..(bi + 1) * plane],
+                    &wt,
+                    gy_b,
+                    Some(dx_b),
+                    &mut dw_cols,
+                    false,
+                );
+            }
+            assert_eq!(
+                dx_direct, dx_cols,
+                "k{k} s{stride}: the input gradient changed"
+            );
+            for (a, e) in dw_direct.iter().zip(&dw_cols) {
+                assert!(
+                    (a - e).abs() < 1e-4 * (1.0 + e.abs()),
+                    "k{k} s{stride}: {a} vs {e}"
+                );
+            }
+            assert_ne!(
+                dw_direct, dw_cols,
+                "k{k} s{stride}: the same float sums, not the kernel"
+            );
         }
     }
 

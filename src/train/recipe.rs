@@ -253,12 +253,21 @@ pub struct Recipe {
     /// Initialisation of convolution weights (linear layers stay Xavier).
     #[serde(default)]
     pub conv_init: ConvInit,
+    /// How the convolutions sum their weight gradients (default `direct`, the faster;
+    /// `columns`: the gemm over im2col columns the shipped models trained with, which their
+    /// recipes name so that they still give the shipped weights bit for bit).
+    #[serde(default, skip_serializing_if = "is_default_weight_gradient")]
+    pub conv_weight_gradient: crate::model::conv::WeightGradient,
     /// How the best epoch is chosen (default: the lowest validation loss).
     #[serde(default, skip_serializing_if = "is_default_checkpoint")]
     pub checkpoint: Checkpoint,
     /// Where training runs (`cpu`, `cuda`, `cuda:N`, `metal`); `train --device` overrides it.
     #[serde(default, skip_serializing_if = "is_cpu")]
     pub device: crate::device::DeviceSpec,
+}
+
+fn is_default_weight_gradient(w: &crate::model::conv::WeightGradient) -> bool {
+    *w == crate::model::conv::WeightGradient::default()
 }
 
 fn is_default_checkpoint(c: &Checkpoint) -> bool {

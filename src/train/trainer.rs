@@ -428,6 +428,7 @@ fn data_key(recipe: &Recipe, cfg: &ModelConfig) -> Result<String> {
         for k in [
             "name",
             "kind",
+            "conv_weight_gradient",
             "epochs",
             "batch",
             "learning_rate",
@@ -853,6 +854,7 @@ pub fn train_sharing_data(
     cache: &mut DataCache,
 ) -> Result<TrainOutcome> {
     let device = recipe.device.open()?;
+    crate::model::conv::set_weight_gradient(recipe.conv_weight_gradient);
     let mut cfg = ModelConfig::preset(recipe.preset, recipe.task, recipe.kind);
     cfg.hard_logits = recipe.hard_logits;
     cfg.quaternion_loss = recipe.quaternion_loss;
