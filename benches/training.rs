@@ -2,17 +2,24 @@
 //! per pair (run: `cargo bench --bench training`): one optimiser step (forward over windows,
 //! the paper's loss, backward, Adam) on a batch of 8 windows of 5 frame pairs at 64x192, with
 //! our convolution (its weight gradients straight from the input, the default, and through the
-//! im2col columns, as the shipped models trained) and with candle's conv2d, side by side in one
+//! im2col columns and candle's LSTM cells, as the shipped models trained) and with candle's conv2d, side by side in one
 //! run (median step over interleaved rounds, each round starting with an untimed step).
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use selectfusion::model::conv::{ConvImpl, WeightGradient, set_weight_gradient};
 use selectfusion::model::heads::odometry_loss;
+use selectfusion::model::lstm_cell::{LstmKernel, set_lstm_kernel};
 use selectfusion::model::{
     ForwardContext, Modality, ModelConfig, ModelInputs, ModelKind, Preset, SelectFusion, Task,
 };
 use std::time::Instant;
+
+/// The recipes' default kernels: weight gradients straight from the input, fused LSTM cells.
+const DEFAULT_KERNELS: (WeightGradient, LstmKernel) = (WeightGradient::Direct, LstmKernel::Fused);
+
+/// The kernels the shipped models trained with (their recipes name them).
+const SHIPPED_KERNELS: (WeightGradient, LstmKernel) = (WeightGradient::Columns, LstmKernel::Candle);
 
 #[path = "common/pytorch.rs"]
 mod reference;
@@ -28,12 +35,13 @@ struct Case {
     target: Tensor,
     rng: rand_chacha::ChaCha8Rng,
     step_ms: Vec<f64>,
-    /// How its convolutions sum their weight gradients (set before each of its steps).
-    weight_gradient: WeightGradient,
+    /// How its convolutions sum their weight gradients and its LSTM runs its cells (set
+    /// before each of its steps).
+    kernels: (WeightGradient, LstmKernel),
 }
 
 impl Case {
-    fn new(name: &'static str, imp: ConvImpl, weight_gradient: WeightGradient) -> Self {
+    fn new(name: &'static str, imp: ConvImpl, kernels: (WeightGradient, LstmKernel)) -> Self {
         let d = Device::Cpu;
         let mut cfg = ModelConfig::preset(
             Preset::Compact,
@@ -72,7 +80,7 @@ impl Case {
             target,
             rng: selectfusion::rng::rng_for(0, "bench", 0),
             step_ms: Vec::new(),
-            weight_gradient,
+            kernels,
         };
         case.step(); // warm-up
         case.step_ms.clear();
@@ -95,7 +103,8 @@ impl Case {
     }
 
     fn step(&mut self) {
-        set_weight_gradient(self.weight_gradient);
+        set_weight_gradient(self.kernels.0);
+        set_lstm_kernel(self.kernels.1);
         let start = Instant::now();
         let loss = self.loss();
         self.opt.backward_step(&loss).expect("step");
@@ -127,23 +136,19 @@ fn main() {
     let only_ours = std::env::args().any(|a| a == "--ours");
     let mut cases: Vec<Case> = if only_ours {
         vec![Case::new(
-            "ours (ConvGemm, default)",
+            "ours (default)",
             ConvImpl::Im2colGemm,
-            WeightGradient::Direct,
+            DEFAULT_KERNELS,
         )]
     } else {
         vec![
-            Case::new("candle's conv2d", ConvImpl::Candle, WeightGradient::Columns),
+            Case::new("candle's conv2d", ConvImpl::Candle, SHIPPED_KERNELS),
             Case::new(
-                "ours, weight gradients through the columns",
+                "ours, the shipped recipes' kernels (columns, candle's LSTM)",
                 ConvImpl::Im2colGemm,
-                WeightGradient::Columns,
+                SHIPPED_KERNELS,
             ),
-            Case::new(
-                "ours (ConvGemm, default)",
-                ConvImpl::Im2colGemm,
-                WeightGradient::Direct,
-            ),
+            Case::new("ours (default)", ConvImpl::Im2colGemm, DEFAULT_KERNELS),
         ]
     };
     // Rounds of one untimed step (the other case's allocations and weights leave this one's
@@ -213,10 +218,11 @@ fn profile() -> Vec<(String, f64, f64)> {
     const ROUNDS: usize = 9;
     let d = Device::Cpu;
     let mut rows = Vec::new();
-    let mut case = Case::new("ours", ConvImpl::Im2colGemm, WeightGradient::Direct);
+    let mut case = Case::new("ours", ConvImpl::Im2colGemm, DEFAULT_KERNELS);
     let (mut fwd, mut bwd, mut opt) = (Vec::new(), Vec::new(), Vec::new());
     let conv_only = std::env::args().any(|a| a == "--conv");
-    for _ in 0..if conv_only { 1 } else { ROUNDS } {
+    let lstm_only = std::env::args().any(|a| a == "--lstm");
+    for _ in 0..if conv_only || lstm_only { 1 } else { ROUNDS } {
         let t = Instant::now();
         let loss = case.loss();
         fwd.push(ms_since(t));
@@ -245,7 +251,7 @@ fn profile() -> Vec<(String, f64, f64)> {
     let (mut h, mut w, mut c_in) = (fl.height, fl.width, fl.in_channels);
     const KERNELS: [usize; 10] = [7, 5, 5, 3, 3, 3, 3, 3, 3, 3];
     const STRIDES: [usize; 10] = [2, 2, 2, 1, 2, 1, 2, 1, 2, 1];
-    for i in 0..if conv_only { 3 } else { 10 } {
+    for i in 0..if conv_only { 4 } else if lstm_only { 0 } else { 10 } {
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &d);
         let spec = selectfusion::model::conv::ConvSpec {
@@ -352,23 +358,29 @@ fn profile() -> Vec<(String, f64, f64)> {
     .expect("var");
     let state = lstm.zero_state(BATCH).expect("state");
     let mut rng = selectfusion::rng::rng_for(0, "bench", 1);
-    let f = median_of(ROUNDS, || {
-        let t = Instant::now();
-        std::hint::black_box(
-            lstm.sequence(feats.as_tensor(), &state, Some(&mut rng))
-                .expect("lstm"),
-        );
-        ms_since(t)
-    });
-    let b = median_of(ROUNDS, || {
-        let (y, _) = lstm
-            .sequence(feats.as_tensor(), &state, Some(&mut rng))
-            .expect("lstm");
-        let loss = y.sum_all().expect("sum");
-        let t = Instant::now();
-        std::hint::black_box(loss.backward().expect("backward"));
-        ms_since(t)
-    });
+    let mut time_lstm = |kernel: LstmKernel| {
+        set_lstm_kernel(kernel);
+        let f = median_of(ROUNDS, || {
+            let t = Instant::now();
+            std::hint::black_box(
+                lstm.sequence(feats.as_tensor(), &state, Some(&mut rng))
+                    .expect("lstm"),
+            );
+            ms_since(t)
+        });
+        let b = median_of(ROUNDS, || {
+            let (y, _) = lstm
+                .sequence(feats.as_tensor(), &state, Some(&mut rng))
+                .expect("lstm");
+            let loss = y.sum_all().expect("sum");
+            let t = Instant::now();
+            std::hint::black_box(loss.backward().expect("backward"));
+            ms_since(t)
+        });
+        (f, b)
+    };
+    let (f_candle, b_candle) = time_lstm(LstmKernel::Candle);
+    let (f, b) = time_lstm(LstmKernel::Fused);
     rows.push((
         format!(
             "LSTM 2x{} over {BATCH}x{STEPS}x{} (dropout)",
@@ -376,6 +388,11 @@ fn profile() -> Vec<(String, f64, f64)> {
         ),
         f,
         b,
+    ));
+    rows.push((
+        "  the same, candle's LSTM cells".to_string(),
+        f_candle,
+        b_candle,
     ));
     let hidden = candle_core::Var::from_tensor(
         &Tensor::randn(0f32, 1.0, (BATCH, STEPS, cfg.temporal.hidden_dim), &d).expect("tensor"),

@@ -40,6 +40,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         carry_state: None,
         conv_init: Default::default(),
         conv_weight_gradient: Default::default(),
+        lstm_kernel: Default::default(),
         checkpoint: Default::default(),
         reverse_sequences: false,
         flow_pretrain: None,
@@ -263,28 +264,33 @@ fn mask_penalty_lowers_the_kept_fraction() {
 #[test]
 fn vision_training_repeats_exactly() {
     use selectfusion::model::conv::{WeightGradient, direct_weight_gradient_available};
+    use selectfusion::model::lstm_cell::LstmKernel;
     let stop = AtomicBool::new(false);
-    let weights = |mode: WeightGradient| {
+    let weights = |kernels: (WeightGradient, LstmKernel)| {
         let dir = tempfile::tempdir().unwrap();
         let mut r = recipe(ModelKind::Single(Modality::Visual), dir.path(), 2);
-        r.conv_weight_gradient = mode;
+        (r.conv_weight_gradient, r.lstm_kernel) = kernels;
         let out = train(&r, false, &stop).unwrap();
         std::fs::read(&out.weights).unwrap()
     };
-    let direct = weights(WeightGradient::Direct);
-    let columns = weights(WeightGradient::Columns);
+    // The defaults, the shipped recipes' kernels, and each of those alone.
+    let fast = (WeightGradient::Direct, LstmKernel::Fused);
+    let shipped = (WeightGradient::Columns, LstmKernel::Candle);
+    let (a, b) = (weights(fast), weights(shipped));
     assert!(
-        direct == weights(WeightGradient::Direct),
+        a == weights(fast),
         "two runs of one recipe gave different weights"
     );
     assert!(
-        columns == weights(WeightGradient::Columns),
-        "two runs of one recipe with the columns' weight gradients gave different weights"
+        b == weights(shipped),
+        "two runs of one recipe with the shipped models' kernels gave different weights"
     );
-    // The option reaches the kernels: other float sums, other weights (where the direct
-    // kernel runs; elsewhere both are the columns').
+    // Each option reaches its kernel: other float sums, other weights (the direct weight
+    // gradient where its kernel runs; elsewhere both are the columns').
+    let lstm_only = weights((WeightGradient::Columns, LstmKernel::Fused));
+    assert!(lstm_only != b, "lstm_kernel changed nothing");
     if direct_weight_gradient_available() {
-        assert!(direct != columns, "conv_weight_gradient changed nothing");
+        assert!(lstm_only != a, "conv_weight_gradient changed nothing");
     }
 }
 

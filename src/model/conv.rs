@@ -26,9 +26,9 @@ pub enum ConvImpl {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum WeightGradient {
-    /// Straight from the input, without im2col columns, where the CPU has AVX2 and FMA and a
-    /// layer has more than 256 output positions (`conv/direct.rs`);
-    /// elsewhere through the columns (default).
+    /// Straight from the input, without im2col columns, where the CPU has AVX2 and FMA, in
+    /// training batches of at least twice as many images as threads, for layers of more than 256
+    /// output positions (`conv/direct.rs`); elsewhere through the columns (default).
     #[default]
     Direct,
     /// A gemm of the output gradients and the im2col columns, for every layer.
@@ -447,7 +447,7 @@ type Run<'a> = (
 );
 
 /// A strided f32 matrix view for [`gemm_f32`]: pointer, row stride, column stride (elements).
-type View<T> = (T, isize, isize);
+pub(crate) type View<T> = (T, isize, isize);
 
 /// `dst (m x n) = [dst +] lhs (m x k) * rhs (k x n)` with `gemm` on strided views
 /// (`accumulate`: add to `dst` instead of overwriting it); `parallel`: over all threads.
@@ -456,7 +456,7 @@ type View<T> = (T, isize, isize);
 /// Every element `ptr + i * row_stride + j * col_stride` of the three views inside their
 /// shapes must be valid (and `dst`'s writable, not overlapping the inputs).
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_f32(
+pub(crate) unsafe fn gemm_f32(
     (m, n, k): (usize, usize, usize),
     dst: View<*mut f32>,
     accumulate: bool,
@@ -653,6 +653,14 @@ impl ConvGemm {
     fn grouped(&self) -> bool {
         let (oh, ow) = self.geo.out_hw();
         oh * ow <= GROUP_MAX_POSITIONS
+    }
+
+    /// Whether a training batch's weight gradient runs the direct kernel
+    /// ([`WeightGradient::Direct`]): the layers of one image per thread. The grouped layers
+    /// (up to 256 output positions) keep the columns: the direct kernel measured no faster
+    /// there (conv3 and conv3_1 of the compact encoder, rows of 24).
+    fn direct_fits(&self) -> bool {
+        !self.grouped()
     }
 
     /// A run of images `x` `(n, C, H, W)` into `out` `(n, c_out, oh * ow)` with one gemm over
@@ -881,7 +889,7 @@ impl ConvGemm {
         let per_image = Self::per_image(b);
         let grouped = per_image && self.grouped();
         let direct = per_image
-            && !grouped
+            && self.direct_fits()
             && weight_gradient() == WeightGradient::Direct
             && direct::available();
         // Through the activation: the output's sign is the pre-activation's (slope > 0). The
@@ -1352,12 +1360,14 @@ mod tests {
             (6, 1, 1, 0, false, Some(0.1), 1),
             // Over 256 output positions: one image per thread, the weight gradient direct.
             (6, 7, 2, 3, true, Some(0.2), 100),
+            (6, 3, 1, 1, true, Some(0.1), 100),
         ] {
             // Sizes where (size + 2 * padding - k) divides by the stride: candle's own conv2d
             // gradient (the reference) has the wrong input shape otherwise.
             let (h, w) = match (stride, k, batch) {
                 (3, _, _) => (10, 10),
                 (2, 7, 6) => (25, 41),
+                (1, 3, 6) if bias => (6, 20),
                 _ => (11, 9),
             };
             let x = candle_core::Var::from_tensor(

@@ -9,6 +9,7 @@ pub mod fusion;
 pub mod heads;
 pub mod imu_lstm;
 pub mod input;
+pub mod lstm_cell;
 mod network;
 pub mod pool;
 pub mod resnet;

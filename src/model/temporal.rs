@@ -48,6 +48,8 @@ impl TemporalState {
 #[derive(Debug, Clone)]
 pub struct TemporalLstm {
     layers: Vec<candle_nn::LSTM>,
+    /// The same layers' tensors, for the fused training path ([`super::lstm_cell`]).
+    weights: Vec<super::lstm_cell::LstmWeights>,
     cfg: TemporalConfig,
 }
 
@@ -72,8 +74,19 @@ impl TemporalLstm {
                 )
             })
             .collect::<candle_core::Result<_>>()?;
+        let weights = (0..cfg.layers)
+            .map(|l| {
+                let in_dim = if l == 0 {
+                    cfg.input_dim
+                } else {
+                    cfg.hidden_dim
+                };
+                super::lstm_cell::LstmWeights::new(&vb.pp("lstm"), in_dim, cfg.hidden_dim, l)
+            })
+            .collect::<candle_core::Result<_>>()?;
         Ok(Self {
             layers,
+            weights,
             cfg: cfg.clone(),
         })
     }
@@ -106,7 +119,9 @@ impl TemporalLstm {
     }
 
     /// A whole window from `state`: `(B, T, input) -> (B, T, hidden)`; with `train`, seeded
-    /// dropout between layers and on the output.
+    /// dropout between layers and on the output, and the cells as this thread's
+    /// [`super::lstm_cell::lstm_kernel`] says (fused by default; without `train`, as in
+    /// inference, always candle's).
     pub fn sequence(
         &self,
         xs: &Tensor,
@@ -120,6 +135,16 @@ impl TemporalLstm {
                 && let Some(rng) = train.as_deref_mut()
             {
                 x = super::dropout(&x, self.cfg.dropout, rng)?;
+            }
+            let fused = train.is_some()
+                && super::lstm_cell::lstm_kernel() == super::lstm_cell::LstmKernel::Fused
+                && x.device().is_cpu()
+                && x.dim(1)? > 0;
+            if fused {
+                let (hs, last) = self.weights[l].sequence(&x, s)?;
+                next.push(last);
+                x = hs;
+                continue;
             }
             let states = layer.seq_init(&x, s)?;
             next.push(states.last().cloned().unwrap_or_else(|| s.clone()));

@@ -258,6 +258,10 @@ pub struct Recipe {
     /// recipes name so that they still give the shipped weights bit for bit).
     #[serde(default, skip_serializing_if = "is_default_weight_gradient")]
     pub conv_weight_gradient: crate::model::conv::WeightGradient,
+    /// How training runs the temporal LSTM's cells (default `fused`, one op per step;
+    /// `candle`: candle's step, as the shipped models trained, which their recipes name).
+    #[serde(default, skip_serializing_if = "is_default_lstm_kernel")]
+    pub lstm_kernel: crate::model::lstm_cell::LstmKernel,
     /// How the best epoch is chosen (default: the lowest validation loss).
     #[serde(default, skip_serializing_if = "is_default_checkpoint")]
     pub checkpoint: Checkpoint,
@@ -268,6 +272,10 @@ pub struct Recipe {
 
 fn is_default_weight_gradient(w: &crate::model::conv::WeightGradient) -> bool {
     *w == crate::model::conv::WeightGradient::default()
+}
+
+fn is_default_lstm_kernel(k: &crate::model::lstm_cell::LstmKernel) -> bool {
+    *k == crate::model::lstm_cell::LstmKernel::default()
 }
 
 fn is_default_checkpoint(c: &Checkpoint) -> bool {
