@@ -133,6 +133,9 @@ fn main() {
          {STEPS} pairs, 64x192\n",
         rayon::current_num_threads()
     );
+    // PyTorch before and after our cases: the machine's speed drifts within minutes, so the
+    // two show how far the ratio can move in one run.
+    let torch_before = reference::ms("training", rayon::current_num_threads());
     let only_ours = std::env::args().any(|a| a == "--ours");
     let mut cases: Vec<Case> = if only_ours {
         vec![Case::new(
@@ -187,14 +190,21 @@ fn main() {
         }
     }
     let ours = cases.last().map(Case::median_ms).unwrap_or(f64::NAN);
-    match reference::ms("training", rayon::current_num_threads()) {
-        Ok(torch) => println!(
+    let torch_after = match &torch_before {
+        Ok(_) => reference::ms("training", rayon::current_num_threads()),
+        Err(e) => Err(e.clone()),
+    };
+    match (torch_before, torch_after) {
+        (Ok(before), Ok(after)) => println!(
             "\nPyTorch (benches/pytorch_reference.py training, same shapes, loss and AdamW): \
-             {torch:.1} ms / step ({:.0} pairs / s); ours / PyTorch = {:.2}",
-            (BATCH * STEPS) as f64 / torch * 1e3,
-            ours / torch
+             {before:.1} ms / step before our cases, {after:.1} after ({:.0} pairs / s at \
+             their mean); ours / PyTorch = {:.2} (before), {:.2} (after), {:.2} (their mean)",
+            (BATCH * STEPS) as f64 / ((before + after) / 2.0) * 1e3,
+            ours / before,
+            ours / after,
+            ours / ((before + after) / 2.0)
         ),
-        Err(e) => println!("\nPyTorch reference not run: {e}"),
+        (Err(e), _) | (_, Err(e)) => println!("\nPyTorch reference not run: {e}"),
     }
 }
 
@@ -251,7 +261,13 @@ fn profile() -> Vec<(String, f64, f64)> {
     let (mut h, mut w, mut c_in) = (fl.height, fl.width, fl.in_channels);
     const KERNELS: [usize; 10] = [7, 5, 5, 3, 3, 3, 3, 3, 3, 3];
     const STRIDES: [usize; 10] = [2, 2, 2, 1, 2, 1, 2, 1, 2, 1];
-    for i in 0..if conv_only { 4 } else if lstm_only { 0 } else { 10 } {
+    for i in 0..if conv_only {
+        4
+    } else if lstm_only {
+        0
+    } else {
+        10
+    } {
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &d);
         let spec = selectfusion::model::conv::ConvSpec {
