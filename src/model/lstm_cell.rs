@@ -5,9 +5,10 @@
 //! allocation, dispatch and backward node; on the compact models' `(8, 4 * 128)` gates that
 //! bookkeeping, not the arithmetic, is the step's time. Here the input projections of a window
 //! are one matrix product (candle's, with autograd) and [`LstmSequence`] runs the recurrence:
-//! per step one gemm `h W_hh^T` onto the projections and the cell in one pass, and in the
-//! backward pass the recurrence backwards through time (per step the gates again from the saved
-//! hidden states, one gemm for the hidden state's gradient and one accumulating `W_hh`'s).
+//! per step one gemm `h W_hh^T` onto the projections and the cell in one pass (its gate
+//! activations kept in the op's output), and in the backward pass the recurrence backwards
+//! through time (per step one gemm for the hidden state's gradient and one accumulating
+//! `W_hh`'s).
 //! Gate order as candle and PyTorch: input, forget, cell, output.
 //!
 //! [`LstmKernel`] chooses it per thread (the trainer sets it from the recipe): the same
@@ -46,12 +47,18 @@ pub fn lstm_kernel() -> LstmKernel {
 }
 
 /// The recurrence of one LSTM layer over a window:
-/// `(projected (B, T, 4H), W_hh (4H, H), [h0 | c0] (B, 2H)) -> [h_t | c_t] (B, T, 2H)`, where
+/// `(projected (B, T, 4H), W_hh (4H, H), [h0 | c0] (B, 2H)) -> [h_t | c_t | saved] (B, T, 7H)`
+/// (`saved`: the step's gate activations and `tanh(c_t)` for the backward pass, which callers
+/// do not read and which get no gradient), where
 /// `projected` holds each step's `x_t W_ih^T + b_ih + b_hh`. Per step: `z = projected_t +
 /// h_{t-1} W_hh^T`; `i, f, o = sigmoid`, `g = tanh` of its four blocks; `c_t = f c_{t-1} + i g`;
 /// `h_t = o tanh(c_t)`. CPU only.
 #[derive(Debug, Clone, Copy)]
 pub struct LstmSequence;
+
+/// Values per unit and step in [`LstmSequence`]'s output: `h`, `c`, then what its backward pass
+/// reads instead of recomputing the gates: `i`, `f`, `g`, `o`, `tanh(c)`.
+const SAVED: usize = 7;
 
 /// candle's sigmoid, `1 / (1 + exp(-x))`.
 #[inline]
@@ -178,35 +185,54 @@ impl CustomOp3 for LstmSequence {
         let pre = contiguous(s1, l1, "projections")?;
         let w_hh = contiguous(s2, l2, "recurrent weights")?;
         let state = contiguous(s3, l3, "state")?;
-        let mut out = vec![0f32; b * t_len * 2 * h];
+        let w = SAVED * h;
+        let mut out = vec![0f32; b * t_len * w];
         let mut z = vec![0f32; b * 4 * h];
+        let mut h_prev = vec![0f32; b * h];
         for t in 0..t_len {
-            // h_{t-1}: the state's for t = 0, else the previous step's output (rows T * 2H apart).
-            let (h_prev, stride) = if t == 0 {
-                (state.to_vec(), 2 * h)
-            } else {
-                (out[(t - 1) * 2 * h..].to_vec(), t_len * 2 * h)
-            };
-            Self::pre_activations(pre, w_hh, (&h_prev, stride), (b, t_len, h), t, &mut z);
-            for r in 0..b {
-                let c_prev = if t == 0 {
-                    state[r * 2 * h + h..(r + 1) * 2 * h].to_vec()
+            // h_{t-1}: the state's for t = 0, else the previous step's.
+            for (r, dst) in h_prev.chunks_exact_mut(h).enumerate() {
+                let at = if t == 0 {
+                    r * 2 * h
                 } else {
-                    let at = (r * t_len + t - 1) * 2 * h + h;
-                    out[at..at + h].to_vec()
+                    (r * t_len + t - 1) * w
+                };
+                dst.copy_from_slice(if t == 0 {
+                    &state[at..at + h]
+                } else {
+                    &out[at..at + h]
+                });
+            }
+            Self::pre_activations(pre, w_hh, (&h_prev, h), (b, t_len, h), t, &mut z);
+            for r in 0..b {
+                let c_prev_at = if t == 0 {
+                    r * 2 * h + h
+                } else {
+                    (r * t_len + t - 1) * w + h
                 };
                 let row = &z[r * 4 * h..(r + 1) * 4 * h];
-                let at = (r * t_len + t) * 2 * h;
-                let (h_out, c_out) = out[at..at + 2 * h].split_at_mut(h);
+                let at = (r * t_len + t) * w;
                 for j in 0..h {
+                    let c_prev = if t == 0 {
+                        state[c_prev_at + j]
+                    } else {
+                        out[c_prev_at + j]
+                    };
                     let (i, f, g, o) = gates(row, h, j);
-                    let c = f * c_prev[j] + i * g;
-                    c_out[j] = c;
-                    h_out[j] = o * c.tanh();
+                    let c = f * c_prev + i * g;
+                    let tanh_c = c.tanh();
+                    let slot = &mut out[at..at + w];
+                    slot[j] = o * tanh_c;
+                    slot[h + j] = c;
+                    slot[2 * h + j] = i;
+                    slot[3 * h + j] = f;
+                    slot[4 * h + j] = g;
+                    slot[5 * h + j] = o;
+                    slot[6 * h + j] = tanh_c;
                 }
             }
         }
-        Ok((CpuStorage::F32(out), Shape::from((b, t_len, 2 * h))))
+        Ok((CpuStorage::F32(out), Shape::from((b, t_len, w))))
     }
 
     fn bwd(
@@ -218,37 +244,38 @@ impl CustomOp3 for LstmSequence {
         grad: &Tensor,
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (b, t_len, h) = dims(pre.dims(), w_hh.dims(), state.dims())?;
+        let w = SAVED * h;
         let vec = |t: &Tensor| t.flatten_all()?.to_vec1::<f32>();
-        let (pre_v, w_v, state_v, out, grad_v) =
-            (vec(pre)?, vec(w_hh)?, vec(state)?, vec(res)?, vec(grad)?);
+        let (w_v, state_v, out, grad_v) = (vec(w_hh)?, vec(state)?, vec(res)?, vec(grad)?);
         let mut d_pre = vec![0f32; b * t_len * 4 * h];
         let mut d_w = vec![0f32; 4 * h * h];
         // The gradients flowing into step t from step t + 1: [dh | dc] per row.
         let mut d_next = vec![0f32; b * 2 * h];
-        let mut z = vec![0f32; b * 4 * h];
         let mut dz = vec![0f32; b * 4 * h];
+        let mut h_prev = vec![0f32; b * h];
         for t in (0..t_len).rev() {
-            let (h_prev, stride): (&[f32], usize) = if t == 0 {
-                (&state_v, 2 * h)
-            } else {
-                (&out[(t - 1) * 2 * h..], t_len * 2 * h)
-            };
-            Self::pre_activations(&pre_v, &w_v, (h_prev, stride), (b, t_len, h), t, &mut z);
             for r in 0..b {
-                let row = &z[r * 4 * h..(r + 1) * 4 * h];
-                let at = (r * t_len + t) * 2 * h;
-                let c_prev_at = if t == 0 {
-                    r * 2 * h + h
+                let at = (r * t_len + t) * w;
+                let saved = &out[at..at + w];
+                let prev_at = if t == 0 {
+                    r * 2 * h
                 } else {
-                    at - 2 * h + h
+                    (r * t_len + t - 1) * w
                 };
-                let c_prev_src: &[f32] = if t == 0 { &state_v } else { &out };
+                let prev: &[f32] = if t == 0 { &state_v } else { &out };
+                h_prev[r * h..(r + 1) * h].copy_from_slice(&prev[prev_at..prev_at + h]);
                 let (dh_next, dc_next) = d_next[r * 2 * h..(r + 1) * 2 * h].split_at_mut(h);
                 let dz_row = &mut dz[r * 4 * h..(r + 1) * 4 * h];
                 for j in 0..h {
-                    let (i, f, g, o) = gates(row, h, j);
-                    let c_prev = c_prev_src[c_prev_at + j];
-                    let tanh_c = out[at + h + j].tanh();
+                    let (i, f, g, o) = (
+                        saved[2 * h + j],
+                        saved[3 * h + j],
+                        saved[4 * h + j],
+                        saved[5 * h + j],
+                    );
+                    let tanh_c = saved[6 * h + j];
+                    let c_prev = prev[prev_at + h + j];
+                    // Only h and c are the op's outputs; the saved activations get no gradient.
                     let dh = grad_v[at + j] + dh_next[j];
                     let dc = grad_v[at + h + j] + dc_next[j] + dh * o * (1.0 - tanh_c * tanh_c);
                     dz_row[j] = dc * g * i * (1.0 - i);
@@ -266,7 +293,7 @@ impl CustomOp3 for LstmSequence {
                 (&mut d_w, (h, 1)),
                 true,
                 (&dz, (1, 4 * h)),
-                (h_prev, (stride, 1)),
+                (&h_prev, (h, 1)),
             );
             // dh_{t-1} (B x H) = dz (B x 4H) * W_hh (4H x H), into d_next's dh halves.
             product(
