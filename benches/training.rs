@@ -8,8 +8,8 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use selectfusion::model::conv::{ConvImpl, WeightGradient, set_weight_gradient};
+use selectfusion::model::fused_lstm::{LstmKernel, set_lstm_kernel};
 use selectfusion::model::heads::odometry_loss;
-use selectfusion::model::lstm_cell::{LstmKernel, set_lstm_kernel};
 use selectfusion::model::{
     ForwardContext, Modality, ModelConfig, ModelInputs, ModelKind, Preset, SelectFusion, Task,
 };

@@ -264,7 +264,7 @@ fn mask_penalty_lowers_the_kept_fraction() {
 #[test]
 fn vision_training_repeats_exactly() {
     use selectfusion::model::conv::{WeightGradient, direct_weight_gradient_available};
-    use selectfusion::model::lstm_cell::LstmKernel;
+    use selectfusion::model::fused_lstm::LstmKernel;
     let stop = AtomicBool::new(false);
     let weights = |kernels: (WeightGradient, LstmKernel)| {
         let dir = tempfile::tempdir().unwrap();

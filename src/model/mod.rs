@@ -5,11 +5,11 @@
 mod config;
 pub mod conv;
 pub mod flownet;
+pub mod fused_lstm;
 pub mod fusion;
 pub mod heads;
 pub mod imu_lstm;
 pub mod input;
-pub mod lstm_cell;
 mod network;
 pub mod pool;
 pub mod resnet;

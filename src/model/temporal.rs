@@ -48,8 +48,8 @@ impl TemporalState {
 #[derive(Debug, Clone)]
 pub struct TemporalLstm {
     layers: Vec<candle_nn::LSTM>,
-    /// The same layers' tensors, for the fused training path ([`super::lstm_cell`]).
-    weights: Vec<super::lstm_cell::LstmWeights>,
+    /// The same layers' tensors, for the fused training path ([`super::fused_lstm`]).
+    weights: Vec<super::fused_lstm::LstmWeights>,
     cfg: TemporalConfig,
 }
 
@@ -81,7 +81,7 @@ impl TemporalLstm {
                 } else {
                     cfg.hidden_dim
                 };
-                super::lstm_cell::LstmWeights::new(&vb.pp("lstm"), in_dim, cfg.hidden_dim, l)
+                super::fused_lstm::LstmWeights::new(&vb.pp("lstm"), in_dim, cfg.hidden_dim, l)
             })
             .collect::<candle_core::Result<_>>()?;
         Ok(Self {
@@ -120,7 +120,7 @@ impl TemporalLstm {
 
     /// A whole window from `state`: `(B, T, input) -> (B, T, hidden)`; with `train`, seeded
     /// dropout between layers and on the output, and the cells as this thread's
-    /// [`super::lstm_cell::lstm_kernel`] says (fused by default; without `train`, as in
+    /// [`super::fused_lstm::lstm_kernel`] says (fused by default; without `train`, as in
     /// inference, always candle's).
     pub fn sequence(
         &self,
@@ -137,7 +137,7 @@ impl TemporalLstm {
                 x = super::dropout(&x, self.cfg.dropout, rng)?;
             }
             let fused = train.is_some()
-                && super::lstm_cell::lstm_kernel() == super::lstm_cell::LstmKernel::Fused
+                && super::fused_lstm::lstm_kernel() == super::fused_lstm::LstmKernel::Fused
                 && x.device().is_cpu()
                 && x.dim(1)? > 0;
             if fused {

@@ -261,7 +261,7 @@ pub struct Recipe {
     /// How training runs the temporal LSTM's cells (default `fused`, one op per step;
     /// `candle`: candle's step, as the shipped models trained, which their recipes name).
     #[serde(default, skip_serializing_if = "is_default_lstm_kernel")]
-    pub lstm_kernel: crate::model::lstm_cell::LstmKernel,
+    pub lstm_kernel: crate::model::fused_lstm::LstmKernel,
     /// How the best epoch is chosen (default: the lowest validation loss).
     #[serde(default, skip_serializing_if = "is_default_checkpoint")]
     pub checkpoint: Checkpoint,
@@ -274,8 +274,8 @@ fn is_default_weight_gradient(w: &crate::model::conv::WeightGradient) -> bool {
     *w == crate::model::conv::WeightGradient::default()
 }
 
-fn is_default_lstm_kernel(k: &crate::model::lstm_cell::LstmKernel) -> bool {
-    *k == crate::model::lstm_cell::LstmKernel::default()
+fn is_default_lstm_kernel(k: &crate::model::fused_lstm::LstmKernel) -> bool {
+    *k == crate::model::fused_lstm::LstmKernel::default()
 }
 
 fn is_default_checkpoint(c: &Checkpoint) -> bool {

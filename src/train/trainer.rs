@@ -856,7 +856,7 @@ pub fn train_sharing_data(
 ) -> Result<TrainOutcome> {
     let device = recipe.device.open()?;
     crate::model::conv::set_weight_gradient(recipe.conv_weight_gradient);
-    crate::model::lstm_cell::set_lstm_kernel(recipe.lstm_kernel);
+    crate::model::fused_lstm::set_lstm_kernel(recipe.lstm_kernel);
     let mut cfg = ModelConfig::preset(recipe.preset, recipe.task, recipe.kind);
     cfg.hard_logits = recipe.hard_logits;
     cfg.quaternion_loss = recipe.quaternion_loss;
