@@ -1,9 +1,10 @@
 //! Training throughput of the compact vision-only VIO model, the most expensive shipped recipe
 //! per pair (run: `cargo bench --bench training`): one optimiser step (forward over windows,
 //! the paper's loss, backward, Adam) on a batch of 8 windows of 5 frame pairs at 64x192, with
-//! our convolution (its weight gradients straight from the input, the default, and through the
-//! im2col columns and candle's LSTM cells, as the shipped models trained) and with candle's conv2d, side by side in one
-//! run (median step over interleaved rounds, each round starting with an untimed step).
+//! our kernels (the defaults: weight gradients straight from the input, the fused LSTM; and
+//! the shipped models': weight gradients through the im2col columns, candle's LSTM) and with
+//! candle's conv2d, side by side in one run (median step over interleaved rounds, each round
+//! starting with an untimed step), then PyTorch's reference before and after them.
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
@@ -313,7 +314,6 @@ fn profile() -> Vec<(String, f64, f64)> {
         };
         // The weight gradient through the columns beside the default, for the layers where
         // the default sums it straight from the input.
-        use selectfusion::model::conv::{WeightGradient, set_weight_gradient};
         set_weight_gradient(WeightGradient::Columns);
         let b_columns = backward();
         set_weight_gradient(WeightGradient::Direct);

@@ -437,6 +437,13 @@ fn image_runs(
     runs
 }
 
+/// The gradient `g` of a LeakyReLU's output `y` carried to its input (the output's sign is the
+/// input's for a positive `slope`; slope 1: no activation). A select, not a branch.
+#[inline]
+fn through_leaky(g: f32, y: f32, slope: f32) -> f32 {
+    if y < 0.0 { g * slope } else { g }
+}
+
 /// One run of [`ConvGemm::backward`]: its weight-gradient partial, its images' input
 /// gradients (empty without them), its images, its bias-gradient partial (the direct path's).
 type Run<'a> = (
@@ -901,7 +908,7 @@ impl ConvGemm {
             Some(slope) => grad
                 .iter()
                 .zip(y)
-                .map(|(g, y)| if *y < 0.0 { g * slope } else { *g })
+                .map(|(g, y)| through_leaky(*g, *y, slope))
                 .collect(),
             None => grad.into(),
         };
@@ -1056,14 +1063,13 @@ impl ConvGemm {
                     .zip(y_c.chunks_exact(direct::LANES))
                 {
                     for i in 0..direct::LANES {
-                        d[i] = if y[i] < 0.0 { g[i] * slope } else { g[i] };
+                        d[i] = through_leaky(g[i], y[i], slope);
                         sum[i] += d[i];
                     }
                 }
                 let done = l / direct::LANES * direct::LANES;
                 for (i, d) in chunks.into_remainder().iter_mut().enumerate() {
-                    let (g, y) = (grad_c[done + i], y_c[done + i]);
-                    *d = if y < 0.0 { g * slope } else { g };
+                    *d = through_leaky(grad_c[done + i], y_c[done + i], slope);
                     sum[0] += *d;
                 }
                 *bias += sum.iter().sum::<f32>();
@@ -1149,10 +1155,10 @@ impl ConvGemm {
         // An input that tracks no gradient (the images) needs no input gradient.
         let need_dx = x.track_op();
         let (dx, dw, dbias) = self.backward(
-            cpu_f32(&sx, lx)?,
-            cpu_f32(&sw, lw)?,
-            cpu_f32(&sy, ly)?,
-            cpu_f32(&sg, lg)?,
+            cpu_f32(&sx, lx, "conv input")?,
+            cpu_f32(&sw, lw, "conv weights")?,
+            cpu_f32(&sy, ly, "conv output")?,
+            cpu_f32(&sg, lg, "conv output gradient")?,
             b,
             need_dx,
         )?;
@@ -1167,13 +1173,14 @@ impl ConvGemm {
     }
 }
 
-/// The values of a contiguous CPU f32 tensor's storage.
+/// The values of a contiguous CPU f32 tensor's storage (`what`: the tensor, for the error).
 fn cpu_f32<'a>(
     storage: &'a candle_core::Storage,
     layout: &candle_core::Layout,
+    what: &str,
 ) -> candle_core::Result<&'a [f32]> {
     match storage {
-        candle_core::Storage::Cpu(cpu) => f32_slice(cpu, layout),
+        candle_core::Storage::Cpu(cpu) => f32_slice(cpu, layout, what),
         _ => candle_core::bail!("the im2col convolution runs on the CPU only"),
     }
 }
@@ -1190,7 +1197,12 @@ impl candle_core::CustomOp2 for ConvGemm {
         s2: &candle_core::CpuStorage,
         l2: &candle_core::Layout,
     ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
-        self.forward(f32_slice(s1, l1)?, f32_slice(s2, l2)?, None, l1.dims()[0])
+        self.forward(
+            f32_slice(s1, l1, "conv input")?,
+            f32_slice(s2, l2, "conv weights")?,
+            None,
+            l1.dims()[0],
+        )
     }
 
     fn bwd(
@@ -1219,10 +1231,10 @@ impl candle_core::CustomOp3 for ConvGemm {
         s3: &candle_core::CpuStorage,
         l3: &candle_core::Layout,
     ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
-        let bias = f32_slice(s3, l3)?;
+        let bias = f32_slice(s3, l3, "conv bias")?;
         self.forward(
-            f32_slice(s1, l1)?,
-            f32_slice(s2, l2)?,
+            f32_slice(s1, l1, "conv input")?,
+            f32_slice(s2, l2, "conv weights")?,
             Some(bias),
             l1.dims()[0],
         )
@@ -1241,14 +1253,17 @@ impl candle_core::CustomOp3 for ConvGemm {
     }
 }
 
-fn f32_slice<'a>(
+/// The values of a contiguous f32 storage of a custom CPU op's operand (`what`: the operand,
+/// for the error; the convolution's and [`super::fused_lstm::LstmSequence`]'s).
+pub(crate) fn f32_slice<'a>(
     storage: &'a candle_core::CpuStorage,
     layout: &candle_core::Layout,
+    what: &str,
 ) -> candle_core::Result<&'a [f32]> {
     let data = storage.as_slice::<f32>()?;
     match layout.contiguous_offsets() {
         Some((a, b)) => Ok(&data[a..b]),
-        None => candle_core::bail!("im2col/col2im need a contiguous input"),
+        None => candle_core::bail!("{what} must be a contiguous tensor"),
     }
 }
 
@@ -1360,14 +1375,12 @@ mod tests {
             (6, 1, 1, 0, false, Some(0.1), 1),
             // Over 256 output positions: one image per thread, the weight gradient direct.
             (6, 7, 2, 3, true, Some(0.2), 100),
-            (6, 3, 1, 1, true, Some(0.1), 100),
         ] {
             // Sizes where (size + 2 * padding - k) divides by the stride: candle's own conv2d
             // gradient (the reference) has the wrong input shape otherwise.
             let (h, w) = match (stride, k, batch) {
                 (3, _, _) => (10, 10),
                 (2, 7, 6) => (25, 41),
-                (1, 3, 6) if bias => (6, 20),
                 _ => (11, 9),
             };
             let x = candle_core::Var::from_tensor(

@@ -16,6 +16,7 @@
 //! bits and the shipped recipes name `candle` to give their weights bit for bit. Inference (no
 //! dropout generator) always runs candle's step.
 
+use super::conv::f32_slice;
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
 
 /// How a training forward pass runs the temporal LSTM.
@@ -75,14 +76,6 @@ fn gates(row: &[f32], h: usize, j: usize) -> (f32, f32, f32, f32) {
         row[2 * h + j].tanh(),
         sigmoid(row[3 * h + j]),
     )
-}
-
-fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
-    let data = s.as_slice::<f32>()?;
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&data[a..b]),
-        None => candle_core::bail!("lstm sequence: {what} must be contiguous"),
-    }
 }
 
 /// `(B, T, H)` of the op's inputs, checked against each other.
@@ -182,9 +175,9 @@ impl CustomOp3 for LstmSequence {
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let (b, t_len, h) = dims(l1.dims(), l2.dims(), l3.dims())?;
-        let pre = contiguous(s1, l1, "projections")?;
-        let w_hh = contiguous(s2, l2, "recurrent weights")?;
-        let state = contiguous(s3, l3, "state")?;
+        let pre = f32_slice(s1, l1, "lstm sequence projections")?;
+        let w_hh = f32_slice(s2, l2, "lstm sequence recurrent weights")?;
+        let state = f32_slice(s3, l3, "lstm sequence state")?;
         let w = SAVED * h;
         let mut out = vec![0f32; b * t_len * w];
         let mut z = vec![0f32; b * 4 * h];

@@ -56,34 +56,31 @@ pub struct TemporalLstm {
 impl TemporalLstm {
     /// Builds at `vb` (the LSTM at `vb.pp("lstm")`).
     pub fn new(cfg: &TemporalConfig, vb: VarBuilder) -> candle_core::Result<Self> {
-        let layers = (0..cfg.layers)
-            .map(|l| {
-                let in_dim = if l == 0 {
-                    cfg.input_dim
-                } else {
-                    cfg.hidden_dim
-                };
-                candle_nn::lstm(
-                    in_dim,
-                    cfg.hidden_dim,
-                    LSTMConfig {
-                        layer_idx: l,
-                        ..Default::default()
-                    },
-                    vb.pp("lstm"),
-                )
-            })
-            .collect::<candle_core::Result<_>>()?;
-        let weights = (0..cfg.layers)
-            .map(|l| {
-                let in_dim = if l == 0 {
-                    cfg.input_dim
-                } else {
-                    cfg.hidden_dim
-                };
-                super::fused_lstm::LstmWeights::new(&vb.pp("lstm"), in_dim, cfg.hidden_dim, l)
-            })
-            .collect::<candle_core::Result<_>>()?;
+        let (mut layers, mut weights) = (Vec::new(), Vec::new());
+        for l in 0..cfg.layers {
+            let in_dim = if l == 0 {
+                cfg.input_dim
+            } else {
+                cfg.hidden_dim
+            };
+            let config = LSTMConfig {
+                layer_idx: l,
+                ..Default::default()
+            };
+            layers.push(candle_nn::lstm(
+                in_dim,
+                cfg.hidden_dim,
+                config,
+                vb.pp("lstm"),
+            )?);
+            // The same tensors, which the layer just made or loaded.
+            weights.push(super::fused_lstm::LstmWeights::new(
+                &vb.pp("lstm"),
+                in_dim,
+                cfg.hidden_dim,
+                l,
+            )?);
+        }
         Ok(Self {
             layers,
             weights,

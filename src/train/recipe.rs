@@ -258,8 +258,9 @@ pub struct Recipe {
     /// recipes name so that they still give the shipped weights bit for bit).
     #[serde(default, skip_serializing_if = "is_default_weight_gradient")]
     pub conv_weight_gradient: crate::model::conv::WeightGradient,
-    /// How training runs the temporal LSTM's cells (default `fused`, one op per step;
-    /// `candle`: candle's step, as the shipped models trained, which their recipes name).
+    /// How training runs the temporal LSTM (default `fused`, one op per layer and window;
+    /// `candle`: candle's step by step, as the shipped models trained, which their recipes
+    /// name).
     #[serde(default, skip_serializing_if = "is_default_lstm_kernel")]
     pub lstm_kernel: crate::model::fused_lstm::LstmKernel,
     /// How the best epoch is chosen (default: the lowest validation loss).

@@ -4,9 +4,10 @@
 //! On the zero-padded input split into its `s` column phases ([`padded_phases`]) the input
 //! values one output row reads at kernel cell `(ky, kx)` lie side by side (phase `kx % s`,
 //! from index `kx / s`), so each weight's sum is a dot product of contiguous rows. The kernel
-//! keeps a block of 4 output channels x 2 kernel columns of such sums in 8-lane registers
-//! (8 accumulators, 4 output-gradient and 2 input loads per 8 fused multiply-adds), over blocks
-//! of 8 output rows whose data stays in the first-level cache. The im2col path writes each
+//! keeps a block of 4 output channels x 3 kernel columns of such sums in 8-lane registers
+//! (12 accumulators, enough to hide the fused multiply-add's latency; 4 output-gradient and 3
+//! input loads per 12 fused multiply-adds), over blocks of 8 output rows whose data stays in the
+//! first-level cache. The im2col path writes each
 //! image's columns (3.6 MB for the compact FlowNetS's first layer, 12x its input) and reads
 //! them again in a gemm with only `c_out` rows.
 //!
@@ -228,8 +229,8 @@ mod avx2 {
         tail: &mut [f32],
     ) {
         let g = b.geo;
-        let (_, ow) = g.out_hw();
-        let (k, s, l) = (g.k, g.stride, ow * g.out_hw().0);
+        let (oh, ow) = g.out_hw();
+        let (k, s, l) = (g.k, g.stride, oh * ow);
         let (hp, wq) = (g.h + 2 * g.padding, super::phase_width(g));
         let full = ow / LANES * LANES;
         let weight = |co: usize, kx: usize| ((co * g.c + b.c) * k + b.ky) * k + kx;
