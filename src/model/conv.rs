@@ -417,6 +417,16 @@ fn on_candle_threads<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync) {
     });
 }
 
+/// An output pointer shared by threads that write disjoint parts of it
+/// ([`ConvGemm::forward_image_rows`]).
+struct SendPtr(*mut f32);
+
+// SAFETY: only used to hand disjoint parts of one buffer to threads that the caller joins
+// before the buffer is read or dropped.
+unsafe impl Send for SendPtr {}
+// SAFETY: as above; the threads only offset the pointer and write their own parts.
+unsafe impl Sync for SendPtr {}
+
 /// A batch's images split into `groups` contiguous runs (the runs [`ConvGemm::backward`] sums
 /// the weight gradient over), each with its share of `out` (`per_image` values an image).
 fn image_runs(
@@ -520,6 +530,15 @@ const GROUP_MAX_POSITIONS: usize = 256;
 /// Multiply-accumulates of one image's convolution from which its work is spread over the
 /// threads ([`ConvGemm::spread_one_image`]).
 const SPREAD_MACS: usize = 32 << 20;
+
+/// Output positions per thread from which one image's rows are shared out to the threads
+/// ([`ConvGemm::rows_on_threads`]).
+const ROW_SPLIT_POSITIONS: usize = 2048;
+
+/// Largest column chunk of one thread's block of rows ([`ConvGemm::forward_image_rows`]), in
+/// floats (4 MB): the paper conv1's gemm measured 13-14 ms in chunks of 2,048 positions or
+/// more and 23-24 ms in chunks of 1,024 or fewer.
+const ROW_CHUNK_FLOATS: usize = 1 << 20;
 
 /// Largest column chunk of one thread's sequential gemms (a training batch's images, one per
 /// thread), in floats (1 MB): the chunk is written by im2col and read by the gemm while it is
@@ -824,6 +843,10 @@ impl ConvGemm {
     ) {
         let (oh, ow) = self.geo.out_hw();
         let l = oh * ow;
+        if parallel && self.rows_on_threads() {
+            self.forward_image_rows(x, w, bias, out);
+            return;
+        }
         self.column_chunks(x, parallel, |r0, r1, cols| {
             let lc = (r1 - r0) * ow;
             self.product(w, cols, lc, (&mut out[r0 * ow..], l), parallel);
@@ -842,6 +865,79 @@ impl ConvGemm {
                 });
             }
         });
+    }
+
+    /// Whether one image's output rows are shared out to the threads, each building its own
+    /// columns and running its own gemm ([`ConvGemm::forward_image_rows`]), instead of one
+    /// gemm spread over the threads: layers with many output positions, where `gemm`'s own
+    /// split measured poorly (the paper conv1, 64 x 294 weights over 32,768 positions: 53 ms
+    /// on 2 threads against 27 ms on one; its row blocks 13-18 ms).
+    fn rows_on_threads(&self) -> bool {
+        let (oh, ow) = self.geo.out_hw();
+        let threads = rayon::current_num_threads();
+        threads > 1 && oh >= threads && oh * ow >= ROW_SPLIT_POSITIONS * threads
+    }
+
+    /// One image `x` into `out` `(c_out, oh * ow)`, its output rows in one block per thread:
+    /// each thread builds its block's columns in chunks of [`ROW_CHUNK_FLOATS`] in its own
+    /// buffer, multiplies each chunk by the weights into its columns of `out`, then adds the
+    /// bias and activation while they are in cache. Every output value is the same sum in the
+    /// same order as in one gemm over the layer (`gemm` blocks only `k` in the sum).
+    fn forward_image_rows(&self, x: &[f32], w: &[f32], bias: Option<&[f32]>, out: &mut [f32]) {
+        let g = &self.geo;
+        let (oh, ow) = g.out_hw();
+        let (l, kk) = (oh * ow, g.c * g.k * g.k);
+        assert!(
+            w.len() >= self.c_out * kk && out.len() >= self.c_out * l,
+            "conv rows: operands too short"
+        );
+        let mut split_buf = SPLIT.take();
+        let split = g.split_columns(x, &mut split_buf, true);
+        let threads = rayon::current_num_threads().min(oh);
+        let blocks: Vec<(usize, usize)> = (0..threads)
+            .map(|t| (t * oh / threads, (t + 1) * oh / threads))
+            .collect();
+        let rows = (ROW_CHUNK_FLOATS / (kk * ow).max(1)).clamp(1, oh);
+        let slope = self.leaky_slope.unwrap_or(1.0);
+        let dst = SendPtr(out.as_mut_ptr());
+        on_candle_threads(blocks, |(b0, b1)| {
+            let dst = &dst;
+            let mut cols = COLUMNS.take();
+            if cols.len() < kk * rows * ow {
+                cols = vec![0f32; kk * rows * ow];
+            }
+            for r0 in (b0..b1).step_by(rows) {
+                let r1 = (r0 + rows).min(b1);
+                let lc = (r1 - r0) * ow;
+                g.im2col_rows(split, r0, r1, &mut cols[..kk * lc], false);
+                // SAFETY: the assert above bounds `out` at co * l + j for co < c_out and
+                // j < l; this block writes only its columns r0 * ow..r1 * ow of each row,
+                // which no other block touches, and `out` outlives the pool's call.
+                unsafe {
+                    let at = dst.0.add(r0 * ow);
+                    gemm_f32(
+                        (self.c_out, lc, kk),
+                        (at, l as isize, 1),
+                        false,
+                        (w.as_ptr(), kk as isize, 1),
+                        (cols.as_ptr(), lc as isize, 1),
+                        false,
+                    );
+                    if bias.is_some() || self.leaky_slope.is_some() {
+                        for co in 0..self.c_out {
+                            let b = bias.map_or(0.0, |b| b[co]);
+                            let channel = std::slice::from_raw_parts_mut(at.add(co * l), lc);
+                            for v in channel {
+                                let y = *v + b;
+                                *v = if y < 0.0 { y * slope } else { y };
+                            }
+                        }
+                    }
+                }
+            }
+            COLUMNS.set(cols);
+        });
+        SPLIT.set(split_buf);
     }
 
     /// One image's columns `(C*k*k, rows * ow)`, as many output rows at a time as fit in the
@@ -1358,6 +1454,48 @@ mod tests {
             let diff = crate::model::max_abs_diff(&got, &want).unwrap();
             assert!(diff < 1e-4, "{rows} rows per chunk: {diff}");
         }
+    }
+
+    #[test]
+    fn rows_on_threads_give_the_single_gemm_output_bit_for_bit() {
+        // The paper conv1's shape at 80x512 (40 output rows of 256, 13 rows per chunk: blocks
+        // of several chunks, the last one shorter), with bias and activation.
+        let (c, c_out, k, stride, padding, h, w) = (6, 16, 7, 2, 3, 80, 512);
+        let geo = Im2Col {
+            k,
+            stride,
+            padding,
+            c,
+            h,
+            w,
+        };
+        let op = ConvGemm {
+            geo,
+            c_out,
+            chunk_floats: CONV_CHUNK_FLOATS,
+            leaky_slope: Some(0.1),
+        };
+        let mut state = 5u64;
+        let mut draw = |n: usize| -> Vec<f32> {
+            (0..n)
+                .map(|_| {
+                    state = crate::rng::splitmix64(state);
+                    (state >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+                })
+                .collect()
+        };
+        let (x, wt, bias) = (draw(c * h * w), draw(c_out * c * k * k), draw(c_out));
+        let (oh, ow) = geo.out_hw();
+        let mut rows = vec![0f32; c_out * oh * ow];
+        let mut whole = rows.clone();
+        op.forward_image_rows(&x, &wt, Some(&bias), &mut rows);
+        op.forward_image(&x, &wt, Some(&bias), &mut whole, false);
+        assert!(
+            rows.iter()
+                .zip(&whole)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
+        assert!(rows.iter().any(|v| *v < 0.0) && rows.iter().any(|v| *v > 0.0));
     }
 
     #[test]
