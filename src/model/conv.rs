@@ -8,6 +8,7 @@ use candle_core::{Module, Tensor};
 use candle_nn::VarBuilder;
 
 mod direct;
+mod direct_forward;
 
 /// How convolutions run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -535,6 +536,10 @@ const SPREAD_MACS: usize = 32 << 20;
 /// ([`ConvGemm::rows_on_threads`]).
 const ROW_SPLIT_POSITIONS: usize = 2048;
 
+/// Deepest sum (`C * k * k`) of a layer that [`ConvGemm::forward_image_rows`] runs with the
+/// direct kernel ([`ConvGemm::direct_forward_fits`]).
+const DIRECT_FORWARD_DEPTH: usize = 1600;
+
 /// Largest column chunk of one thread's block of rows ([`ConvGemm::forward_image_rows`]), in
 /// floats (4 MB): the paper conv1's gemm measured 13-14 ms in chunks of 2,048 positions or
 /// more and 23-24 ms in chunks of 1,024 or fewer.
@@ -844,7 +849,7 @@ impl ConvGemm {
         let (oh, ow) = self.geo.out_hw();
         let l = oh * ow;
         if parallel && self.rows_on_threads() {
-            self.forward_image_rows(x, w, bias, out);
+            self.forward_image_rows(x, w, bias, out, self.direct_forward_fits());
             return;
         }
         self.column_chunks(x, parallel, |r0, r1, cols| {
@@ -878,12 +883,33 @@ impl ConvGemm {
         threads > 1 && oh >= threads && oh * ow >= ROW_SPLIT_POSITIONS * threads
     }
 
-    /// One image `x` into `out` `(c_out, oh * ow)`, its output rows in one block per thread:
+    /// Whether [`ConvGemm::forward_image_rows`] runs the direct kernel: layers of a shallow
+    /// sum (`C * k * k` up to [`DIRECT_FORWARD_DEPTH`]) on AVX2 with FMA. Measured on the paper
+    /// FlowNetS (2 threads, Zen 2): conv1 (depth 294) 10-12 ms against 22-28 ms through the
+    /// columns, conv2 (1,600) 26-28 against 28-35; from conv3 (3,200) on the kernel lost (its
+    /// inputs no longer stay in the first-level cache across the channel blocks).
+    fn direct_forward_fits(&self) -> bool {
+        let g = &self.geo;
+        direct::available()
+            && g.k <= direct_forward::MAX_K
+            && g.c * g.k * g.k <= DIRECT_FORWARD_DEPTH
+    }
+
+    /// One image `x` into `out` `(c_out, oh * ow)`, its output rows in one block per thread.
+    /// With `direct` each thread runs [`direct_forward`] over the zero-padded input (AVX2
+    /// with FMA; sums in another order than the gemm's, so the last bits differ). Otherwise
     /// each thread builds its block's columns in chunks of [`ROW_CHUNK_FLOATS`] in its own
     /// buffer, multiplies each chunk by the weights into its columns of `out`, then adds the
-    /// bias and activation while they are in cache. Every output value is the same sum in the
-    /// same order as in one gemm over the layer (`gemm` blocks only `k` in the sum).
-    fn forward_image_rows(&self, x: &[f32], w: &[f32], bias: Option<&[f32]>, out: &mut [f32]) {
+    /// bias and activation while they are in cache: every output value is then the same sum in
+    /// the same order as in one gemm over the layer (`gemm` blocks only `k` in the sum).
+    fn forward_image_rows(
+        &self,
+        x: &[f32],
+        w: &[f32],
+        bias: Option<&[f32]>,
+        out: &mut [f32],
+        direct: bool,
+    ) {
         let g = &self.geo;
         let (oh, ow) = g.out_hw();
         let (l, kk) = (oh * ow, g.c * g.k * g.k);
@@ -891,15 +917,28 @@ impl ConvGemm {
             w.len() >= self.c_out * kk && out.len() >= self.c_out * l,
             "conv rows: operands too short"
         );
-        let mut split_buf = SPLIT.take();
-        let split = g.split_columns(x, &mut split_buf, true);
         let threads = rayon::current_num_threads().min(oh);
         let blocks: Vec<(usize, usize)> = (0..threads)
             .map(|t| (t * oh / threads, (t + 1) * oh / threads))
             .collect();
-        let rows = (ROW_CHUNK_FLOATS / (kk * ow).max(1)).clamp(1, oh);
         let slope = self.leaky_slope.unwrap_or(1.0);
         let dst = SendPtr(out.as_mut_ptr());
+        let mut split_buf = SPLIT.take();
+        if direct {
+            let phases = direct::padded_phases(g, x, &mut split_buf);
+            on_candle_threads(blocks, |rows| {
+                let dst = &dst;
+                // SAFETY: `out` holds c_out * oh * ow values (asserted) and outlives the
+                // pool's call; each block writes only its own rows.
+                unsafe {
+                    direct_forward::forward_rows(g, self.c_out, phases, w, bias, slope, rows, dst.0)
+                };
+            });
+            SPLIT.set(split_buf);
+            return;
+        }
+        let split = g.split_columns(x, &mut split_buf, true);
+        let rows = (ROW_CHUNK_FLOATS / (kk * ow).max(1)).clamp(1, oh);
         on_candle_threads(blocks, |(b0, b1)| {
             let dst = &dst;
             let mut cols = COLUMNS.take();
@@ -1457,7 +1496,7 @@ mod tests {
     }
 
     #[test]
-    fn rows_on_threads_give_the_single_gemm_output_bit_for_bit() {
+    fn rows_on_threads_give_the_single_gemm_output() {
         // The paper conv1's shape at 80x512 (40 output rows of 256, 13 rows per chunk: blocks
         // of several chunks, the last one shorter), with bias and activation.
         let (c, c_out, k, stride, padding, h, w) = (6, 16, 7, 2, 3, 80, 512);
@@ -1488,7 +1527,7 @@ mod tests {
         let (oh, ow) = geo.out_hw();
         let mut rows = vec![0f32; c_out * oh * ow];
         let mut whole = rows.clone();
-        op.forward_image_rows(&x, &wt, Some(&bias), &mut rows);
+        op.forward_image_rows(&x, &wt, Some(&bias), &mut rows, false);
         op.forward_image(&x, &wt, Some(&bias), &mut whole, false);
         assert!(
             rows.iter()
@@ -1496,6 +1535,16 @@ mod tests {
                 .all(|(a, b)| a.to_bits() == b.to_bits())
         );
         assert!(rows.iter().any(|v| *v < 0.0) && rows.iter().any(|v| *v > 0.0));
+        if direct::available() {
+            let mut direct = vec![f32::NAN; rows.len()];
+            op.forward_image_rows(&x, &wt, Some(&bias), &mut direct, true);
+            let worst = direct
+                .iter()
+                .zip(&whole)
+                .map(|(a, b)| (a - b).abs() / (1.0 + b.abs()))
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-5, "direct rows against the gemm: {worst}");
+        }
     }
 
     #[test]

@@ -42,7 +42,7 @@ pub(super) fn available() -> bool {
 }
 
 /// Size of one padded phase row: `ceil((W + 2p) / s)`.
-fn phase_width(geo: &Im2Col) -> usize {
+pub(super) fn phase_width(geo: &Im2Col) -> usize {
     (geo.w + 2 * geo.padding).div_ceil(geo.stride)
 }
 
