@@ -923,10 +923,14 @@ impl ConvGemm {
             .collect();
         let slope = self.leaky_slope.unwrap_or(1.0);
         let dst = SendPtr(out.as_mut_ptr());
+        // On rayon's threads, as the rest of one image's spread work (the gemm's own split,
+        // the columns): candle's pool spinning beside rayon's slowed the paper encoder's
+        // steps by 15% at random.
+        use rayon::prelude::*;
         let mut split_buf = SPLIT.take();
         if direct {
             let phases = direct::padded_phases(g, x, &mut split_buf);
-            on_candle_threads(blocks, |rows| {
+            blocks.into_par_iter().for_each(|rows| {
                 let dst = &dst;
                 // SAFETY: `out` holds c_out * oh * ow values (asserted) and outlives the
                 // pool's call; each block writes only its own rows.
@@ -939,7 +943,7 @@ impl ConvGemm {
         }
         let split = g.split_columns(x, &mut split_buf, true);
         let rows = (ROW_CHUNK_FLOATS / (kk * ow).max(1)).clamp(1, oh);
-        on_candle_threads(blocks, |(b0, b1)| {
+        blocks.into_par_iter().for_each(|(b0, b1)| {
             let dst = &dst;
             let mut cols = COLUMNS.take();
             if cols.len() < kk * rows * ow {
