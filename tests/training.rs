@@ -42,6 +42,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         conv_weight_gradient: Default::default(),
         lstm_kernel: Default::default(),
         checkpoint: Default::default(),
+        checkpoint_from: 1,
         reverse_sequences: false,
         flow_pretrain: None,
         learning_rate_end: None,
@@ -732,6 +733,18 @@ fn checkpoints_can_be_chosen_by_validation_drift() {
         }
     }
     assert_eq!(sum / 2.0, value);
+    // From the last epoch on only: the earlier ones skip the drives and cannot be chosen; the
+    // training is the same, so the last epoch's drift is the first run's.
+    let mut late = r.clone();
+    late.name = "late".into();
+    late.checkpoint_from = 3;
+    let out = train(&late, false, &stop).unwrap();
+    let late_t: Vec<Option<f64>> = out.log.epochs.iter().map(|e| e.val_t_rel).collect();
+    assert_eq!(late_t, vec![None, None, Some(t_rel[2])]);
+    assert_eq!(out.log.best, Some((2, t_rel[2])));
+    late.checkpoint_from = 0;
+    let err = train(&late, false, &stop).unwrap_err().to_string();
+    assert!(err.contains("checkpoint_from"), "{err}");
     // A validation drive too short for a 100 m segment is an error that says so.
     let mut short = r.clone();
     short.name = "short".into();

@@ -266,6 +266,11 @@ pub struct Recipe {
     /// How the best epoch is chosen (default: the lowest validation loss).
     #[serde(default, skip_serializing_if = "is_default_checkpoint")]
     pub checkpoint: Checkpoint,
+    /// The first epoch (counted from 1, as the log prints them) that may become the best one;
+    /// earlier epochs are not candidates, and with `checkpoint = "validation-drift"` they skip
+    /// the validation drives' run (default 1: every epoch).
+    #[serde(default = "first_epoch", skip_serializing_if = "is_first_epoch")]
+    pub checkpoint_from: usize,
     /// Where training runs (`cpu`, `cuda`, `cuda:N`, `metal`); `train --device` overrides it.
     #[serde(default, skip_serializing_if = "is_cpu")]
     pub device: crate::device::DeviceSpec,
@@ -277,6 +282,14 @@ fn is_default_weight_gradient(w: &crate::model::conv::WeightGradient) -> bool {
 
 fn is_default_lstm_kernel(k: &crate::model::fused_lstm::LstmKernel) -> bool {
     *k == crate::model::fused_lstm::LstmKernel::default()
+}
+
+fn first_epoch() -> usize {
+    1
+}
+
+fn is_first_epoch(e: &usize) -> bool {
+    *e == 1
 }
 
 fn is_default_checkpoint(c: &Checkpoint) -> bool {

@@ -199,6 +199,12 @@ fn check_recipe(recipe: &Recipe, cfg: &ModelConfig) -> Result<()> {
             "checkpoint = \"validation-drift\" is for odometry, not relocalization".into(),
         );
     }
+    if recipe.checkpoint_from == 0 || recipe.checkpoint_from > recipe.epochs {
+        return invalid(format!(
+            "checkpoint_from = {} is not an epoch of 1..={}",
+            recipe.checkpoint_from, recipe.epochs
+        ));
+    }
     Ok(())
 }
 
@@ -442,6 +448,7 @@ fn data_key(recipe: &Recipe, cfg: &ModelConfig) -> Result<String> {
             "window_translation_weight",
             "quaternion_loss",
             "checkpoint",
+            "checkpoint_from",
         ] {
             map.remove(k);
         }
@@ -473,42 +480,48 @@ fn data_key(recipe: &Recipe, cfg: &ModelConfig) -> Result<String> {
 /// each run clean through the streaming pipeline (the estimate integrated from its first
 /// ground-truth pose), as `evaluate` measures it.
 fn validation_drift(recipe: &Recipe, weights: &Path) -> Result<f64> {
-    let mut runner = crate::pipeline::ModelRunner::load(weights, recipe.seed).map_err(|e| {
-        TrainError::Validation {
-            sequence: weights.display().to_string(),
-            source: Box::new(e),
-        }
-    })?;
-    let mut t_rel = Vec::new();
-    for spec in &recipe.data.validation {
-        let seq = crate::data::open_sequence(spec, &recipe.data.open)?;
-        // Each sequence from a fresh start: zero temporal state, no estimate carried over.
-        runner
-            .reset(recipe.seed)
-            .map_err(|e| TrainError::Validation {
+    use rayon::prelude::*;
+    // The sequences side by side, each on its own thread with its own copy of the model (a
+    // sequence's frames run one after another): with three validation drives on two cores
+    // the pass took about twice the time of the epoch before.
+    let t_rel: Vec<Option<f64>> = recipe
+        .data
+        .validation
+        .par_iter()
+        .map(|spec| -> Result<Option<f64>> {
+            let invalid = |e: crate::pipeline::PipelineError| TrainError::Validation {
                 sequence: spec.clone(),
                 source: Box::new(e),
-            })?;
-        let models = std::slice::from_mut(&mut runner);
-        let results = crate::pipeline::run(
-            seq.as_ref(),
-            models,
-            DegradeConfig::clean(recipe.seed),
-            |_| {},
-        )
-        .map_err(|e| TrainError::Validation {
-            sequence: spec.clone(),
-            source: Box::new(e),
-        })?;
-        let metrics = crate::analysis::model_metrics(&results, models, &Default::default());
-        if let Some(crate::analysis::TaskErrors::Odometry {
-            t_rel_percent: Some(t),
-            ..
-        }) = metrics.first().map(|m| &m.errors)
-        {
-            t_rel.push(*t);
-        }
-    }
+            };
+            let mut runner =
+                crate::pipeline::ModelRunner::load(weights, recipe.seed).map_err(|e| {
+                    TrainError::Validation {
+                        sequence: weights.display().to_string(),
+                        source: Box::new(e),
+                    }
+                })?;
+            let seq = crate::data::open_sequence(spec, &recipe.data.open)?;
+            // Each sequence from a fresh start: zero temporal state, no estimate carried over.
+            runner.reset(recipe.seed).map_err(invalid)?;
+            let models = std::slice::from_mut(&mut runner);
+            let results = crate::pipeline::run(
+                seq.as_ref(),
+                models,
+                DegradeConfig::clean(recipe.seed),
+                |_| {},
+            )
+            .map_err(invalid)?;
+            let metrics = crate::analysis::model_metrics(&results, models, &Default::default());
+            Ok(match metrics.first().map(|m| &m.errors) {
+                Some(crate::analysis::TaskErrors::Odometry {
+                    t_rel_percent: Some(t),
+                    ..
+                }) => Some(*t),
+                _ => None,
+            })
+        })
+        .collect::<Result<_>>()?;
+    let t_rel: Vec<f64> = t_rel.into_iter().flatten().collect();
     if t_rel.len() != recipe.data.validation.len() {
         return Err(TrainError::NoData {
             sequences: recipe.data.validation.join(","),
@@ -919,19 +932,22 @@ pub fn train_sharing_data(
             val_t_rel: None,
         };
         save_model(&varmap, &cfg, &files.last)?;
+        // Epochs before `checkpoint_from` (counted from 1) are not candidates.
+        let candidate = epoch + 1 >= recipe.checkpoint_from;
         let measure = match recipe.checkpoint {
             super::Checkpoint::ValidationLoss => val_loss,
-            super::Checkpoint::ValidationDrift => {
+            super::Checkpoint::ValidationDrift if candidate => {
                 let t_rel = validation_drift(recipe, &files.last)?;
                 e.val_t_rel = Some(t_rel);
                 // The epoch's time includes running the validation sequences.
                 e.seconds = start.elapsed().as_secs_f64();
                 t_rel
             }
+            super::Checkpoint::ValidationDrift => f64::INFINITY,
         };
         report.note(epoch_line(&recipe.name, &e));
         log.epochs.push(e);
-        if best.is_none_or(|(_, b)| measure < b) {
+        if candidate && best.is_none_or(|(_, b)| measure < b) {
             best = Some((epoch, measure));
             save_model(&varmap, &cfg, &files.best)?;
         }
