@@ -924,8 +924,8 @@ impl ConvGemm {
         let slope = self.leaky_slope.unwrap_or(1.0);
         let dst = SendPtr(out.as_mut_ptr());
         // On rayon's threads, as the rest of one image's spread work (the gemm's own split,
-        // the columns): candle's pool spinning beside rayon's slowed the paper encoder's
-        // steps by 15% at random.
+        // the phase split): one pool for it, not candle's spinning beside rayon's (two pools
+        // fighting for the cores once made training steps 2.6x slower, docs/performance.md).
         use rayon::prelude::*;
         let mut split_buf = SPLIT.take();
         if direct {
