@@ -223,7 +223,7 @@ fn main() {
         })
         .collect();
     let times = measure(&cfgs, 5, 3);
-    let torch_stack = reference::ms("flownet", threads);
+    let torch_stack = reference::ms("flownet-fc", threads);
     let mut ours_stack = f64::NAN;
     for ((imp, t), mut rounds) in imps.iter().zip(times).zip(encoder_rounds) {
         rounds.sort_by(f64::total_cmp);
@@ -240,8 +240,8 @@ fn main() {
     }
     match torch_stack {
         Ok(torch) => println!(
-            "\nPyTorch (benches/pytorch_reference.py flownet): paper FlowNetS convolutions \
-             {torch:.1} ms / frame pair; our encoder (convolutions and fc) / PyTorch = {:.2}",
+            "\nPyTorch (benches/pytorch_reference.py flownet-fc): paper FlowNetS encoder \
+             (convolutions and fc) {torch:.1} ms / frame pair; ours / PyTorch = {:.2}",
             ours_stack / torch
         ),
         Err(e) => println!("\nPyTorch reference not run: {e}"),

@@ -14,6 +14,7 @@ CASE is one of:
              (benches/inference.rs)
   flownet    the paper FlowNetS convolutions (widths 64..1024, LeakyReLU 0.1 after all but the
              last) on one frame pair at 256x512, and each layer alone (benches/conv_layers.rs)
+  flownet-fc the same convolutions, then the encoder's projection to 256 (benches/inference.rs)
 """
 
 import argparse
@@ -134,6 +135,19 @@ def flownet(rounds):
     return {"case": "flownet", "ms": total, "layer_ms": layers}
 
 
+def flownet_fc(rounds):
+    """The paper FlowNetS encoder as benches/inference.rs times it: the convolutions, then the
+    projection of the flattened 1024 x 4 x 8 features to 256 (Fc_Flownet)."""
+    torch.manual_seed(0)
+    stack = conv_stack(6, PAPER_WIDTHS).eval()
+    h, w = output_hw(256, 512)
+    fc = nn.Linear(PAPER_WIDTHS[-1] * h * w, 256).eval()
+    x = torch.randn(1, 6, 256, 512)
+    with torch.inference_mode():
+        ms = median_ms(lambda: fc(stack(x).flatten(1)), rounds, 1)
+    return {"case": "flownet-fc", "ms": ms}
+
+
 def timed(fn):
     start = time.perf_counter()
     fn()
@@ -223,7 +237,13 @@ def profile(rounds):
 NAMES = ["conv1", "conv2", "conv3", "conv3_1", "conv4", "conv4_1", "conv5", "conv5_1", "conv6",
          "conv6_1"]
 
-CASES = {"profile": (profile, 9), "training": (training, 5), "inference": (inference, 9), "flownet": (flownet, 7)}
+CASES = {
+    "profile": (profile, 9),
+    "training": (training, 5),
+    "inference": (inference, 9),
+    "flownet": (flownet, 7),
+    "flownet-fc": (flownet_fc, 7),
+}
 
 
 def main():
