@@ -448,6 +448,21 @@ fn image_runs(
     runs
 }
 
+/// LeakyReLU of `y` (slope 1: no activation). A select, not a branch: it vectorises and never
+/// mispredicts.
+#[inline]
+fn leaky(y: f32, slope: f32) -> f32 {
+    if y < 0.0 { y * slope } else { y }
+}
+
+/// Adds `b` to each value of `out`, then the LeakyReLU ([`leaky`]): a convolution's epilogue.
+#[inline]
+fn bias_leaky(out: &mut [f32], b: f32, slope: f32) {
+    for v in out {
+        *v = leaky(*v + b, slope);
+    }
+}
+
 /// The gradient `g` of a LeakyReLU's output `y` carried to its input (the output's sign is the
 /// input's for a positive `slope`; slope 1: no activation). A select, not a branch.
 #[inline]
@@ -713,8 +728,7 @@ impl ConvGemm {
                 let b = bias.map_or(0.0, |b| b[co]);
                 let src = &prod[co * ld + i * l..co * ld + (i + 1) * l];
                 for (v, p) in channel.iter_mut().zip(src) {
-                    let y = p + b;
-                    *v = if y < 0.0 { y * slope } else { y };
+                    *v = leaky(p + b, slope);
                 }
             }
         }
@@ -862,11 +876,7 @@ impl ConvGemm {
                 let slope = self.leaky_slope.unwrap_or(1.0);
                 out.chunks_mut(l).enumerate().for_each(|(co, channel)| {
                     let b = bias.map_or(0.0, |b| b[co]);
-                    // A select, not a branch: it vectorises and never mispredicts.
-                    for v in &mut channel[r0 * ow..r0 * ow + lc] {
-                        let y = *v + b;
-                        *v = if y < 0.0 { y * slope } else { y };
-                    }
+                    bias_leaky(&mut channel[r0 * ow..r0 * ow + lc], b, slope);
                 });
             }
         });
@@ -930,12 +940,15 @@ impl ConvGemm {
         let mut split_buf = SPLIT.take();
         if direct {
             let phases = direct::padded_phases(g, x, &mut split_buf);
+            let packed = direct_forward::pack_weights(self.c_out, kk, w);
             blocks.into_par_iter().for_each(|rows| {
                 let dst = &dst;
                 // SAFETY: `out` holds c_out * oh * ow values (asserted) and outlives the
                 // pool's call; each block writes only its own rows.
                 unsafe {
-                    direct_forward::forward_rows(g, self.c_out, phases, w, bias, slope, rows, dst.0)
+                    direct_forward::forward_rows(
+                        g, self.c_out, phases, &packed, bias, slope, rows, dst.0,
+                    )
                 };
             });
             SPLIT.set(split_buf);
@@ -943,16 +956,10 @@ impl ConvGemm {
         }
         let split = g.split_columns(x, &mut split_buf, true);
         let rows = (ROW_CHUNK_FLOATS / (kk * ow).max(1)).clamp(1, oh);
-        blocks.into_par_iter().for_each(|(b0, b1)| {
+        blocks.into_par_iter().for_each(|block| {
             let dst = &dst;
-            let mut cols = COLUMNS.take();
-            if cols.len() < kk * rows * ow {
-                cols = vec![0f32; kk * rows * ow];
-            }
-            for r0 in (b0..b1).step_by(rows) {
-                let r1 = (r0 + rows).min(b1);
+            self.row_chunks(split, block, rows, false, |r0, r1, cols| {
                 let lc = (r1 - r0) * ow;
-                g.im2col_rows(split, r0, r1, &mut cols[..kk * lc], false);
                 // SAFETY: the assert above bounds `out` at co * l + j for co < c_out and
                 // j < l; this block writes only its columns r0 * ow..r1 * ow of each row,
                 // which no other block touches, and `out` outlives the pool's call.
@@ -969,16 +976,15 @@ impl ConvGemm {
                     if bias.is_some() || self.leaky_slope.is_some() {
                         for co in 0..self.c_out {
                             let b = bias.map_or(0.0, |b| b[co]);
-                            let channel = std::slice::from_raw_parts_mut(at.add(co * l), lc);
-                            for v in channel {
-                                let y = *v + b;
-                                *v = if y < 0.0 { y * slope } else { y };
-                            }
+                            bias_leaky(
+                                std::slice::from_raw_parts_mut(at.add(co * l), lc),
+                                b,
+                                slope,
+                            );
                         }
                     }
                 }
-            }
-            COLUMNS.set(cols);
+            });
         });
         SPLIT.set(split_buf);
     }
@@ -986,23 +992,38 @@ impl ConvGemm {
     /// One image's columns `(C*k*k, rows * ow)`, as many output rows at a time as fit in the
     /// per-thread buffer ([`ConvGemm::chunk_rows`]): calls `f(r0, r1, cols)` for each chunk of
     /// output rows `r0..r1`. The buffers stay allocated per thread.
-    fn column_chunks(&self, x: &[f32], parallel: bool, mut f: impl FnMut(usize, usize, &[f32])) {
+    fn column_chunks(&self, x: &[f32], parallel: bool, f: impl FnMut(usize, usize, &[f32])) {
+        let oh = self.geo.out_hw().0;
+        let mut split_buf = SPLIT.take();
+        let split = self.geo.split_columns(x, &mut split_buf, parallel);
+        self.row_chunks(split, (0, oh), self.chunk_rows(parallel), parallel, f);
+        SPLIT.set(split_buf);
+    }
+
+    /// The columns of output rows `b0..b1` of one image (its [`Im2Col::split_columns`]),
+    /// `rows` output rows at a time, in this thread's column buffer: calls `f(r0, r1, cols)`
+    /// for each chunk of rows `r0..r1`.
+    fn row_chunks(
+        &self,
+        split: &[f32],
+        (b0, b1): (usize, usize),
+        rows: usize,
+        parallel: bool,
+        mut f: impl FnMut(usize, usize, &[f32]),
+    ) {
         let g = &self.geo;
-        let (oh, ow) = g.out_hw();
-        let (kk, rows) = (g.c * g.k * g.k, self.chunk_rows(parallel));
-        let (mut cols, mut split_buf) = (COLUMNS.take(), SPLIT.take());
+        let (kk, ow) = (g.c * g.k * g.k, g.out_hw().1);
+        let mut cols = COLUMNS.take();
         if cols.len() < kk * rows * ow {
             cols = vec![0f32; kk * rows * ow];
         }
-        let split = g.split_columns(x, &mut split_buf, parallel);
-        for r0 in (0..oh).step_by(rows) {
-            let r1 = (r0 + rows).min(oh);
+        for r0 in (b0..b1).step_by(rows) {
+            let r1 = (r0 + rows).min(b1);
             let lc = (r1 - r0) * ow;
             g.im2col_rows(split, r0, r1, &mut cols[..kk * lc], parallel);
             f(r0, r1, &cols[..kk * lc]);
         }
         COLUMNS.set(cols);
-        SPLIT.set(split_buf);
     }
 
     /// Gradients `(dx, dw, dbias)` from the input `x`, weights `w`, output `y` and the

@@ -933,21 +933,23 @@ pub fn train_sharing_data(
         };
         save_model(&varmap, &cfg, &files.last)?;
         // Epochs before `checkpoint_from` (counted from 1) are not candidates.
-        let candidate = epoch + 1 >= recipe.checkpoint_from;
-        let measure = match recipe.checkpoint {
-            super::Checkpoint::ValidationLoss => val_loss,
-            super::Checkpoint::ValidationDrift if candidate => {
-                let t_rel = validation_drift(recipe, &files.last)?;
-                e.val_t_rel = Some(t_rel);
-                // The epoch's time includes running the validation sequences.
-                e.seconds = start.elapsed().as_secs_f64();
-                t_rel
-            }
-            super::Checkpoint::ValidationDrift => f64::INFINITY,
+        let measure = if epoch + 1 < recipe.checkpoint_from {
+            None
+        } else {
+            Some(match recipe.checkpoint {
+                super::Checkpoint::ValidationLoss => val_loss,
+                super::Checkpoint::ValidationDrift => {
+                    let t_rel = validation_drift(recipe, &files.last)?;
+                    e.val_t_rel = Some(t_rel);
+                    // The epoch's time includes running the validation sequences.
+                    e.seconds = start.elapsed().as_secs_f64();
+                    t_rel
+                }
+            })
         };
         report.note(epoch_line(&recipe.name, &e));
         log.epochs.push(e);
-        if candidate && best.is_none_or(|(_, b)| measure < b) {
+        if let Some(measure) = measure.filter(|m| best.is_none_or(|(_, b)| *m < b)) {
             best = Some((epoch, measure));
             save_model(&varmap, &cfg, &files.best)?;
         }

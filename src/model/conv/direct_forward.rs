@@ -28,23 +28,42 @@ const VECTORS: usize = 2;
 /// Widest kernel the direct forward runs ([`super::ConvGemm::rows_on_threads`] asks).
 pub(super) const MAX_K: usize = 11;
 
+/// The weights `w` `(c_out, kk)` (`kk = C * k * k`) as [`forward_rows`] reads them: each
+/// block of [`CO_BLOCK`] channels interleaved, so that one kernel cell's weights of the block
+/// are side by side (`packed[co0 * kk + t * cb + j]`, `cb` the block's channels).
+///
+/// # Panics
+/// If `w` holds fewer than `c_out * kk` values.
+pub(super) fn pack_weights(c_out: usize, kk: usize, w: &[f32]) -> Vec<f32> {
+    let mut packed = vec![0f32; c_out * kk];
+    for co0 in (0..c_out).step_by(CO_BLOCK) {
+        let cb = CO_BLOCK.min(c_out - co0);
+        for t in 0..kk {
+            for j in 0..cb {
+                packed[co0 * kk + t * cb + j] = w[(co0 + j) * kk + t];
+            }
+        }
+    }
+    packed
+}
+
 /// Writes output rows `rows.0..rows.1` of one image into `out` `(c_out, oh * ow)`, bias and
 /// LeakyReLU (`slope`; 1: none) included, from the image's [`super::direct::padded_phases`]
-/// and the weights `w` `(c_out, C, k, k)`.
+/// and the weights `(c_out, C, k, k)` as [`pack_weights`] lays them out.
 ///
 /// # Safety
 /// `out` points at `c_out * oh * ow` writable values that nothing reads or writes during the
 /// call except other calls for disjoint row ranges.
 ///
 /// # Panics
-/// If `phases`, `w` or `bias` are shorter than the geometry needs, or the CPU lacks AVX2 and
+/// If `phases`, `packed` or `bias` are shorter than the geometry needs, or the CPU lacks AVX2 and
 /// FMA ([`super::direct::available`]).
 #[allow(clippy::too_many_arguments)]
 pub(super) unsafe fn forward_rows(
     geo: &Im2Col,
     c_out: usize,
     phases: &[f32],
-    w: &[f32],
+    packed: &[f32],
     bias: Option<&[f32]>,
     slope: f32,
     rows: (usize, usize),
@@ -53,7 +72,7 @@ pub(super) unsafe fn forward_rows(
     let (oh, ow) = geo.out_hw();
     assert!(
         phases.len() >= geo.c * (geo.h + 2 * geo.padding) * geo.stride * phase_width(geo)
-            && w.len() >= c_out * geo.c * geo.k * geo.k
+            && packed.len() >= c_out * geo.c * geo.k * geo.k
             && bias.is_none_or(|b| b.len() >= c_out)
             && rows.0 <= rows.1
             && rows.1 <= oh
@@ -69,7 +88,7 @@ pub(super) unsafe fn forward_rows(
     // SAFETY: the CPU has AVX2 and FMA (asserted); the asserts above bound every index the
     // kernel reads; the caller's contract covers `out`.
     unsafe {
-        avx2::forward_rows(geo, c_out, phases, w, bias, slope, rows, out)
+        avx2::forward_rows(geo, c_out, phases, packed, bias, slope, rows, out)
     }
 }
 
@@ -105,7 +124,7 @@ mod avx2 {
         geo: &Im2Col,
         c_out: usize,
         phases: &[f32],
-        w: &[f32],
+        packed: &[f32],
         bias: Option<&[f32]>,
         slope: f32,
         rows: (usize, usize),
@@ -114,17 +133,6 @@ mod avx2 {
         let (_, ow) = geo.out_hw();
         let (k, s) = (geo.k, geo.stride);
         let kk = geo.c * k * k;
-        // Each block of CO_BLOCK channels' weights interleaved, so that one kernel cell's
-        // weights of the block are side by side: `packed[co0 * kk + t * cb + j]`.
-        let mut packed = vec![0f32; c_out * kk];
-        for co0 in (0..c_out).step_by(CO_BLOCK) {
-            let cb = CO_BLOCK.min(c_out - co0);
-            for t in 0..kk {
-                for j in 0..cb {
-                    packed[co0 * kk + t * cb + j] = w[(co0 + j) * kk + t];
-                }
-            }
-        }
         // Offset of kernel column kx in a padded-phase row: phase kx % s, from kx / s (inside
         // the row: (ow - 1) + (k - 1) / s < wq, asserted).
         let mut off = [0usize; MAX_K];
@@ -177,8 +185,7 @@ mod avx2 {
                             _ => {
                                 for j in 0..cb {
                                     for ox in ox0..ow {
-                                        let y = one(&b, cb, j, ox);
-                                        let y = if y < 0.0 { y * slope } else { y };
+                                        let y = super::super::leaky(one(&b, cb, j, ox), slope);
                                         *b.out.add(((co0 + j) * geo.out_hw().0 + oy) * ow + ox) = y;
                                     }
                                 }
@@ -321,6 +328,7 @@ mod tests {
             let want: Vec<f32> = want.flatten_all().unwrap().to_vec1().unwrap();
             let xs: Vec<f32> = x.flatten_all().unwrap().to_vec1().unwrap();
             let ws: Vec<f32> = wt.flatten_all().unwrap().to_vec1().unwrap();
+            let packed = pack_weights(c_out, c * k * k, &ws);
             let bs: Vec<f32> = bias.to_vec1().unwrap();
             let mut buf = Vec::new();
             let phases = super::super::direct::padded_phases(&geo, &xs, &mut buf);
@@ -334,7 +342,7 @@ mod tests {
                         &geo,
                         c_out,
                         phases,
-                        &ws,
+                        &packed,
                         Some(&bs),
                         0.1,
                         rows,
