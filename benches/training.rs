@@ -336,6 +336,17 @@ fn profile() -> Vec<(String, f64, f64)> {
                 b_columns,
             ));
         }
+        if std::env::var("NODX").is_ok() {
+            let xc = x.detach();
+            let bn = median_of(ROUNDS, || {
+                let y = candle_core::Module::forward(&conv, &xc).expect("forward");
+                let loss = (y * &g).expect("mul").sum_all().expect("sum");
+                let t = Instant::now();
+                std::hint::black_box(loss.backward().expect("backward"));
+                ms_since(t)
+            });
+            rows.push(("  no dx".to_string(), f, bn));
+        }
         (h, w, c_in) = (oh, ow, fl.widths[i]);
     }
 

@@ -1,4 +1,4 @@
-//! Thread counts, fixed once per process.
+//! Thread counts, fixed once per process, and work spread over candle's own threads.
 //!
 //! candle asks for its thread count on every matrix product (`candle_core::utils::get_num_threads`),
 //! and unless `RAYON_NUM_THREADS` is set, on a Linux machine whose cores are all alike it
@@ -24,4 +24,27 @@ pub fn pin_thread_counts() {
     let _ = rayon::ThreadPoolBuilder::new()
         .num_threads(rayon_threads)
         .build_global();
+}
+
+/// Runs `f` on each item, spread over candle's own CPU threads (its barrier pool, which runs
+/// candle's element-wise ops): a training step then keeps one set of busy threads instead of
+/// candle's and rayon's competing for the cores. Items are handed out in any order; each runs
+/// once, on one thread.
+pub fn on_candle_threads<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync) {
+    let slots: Vec<std::sync::Mutex<Option<T>>> = items
+        .into_iter()
+        .map(|t| std::sync::Mutex::new(Some(t)))
+        .collect();
+    candle_core::utils::barrier_pool().execute_chunked(slots.len(), |range| {
+        for slot in &slots[range] {
+            // Every item runs: a poisoned slot (a panic elsewhere) still gives its item.
+            let item = slot
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .take();
+            if let Some(item) = item {
+                f(item);
+            }
+        }
+    });
 }

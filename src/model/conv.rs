@@ -4,6 +4,7 @@
 //! 1.5x (side by side in `benches/inference.rs`, per layer in `benches/conv_layers.rs`).
 //! Weights keep candle/PyTorch layout `(c_out, c_in, k, k)` and names.
 
+use crate::threads::on_candle_threads;
 use candle_core::{Module, Tensor};
 use candle_nn::VarBuilder;
 
@@ -258,25 +259,7 @@ impl Im2Col {
             buf.resize(n, 0.0);
         }
         let out = &mut buf[..n];
-        let split_row = |(dst, row): (&mut [f32], &[f32])| {
-            if s == 2 {
-                // The common stride as a plain deinterleave, which vectorises.
-                let (even, odd) = dst.split_at_mut(wq);
-                for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
-                    *e = pair[0];
-                    *o = pair[1];
-                }
-                if w % 2 == 1 {
-                    even[w / 2] = row[w - 1];
-                }
-                return;
-            }
-            for (j, group) in row.chunks(s).enumerate() {
-                for (phase, v) in group.iter().enumerate() {
-                    dst[phase * wq + j] = *v;
-                }
-            }
-        };
+        let split_row = |(dst, row): (&mut [f32], &[f32])| split_row(dst, row, s, wq);
         if parallel {
             out.par_chunks_mut(s * wq)
                 .zip(src.par_chunks(w))
@@ -354,7 +337,10 @@ impl Im2Col {
     }
 
     /// [`Im2Col::col2im_rows`] from columns `off..off + (r1 - r0) * ow` of a matrix with rows of
-    /// `ld` values.
+    /// `ld` values. Each channel's gradient is added to in its column phases
+    /// ([`Im2Col::split_columns`]' layout; at stride 1 the plane itself), where the cells one
+    /// kernel cell's row of columns adds onto lie side by side, so the adds vectorise: every
+    /// cell gets the same adds in the same order as one at a time in the plane (bit for bit).
     fn col2im_block(
         &self,
         (cols, ld, off): (&[f32], usize, usize),
@@ -365,26 +351,48 @@ impl Im2Col {
     ) {
         use rayon::prelude::*;
         let (_, ow) = self.out_hw();
-        let (k, lc) = (self.k, (r1 - r0) * ow);
+        let (k, s, wq, lc) = (self.k, self.stride, self.phase_width(), (r1 - r0) * ow);
         let channel = |(block, plane): (&[f32], &mut [f32])| {
+            let mut buf = COL2IM_PHASES.take();
+            let phases: &mut [f32] = if s == 1 {
+                plane
+            } else {
+                buf.resize(self.h * s * wq, 0.0);
+                for (dst, row) in buf.chunks_mut(s * wq).zip(plane.chunks(self.w)) {
+                    split_row(dst, row, s, wq);
+                }
+                &mut buf
+            };
             for ky in 0..k {
                 for kx in 0..k {
+                    let (ox0, ox1) = self.valid_ox(kx, ow);
+                    if ox1 <= ox0 {
+                        continue;
+                    }
                     let at = (ky * k + kx) * ld + off;
                     let row = &block[at..at + lc];
-                    let (ox0, ox1) = self.valid_ox(kx, ow);
+                    // Input column of ox0 and where it sits in its phase row.
+                    let ix0 = ox0 * s + kx - self.padding;
+                    let (phase, j0) = (ix0 % s, ix0 / s);
                     for oy in r0..r1 {
                         let Some(iy) = self.input_row(ky, oy) else {
                             continue;
                         };
-                        let dst_row = &mut plane[iy * self.w..(iy + 1) * self.w];
-                        let mut ix = ox0 * self.stride + kx - self.padding;
-                        for v in &row[(oy - r0) * ow + ox0..(oy - r0) * ow + ox1] {
-                            dst_row[ix] += v;
-                            ix += self.stride;
+                        let start = (iy * s + phase) * wq + j0;
+                        let dst_row = &mut phases[start..start + (ox1 - ox0)];
+                        let src = &row[(oy - r0) * ow + ox0..(oy - r0) * ow + ox1];
+                        for (d, v) in dst_row.iter_mut().zip(src) {
+                            *d += v;
                         }
                     }
                 }
             }
+            if s > 1 {
+                for (row, src) in plane.chunks_mut(self.w).zip(buf.chunks(s * wq)) {
+                    merge_row(row, src, s, wq);
+                }
+            }
+            COL2IM_PHASES.set(buf);
         };
         let plane = self.h * self.w;
         if parallel {
@@ -399,23 +407,85 @@ impl Im2Col {
     }
 }
 
-/// Runs `f` on each item, spread over candle's own CPU threads (its barrier pool, which runs
-/// candle's element-wise ops): a training step then keeps one set of busy threads instead of
-/// candle's and rayon's competing for the cores. Items are handed out in any order; each runs
-/// once, on one thread.
-fn on_candle_threads<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync) {
-    let slots: Vec<std::sync::Mutex<Option<T>>> = items
-        .into_iter()
-        .map(|t| std::sync::Mutex::new(Some(t)))
-        .collect();
-    candle_core::utils::barrier_pool().execute_chunked(slots.len(), |range| {
-        for slot in &slots[range] {
-            let item = slot.lock().map(|mut s| s.take()).ok().flatten();
-            if let Some(item) = item {
-                f(item);
-            }
+/// One input row `row` regrouped by column phase into `dst` (`s` phase rows of `wq` values:
+/// column `ix` to `dst[(ix % s) * wq + ix / s]`; cells past a phase's end left as they are).
+#[inline]
+fn split_row(dst: &mut [f32], row: &[f32], s: usize, wq: usize) {
+    if s == 2 {
+        // The common stride as a plain deinterleave, which vectorises.
+        let (even, odd) = dst.split_at_mut(wq);
+        for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
+            *e = pair[0];
+            *o = pair[1];
         }
+        if row.len() % 2 == 1 {
+            even[row.len() / 2] = row[row.len() - 1];
+        }
+        return;
+    }
+    for (j, group) in row.chunks(s).enumerate() {
+        for (phase, v) in group.iter().enumerate() {
+            dst[phase * wq + j] = *v;
+        }
+    }
+}
+
+/// The inverse of [`split_row`]: the phase rows `src` back into one row `row`.
+#[inline]
+fn merge_row(row: &mut [f32], src: &[f32], s: usize, wq: usize) {
+    if s == 2 {
+        let (even, odd) = src.split_at(wq);
+        let w = row.len();
+        for ((pair, e), o) in row.chunks_exact_mut(2).zip(even).zip(odd) {
+            pair[0] = *e;
+            pair[1] = *o;
+        }
+        if w % 2 == 1 {
+            row[w - 1] = even[w / 2];
+        }
+        return;
+    }
+    for (j, group) in row.chunks_mut(s).enumerate() {
+        for (phase, v) in group.iter_mut().enumerate() {
+            *v = src[phase * wq + j];
+        }
+    }
+}
+
+/// Parts a vector is cut into by [`filled_on_threads`]: enough for a fair share per thread of a
+/// small machine.
+const FILL_PARTS: usize = 16;
+
+/// `n` values, zeroed and then written by `fill(start, part)` for each part of the vector
+/// (`part` holds values `start..start + part.len()`), on candle's threads with `parallel`:
+/// a training batch's outputs and gradients, which one thread zeroing or writing them in a
+/// pass of its own left the other thread waiting (every value is the same as in one pass).
+fn filled_on_threads(
+    n: usize,
+    parallel: bool,
+    fill: impl Fn(usize, &mut [f32]) + Sync,
+) -> Vec<f32> {
+    if !parallel || n < FILL_PARTS {
+        let mut v = vec![0f32; n];
+        fill(0, &mut v);
+        return v;
+    }
+    let mut v: Vec<f32> = Vec::with_capacity(n);
+    let part = n.div_ceil(FILL_PARTS);
+    let parts: Vec<_> = v.spare_capacity_mut()[..n]
+        .chunks_mut(part)
+        .enumerate()
+        .collect();
+    on_candle_threads(parts, |(i, values)| {
+        values.fill(std::mem::MaybeUninit::new(0.0));
+        // SAFETY: every value of `values` was just written, and `f32` has the layout of
+        // `MaybeUninit<f32>`.
+        let values = unsafe { &mut *(values as *mut [std::mem::MaybeUninit<f32>] as *mut [f32]) };
+        fill(i * part, values);
     });
+    // SAFETY: `on_candle_threads` runs every part once, so each of the `n` values was written.
+    unsafe { v.set_len(n) };
+    v
 }
 
 /// An output pointer shared by threads that write disjoint parts of it
@@ -575,6 +645,9 @@ thread_local! {
     /// A group's gemm product or side-by-side output gradients ([`ConvGemm::forward_group`],
     /// [`ConvGemm::backward_group`]), kept the same way.
     static GROUP_PRODUCT: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+    /// One channel's input gradient in its column phases ([`Im2Col::col2im_block`]), kept
+    /// the same way.
+    static COL2IM_PHASES: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
     /// The backward pass's column gradients, kept the same way.
     static COLUMN_GRADIENTS: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
 }
@@ -661,8 +734,8 @@ impl ConvGemm {
         let g = &self.geo;
         let (oh, ow) = g.out_hw();
         let (l, plane) = (oh * ow, g.c * g.h * g.w);
-        let mut out = vec![0f32; b * self.c_out * l];
         let per_image = Self::per_image(b);
+        let mut out = filled_on_threads(b * self.c_out * l, per_image, |_, _| {});
         let image = |(bi, image_out): (usize, &mut [f32])| {
             self.forward_image(
                 &x[bi * plane..(bi + 1) * plane],
@@ -1065,19 +1138,27 @@ impl ConvGemm {
         // image order.
         let gy: std::borrow::Cow<[f32]> = match self.leaky_slope {
             _ if direct => (&[][..]).into(),
-            Some(slope) => grad
-                .iter()
-                .zip(y)
-                .map(|(g, y)| through_leaky(*g, *y, slope))
-                .collect(),
+            Some(slope) => filled_on_threads(n, per_image, |start, part| {
+                let (grad, y) = (&grad[start..], &y[start..]);
+                for ((d, g), y) in part.iter_mut().zip(grad).zip(y) {
+                    *d = through_leaky(*g, *y, slope);
+                }
+            })
+            .into(),
             None => grad.into(),
         };
+        // Each (image, channel)'s sum on the threads, then onto its channel in image order.
+        let sums = filled_on_threads(gy.len() / l.max(1), per_image, |start, part| {
+            for (j, sum) in part.iter_mut().enumerate() {
+                *sum = gy[(start + j) * l..(start + j + 1) * l].iter().sum::<f32>();
+            }
+        });
         let mut dbias = vec![0f32; self.c_out];
-        for (i, channel) in gy.chunks(l).enumerate() {
-            dbias[i % self.c_out] += channel.iter().sum::<f32>();
+        for (i, sum) in sums.iter().enumerate() {
+            dbias[i % self.c_out] += sum;
         }
         let mut dx = if need_dx {
-            vec![0f32; b * plane]
+            filled_on_threads(b * plane, per_image, |_, _| {})
         } else {
             Vec::new()
         };
@@ -1088,7 +1169,7 @@ impl ConvGemm {
         // partials in run order (a work-stealing reduction would change the float sums between
         // runs, and training must repeat exactly by seed).
         let groups = b.clamp(1, DW_GROUPS);
-        let mut partials = vec![0f32; groups * nw];
+        let mut partials = filled_on_threads(groups * nw, per_image, |_, _| {});
         let mut bias_partials = vec![0f32; groups * self.c_out];
         let mut runs: Vec<Run<'_>> = Vec::with_capacity(groups);
         {
@@ -1136,10 +1217,13 @@ impl ConvGemm {
             runs.into_iter()
                 .for_each(|r| run(r, self.spread_one_image()));
         }
-        let mut dw = vec![0f32; nw];
-        for partial in partials.chunks(nw) {
-            dw.iter_mut().zip(partial).for_each(|(a, b)| *a += b);
-        }
+        // Each weight's partials in run order, parts of the weights on the threads.
+        let dw = filled_on_threads(nw, per_image, |start, part| {
+            for partial in partials.chunks(nw) {
+                let partial = &partial[start..start + part.len()];
+                part.iter_mut().zip(partial).for_each(|(a, b)| *a += b);
+            }
+        });
         if direct {
             for partial in bias_partials.chunks(self.c_out) {
                 dbias.iter_mut().zip(partial).for_each(|(a, b)| *a += b);
@@ -1441,6 +1525,103 @@ impl Module for Conv2dLayer {
 mod tests {
     use super::*;
     use candle_core::{DType, Device};
+
+    /// col2im one value at a time in the plane, in the order (channel, ky, kx, oy, ox): the
+    /// reference [`Im2Col::col2im_block`] must match bit for bit.
+    fn col2im_one_at_a_time(
+        g: &Im2Col,
+        (cols, ld, off): (&[f32], usize, usize),
+        (r0, r1): (usize, usize),
+        dst: &mut [f32],
+    ) {
+        let (_, ow) = g.out_hw();
+        for c in 0..g.c {
+            for ky in 0..g.k {
+                for kx in 0..g.k {
+                    let at = ((c * g.k + ky) * g.k + kx) * ld + off;
+                    for oy in r0..r1 {
+                        let Some(iy) = g.input_row(ky, oy) else {
+                            continue;
+                        };
+                        for ox in 0..ow {
+                            let ix = (ox * g.stride + kx) as isize - g.padding as isize;
+                            if ix >= 0 && (ix as usize) < g.w {
+                                dst[(c * g.h + iy) * g.w + ix as usize] +=
+                                    cols[at + (oy - r0) * ow + ox];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_vector_filled_on_the_threads_is_the_one_filled_in_one_pass() {
+        for n in [0, 5, 16, 17, 1000, 4099] {
+            let fill = |start: usize, part: &mut [f32]| {
+                for (j, v) in part.iter_mut().enumerate() {
+                    // Values that read the zero each part starts from.
+                    *v += ((start + j) as f32).sqrt();
+                }
+            };
+            let (threads, one) = (
+                filled_on_threads(n, true, fill),
+                filled_on_threads(n, false, fill),
+            );
+            assert_eq!(threads.len(), n);
+            assert!(
+                threads
+                    .iter()
+                    .zip(&one)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+            assert!(one.iter().enumerate().all(|(i, v)| *v == (i as f32).sqrt()));
+        }
+    }
+
+    #[test]
+    fn col2im_in_phases_adds_as_one_value_at_a_time_bit_for_bit() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for (k, s, p, h, w) in [
+            (7, 2, 3, 19, 23),
+            (5, 2, 2, 16, 16),
+            (5, 2, 2, 7, 9),
+            (3, 1, 1, 9, 14),
+            (3, 2, 1, 8, 5),
+            (3, 3, 1, 10, 11),
+            (3, 2, 1, 1, 3),
+            (1, 1, 0, 4, 4),
+        ] {
+            let g = Im2Col {
+                k,
+                stride: s,
+                padding: p,
+                c: 3,
+                h,
+                w,
+            };
+            let (oh, ow) = g.out_hw();
+            let kk = g.c * k * k;
+            // Two images' columns side by side; the second image's, rows 1.. of it.
+            let ld = 2 * oh * ow;
+            let cols: Vec<f32> = (0..kk * ld).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let start: Vec<f32> = (0..g.c * h * w)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            for (rows, parallel) in [((0, oh), false), ((1.min(oh - 1), oh), true)] {
+                let (mut ours, mut reference) = (start.clone(), start.clone());
+                g.col2im_block((&cols, ld, oh * ow), rows.0, rows.1, &mut ours, parallel);
+                col2im_one_at_a_time(&g, (&cols, ld, oh * ow), rows, &mut reference);
+                let same = ours
+                    .iter()
+                    .zip(&reference)
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "k {k} s {s} p {p} {h}x{w} rows {rows:?}");
+            }
+        }
+    }
 
     #[test]
     fn im2col_matches_candle_conv_for_all_strides_and_kernels() {

@@ -1,6 +1,7 @@
 //! [`Adam`]: candle's AdamW update (`candle_nn::AdamW`, the same formula and moments), done in
 //! one pass per variable on the CPU instead of a dozen tensor operations, each with its own
-//! output buffer; on other devices it is candle's AdamW.
+//! output buffer, the variables side by side on candle's threads; on other devices it is
+//! candle's AdamW.
 
 use candle_core::backprop::GradStore;
 use candle_core::{Device, Tensor, Var};
@@ -88,23 +89,42 @@ impl Adam {
         let decay = (1.0 - params.lr * params.weight_decay) as f32;
         let (lr, eps) = (params.lr as f32, params.eps as f32);
         let (b1, b2) = (b1 as f32, b2 as f32);
-        for cv in vars.iter_mut() {
+        // The variables side by side on candle's threads: each one's update is the same
+        // whichever thread runs it.
+        let errors = std::sync::Mutex::new(Vec::new());
+        crate::threads::on_candle_threads(vars.iter_mut().collect(), |cv: &mut CpuVar| {
             let Some(g) = grads.get(cv.var.as_tensor()) else {
-                continue;
+                return;
             };
-            let g = g.flatten_all()?.to_vec1::<f32>()?;
-            let mut theta = cv.var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
-            for (((t, m), v), g) in theta.iter_mut().zip(&mut cv.m).zip(&mut cv.v).zip(&g) {
-                *m = *m * b1 + g * (1.0 - b1);
-                *v = *v * b2 + g * g * (1.0 - b2);
-                let (m_hat, v_hat) = (*m * scale_m, *v * scale_v);
-                *t = *t * decay - m_hat / (v_hat.sqrt() + eps) * lr;
+            let mut update = || -> candle_core::Result<()> {
+                let g = g.flatten_all()?.to_vec1::<f32>()?;
+                let mut theta = cv.var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
+                for (((t, m), v), g) in theta.iter_mut().zip(&mut cv.m).zip(&mut cv.v).zip(&g) {
+                    *m = *m * b1 + g * (1.0 - b1);
+                    *v = *v * b2 + g * g * (1.0 - b2);
+                    let (m_hat, v_hat) = (*m * scale_m, *v * scale_v);
+                    *t = *t * decay - m_hat / (v_hat.sqrt() + eps) * lr;
+                }
+                let shape = cv.var.shape().clone();
+                cv.var
+                    .set(&Tensor::from_vec(theta, shape, cv.var.device())?)
+            };
+            if let Err(e) = update() {
+                errors
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner)
+                    .push(e);
             }
-            let shape = cv.var.shape().clone();
-            cv.var
-                .set(&Tensor::from_vec(theta, shape, cv.var.device())?)?;
+        });
+        match errors
+            .into_inner()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .into_iter()
+            .next()
+        {
+            Some(e) => Err(e),
+            None => Ok(()),
         }
-        Ok(())
     }
 
     /// Backward pass of `loss` and one update.
