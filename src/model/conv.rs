@@ -618,8 +618,10 @@ const GROUP_MAX_POSITIONS: usize = 256;
 const SPREAD_MACS: usize = 32 << 20;
 
 /// Output positions per thread from which one image's rows are shared out to the threads
-/// ([`ConvGemm::rows_on_threads`]).
-const ROW_SPLIT_POSITIONS: usize = 2048;
+/// ([`ConvGemm::rows_on_threads`]): the paper conv3 (2,048 positions) measured 23-25 ms with
+/// its rows on the 2 threads against 26-27 ms with `gemm`'s own split (best of 5 calls, five
+/// runs each); conv5 and smaller measured the same either way and keep `gemm`'s split.
+const ROW_SPLIT_POSITIONS: usize = 512;
 
 /// Deepest sum (`C * k * k`) of a layer that [`ConvGemm::forward_image_rows`] runs with the
 /// direct kernel ([`ConvGemm::direct_forward_fits`]).
