@@ -31,6 +31,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         seed: 3,
         init_from: None,
         init_also: Vec::new(),
+        temporal_from: None,
         freeze: Vec::new(),
         out_dir: out.to_path_buf(),
         hard_logits: Default::default(),

@@ -22,10 +22,12 @@ pub use config::{
 };
 pub use fusion::{Fusion, FusionOutput, KEEP_CLASS};
 pub use network::ModelInputs;
-pub use network::{ForwardContext, ModalityMasks, SelectFusion, StepOutput};
+pub use network::{
+    ForwardContext, ModalityMasks, POSE_HEAD_PREFIX, SelectFusion, StepOutput, TEMPORAL_PREFIX,
+};
 pub use temporal::TemporalState;
 pub use weights::{
-    config_path, load_model, load_with_config, model_hash, read_tensors, save_model,
+    config_path, load_config, load_model, load_with_config, model_hash, read_tensors, save_model,
 };
 
 use std::path::PathBuf;

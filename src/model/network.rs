@@ -58,6 +58,12 @@ impl ModelInputs {
     }
 }
 
+/// Where the temporal model's tensors sit (the authors' `rec_feat`).
+pub const TEMPORAL_PREFIX: &str = "rec_feat";
+
+/// Where the pose head's tensors sit (the authors' `pose_regressor`).
+pub const POSE_HEAD_PREFIX: &str = "pose_regressor";
+
 /// Randomness and mode of one forward pass.
 pub struct ForwardContext<'a> {
     /// Training: dropout on, batch statistics, Gumbel sampling.
@@ -185,15 +191,15 @@ impl SelectFusion {
         };
         let mut tcfg = cfg.temporal.clone();
         tcfg.input_dim = cfg.fused_dim();
-        let temporal = TemporalLstm::new(&tcfg, vb.pp("rec_feat"))?;
+        let temporal = TemporalLstm::new(&tcfg, vb.pp(TEMPORAL_PREFIX))?;
         let head = match cfg.task {
             Task::Reloc => Head::Absolute(AbsolutePoseHead::new(
                 tcfg.hidden_dim,
-                vb.pp("pose_regressor"),
+                vb.pp(POSE_HEAD_PREFIX),
             )?),
             _ => Head::Relative(RelativePoseHead::new(
                 tcfg.hidden_dim,
-                vb.pp("pose_regressor"),
+                vb.pp(POSE_HEAD_PREFIX),
             )?),
         };
         Ok(Self {

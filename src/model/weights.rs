@@ -94,16 +94,20 @@ pub fn load_with_config(
 
 /// Loads `path` with the config JSON beside it.
 pub fn load_model(path: &Path, device: &Device) -> Result<(SelectFusion, VarMap)> {
+    load_with_config(&load_config(path)?, path, device)
+}
+
+/// The config of the weights at `path` (the JSON beside them, [`config_path`]).
+pub fn load_config(path: &Path) -> Result<ModelConfig> {
     let cpath = config_path(path);
     let text = std::fs::read_to_string(&cpath).map_err(|source| ModelError::Io {
         path: cpath.clone(),
         source,
     })?;
-    let cfg: ModelConfig = serde_json::from_str(&text).map_err(|source| ModelError::Config {
-        path: cpath.clone(),
+    serde_json::from_str(&text).map_err(|source| ModelError::Config {
+        path: cpath,
         source,
-    })?;
-    load_with_config(&cfg, path, device)
+    })
 }
 
 /// A short content hash of a file (FNV-1a 64, hex), recorded with results.

@@ -33,6 +33,7 @@ pub fn check(recipe: &Recipe) -> Result<CheckReport> {
         .iter()
         .map(|p| ("init_from", p))
         .chain(recipe.init_also.iter().map(|p| ("init_also", p)))
+        .chain(recipe.temporal_from.iter().map(|p| ("temporal_from", p)))
     {
         if !path.is_file() {
             report.problems.push(format!(

@@ -194,6 +194,13 @@ pub struct Recipe {
     /// Further models to copy matching tensors from, after `init_from` (e.g. a second encoder).
     #[serde(default)]
     pub init_also: Vec<PathBuf>,
+    /// A fused model's temporal model and pose head from this single-modality model, after
+    /// `init_from` and `init_also`: its tensors of the same shapes, and for the temporal
+    /// model's first input weights its columns at its modality's place in the fused features,
+    /// zero for the other modality's, so that direct fusion starts out predicting what that
+    /// model predicts. None: as `init_from` and `init_also` leave them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub temporal_from: Option<PathBuf>,
     /// Modalities whose encoders are frozen (their features are computed once and cached).
     #[serde(default)]
     pub freeze: Vec<crate::model::Modality>,

@@ -436,6 +436,7 @@ fn data_key(recipe: &Recipe, cfg: &ModelConfig) -> Result<String> {
             "kind",
             "conv_weight_gradient",
             "lstm_kernel",
+            "temporal_from",
             "epochs",
             "batch",
             "learning_rate",
@@ -567,7 +568,91 @@ fn initialised_model(
         let n = copy_matching(&varmap, init, device)?;
         report.note(format!("initialised {n} tensors from {}", init.display()));
     }
+    if let Some(source) = &recipe.temporal_from {
+        let n = temporal_from(&varmap, cfg, source, device)?;
+        report.note(format!(
+            "temporal model and pose head ({n} tensors) from {}",
+            source.display()
+        ));
+    }
     Ok((varmap, model))
+}
+
+/// Copies the temporal model and the pose head of the single-modality model at `path` into a
+/// fused model's variables (recipe field `temporal_from`): the tensors of the same name and
+/// shape, and the first layer's input weights `(4 * hidden, d_m)` into the columns of the
+/// source's modality `m` of the fused model's `(4 * hidden, fused_dim)`, the other columns
+/// zero. With both encoders' features as the source model's, direct fusion then predicts what
+/// the source predicts. Returns how many tensors were set.
+fn temporal_from(
+    varmap: &VarMap,
+    cfg: &ModelConfig,
+    path: &Path,
+    device: &Device,
+) -> Result<usize> {
+    use crate::model::{POSE_HEAD_PREFIX, TEMPORAL_PREFIX};
+    let source = crate::model::load_config(path)?;
+    let bad = |message: String| TrainError::File {
+        path: path.to_path_buf(),
+        message,
+    };
+    let ModelKind::Single(m) = source.kind else {
+        return Err(bad(format!(
+            "temporal_from needs a single-modality model, not {}",
+            source.name()
+        )));
+    };
+    let Some(offset) = cfg.modalities().iter().position(|&k| k == m).map(|i| {
+        cfg.modalities()[..i]
+            .iter()
+            .map(|&k| cfg.feature_dim(k))
+            .sum::<usize>()
+    }) else {
+        return Err(bad(format!(
+            "{} is not a modality of {}",
+            m.name(),
+            cfg.name()
+        )));
+    };
+    let tensors = crate::model::read_tensors(path, device)?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| TrainError::VariablesLocked)?;
+    let first_input = format!("{TEMPORAL_PREFIX}.lstm.weight_ih_l0");
+    let mut copied = 0;
+    for (name, var) in data.iter() {
+        if !(name.starts_with(&format!("{TEMPORAL_PREFIX}."))
+            || name.starts_with(&format!("{POSE_HEAD_PREFIX}.")))
+        {
+            continue;
+        }
+        let Some(t) = tensors.get(name) else {
+            return Err(bad(format!("no tensor {name}")));
+        };
+        let t = t.to_dtype(DType::F32)?;
+        if t.dims() == var.dims() {
+            var.set(&t)?;
+        } else if *name == first_input
+            && t.dims().len() == 2
+            && var.dims().len() == 2
+            && t.dim(0)? == var.dim(0)?
+            && t.dim(1)? == cfg.feature_dim(m)
+        {
+            let (rows, cols) = (var.dim(0)?, var.dim(1)?);
+            let before = Tensor::zeros((rows, offset), DType::F32, device)?;
+            let after = Tensor::zeros((rows, cols - offset - t.dim(1)?), DType::F32, device)?;
+            var.set(&Tensor::cat(&[&before, &t, &after], 1)?)?;
+        } else {
+            return Err(bad(format!(
+                "tensor {name} is {:?}, the fused model's {:?}",
+                t.dims(),
+                var.dims()
+            )));
+        }
+        copied += 1;
+    }
+    Ok(copied)
 }
 
 /// A fresh log, or with `resume` the one beside the last checkpoint (whose weights are loaded).
@@ -968,4 +1053,76 @@ pub fn train_sharing_data(
         weights: files.best,
         log,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{ForwardContext, Fusion, Modality, ModelInputs, Preset};
+    use rand::SeedableRng;
+
+    fn model(kind: ModelKind, seed: u64) -> (ModelConfig, VarMap, SelectFusion) {
+        let cfg = ModelConfig::preset(Preset::Compact, Task::Vio, kind);
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+        let model = SelectFusion::new(&cfg, vb).unwrap();
+        seeded_init(&varmap, seed, ConvInit::default()).unwrap();
+        (cfg, varmap, model)
+    }
+
+    #[test]
+    fn direct_fusion_from_a_vision_models_temporal_model_predicts_what_it_predicts() {
+        let dir = std::env::temp_dir().join(format!("sf-temporal-from-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("vision.safetensors");
+        let (vcfg, vvars, vision) = model(ModelKind::Single(Modality::Visual), 1);
+        crate::model::save_model(&vvars, &vcfg, &path).unwrap();
+        let (cfg, vars, direct) = model(ModelKind::Fused(Fusion::Direct), 2);
+        let n = temporal_from(&vars, &cfg, &path, &Device::Cpu).unwrap();
+        assert!(n >= 10, "{n} tensors");
+        let (b, t) = (2, 3);
+        let d = &Device::Cpu;
+        let v = Tensor::randn(0f32, 1.0, (b * t, cfg.feature_dim(Modality::Visual)), d).unwrap();
+        let i = Tensor::randn(0f32, 1.0, (b * t, cfg.feature_dim(Modality::Inertial)), d).unwrap();
+        let run = |model: &SelectFusion, cached: Vec<(Modality, Tensor)>| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+            let mut ctx = ForwardContext {
+                train: false,
+                temperature: 1.0,
+                rng: &mut rng,
+            };
+            let inputs = ModelInputs {
+                cached,
+                ..Default::default()
+            };
+            let state = model.zero_state(b).unwrap();
+            let out = model
+                .forward_window(&inputs, b, t, &state, &mut ctx)
+                .unwrap();
+            out.pose.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        };
+        let max_diff = |a: &[f32], b: &[f32]| {
+            a.iter()
+                .zip(b)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max)
+        };
+        let want = run(&vision, vec![(Modality::Visual, v.clone())]);
+        let both = vec![(Modality::Visual, v), (Modality::Inertial, i)];
+        let got = run(&direct, both.clone());
+        assert!(
+            max_diff(&want, &got) < 1e-6,
+            "poses differ by {}",
+            max_diff(&want, &got)
+        );
+        // Without the copy the fused model predicts something else.
+        let (_, _, fresh) = model(ModelKind::Fused(Fusion::Direct), 2);
+        assert!(max_diff(&want, &run(&fresh, both)) > 1e-3);
+        // A fused model is no source.
+        let fused_path = dir.join("direct.safetensors");
+        crate::model::save_model(&vars, &cfg, &fused_path).unwrap();
+        let err = temporal_from(&vars, &cfg, &fused_path, &Device::Cpu).unwrap_err();
+        assert!(err.to_string().contains("single-modality"), "{err}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }
