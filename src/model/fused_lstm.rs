@@ -135,6 +135,64 @@ fn product(
 }
 
 impl LstmSequence {
+    /// The recurrence of a run of sequences: their projections `pre` `(b, T, 4H)` and initial
+    /// state `(b, 2H)` into `out` `(b, T, SAVED * H)` (`b` from the lengths).
+    fn forward_rows(
+        pre: &[f32],
+        w_hh: &[f32],
+        state: &[f32],
+        (t_len, h): (usize, usize),
+        out: &mut [f32],
+    ) {
+        let w = SAVED * h;
+        let b = state.len() / (2 * h);
+        let mut z = vec![0f32; b * 4 * h];
+        let mut h_prev = vec![0f32; b * h];
+        for t in 0..t_len {
+            // h_{t-1}: the state's for t = 0, else the previous step's.
+            for (r, dst) in h_prev.chunks_exact_mut(h).enumerate() {
+                let at = if t == 0 {
+                    r * 2 * h
+                } else {
+                    (r * t_len + t - 1) * w
+                };
+                dst.copy_from_slice(if t == 0 {
+                    &state[at..at + h]
+                } else {
+                    &out[at..at + h]
+                });
+            }
+            Self::pre_activations(pre, w_hh, (&h_prev, h), (b, t_len, h), t, &mut z);
+            for r in 0..b {
+                let c_prev_at = if t == 0 {
+                    r * 2 * h + h
+                } else {
+                    (r * t_len + t - 1) * w + h
+                };
+                let row = &z[r * 4 * h..(r + 1) * 4 * h];
+                let at = (r * t_len + t) * w;
+                for j in 0..h {
+                    let c_prev = if t == 0 {
+                        state[c_prev_at + j]
+                    } else {
+                        out[c_prev_at + j]
+                    };
+                    let (i, f, g, o) = gates(row, h, j);
+                    let c = f * c_prev + i * g;
+                    let tanh_c = c.tanh();
+                    let slot = &mut out[at..at + w];
+                    slot[j] = o * tanh_c;
+                    slot[h + j] = c;
+                    slot[2 * h + j] = i;
+                    slot[3 * h + j] = f;
+                    slot[4 * h + j] = g;
+                    slot[5 * h + j] = o;
+                    slot[6 * h + j] = tanh_c;
+                }
+            }
+        }
+    }
+
     /// Step `t`'s pre-activations `(B, 4H)` into `z`: the projections plus `h_prev W_hh^T`
     /// (`h_prev` rows `h_stride` apart).
     fn pre_activations(
@@ -180,50 +238,21 @@ impl CustomOp3 for LstmSequence {
         let state = f32_slice(s3, l3, "lstm sequence state")?;
         let w = SAVED * h;
         let mut out = vec![0f32; b * t_len * w];
-        let mut z = vec![0f32; b * 4 * h];
-        let mut h_prev = vec![0f32; b * h];
-        for t in 0..t_len {
-            // h_{t-1}: the state's for t = 0, else the previous step's.
-            for (r, dst) in h_prev.chunks_exact_mut(h).enumerate() {
-                let at = if t == 0 {
-                    r * 2 * h
-                } else {
-                    (r * t_len + t - 1) * w
-                };
-                dst.copy_from_slice(if t == 0 {
-                    &state[at..at + h]
-                } else {
-                    &out[at..at + h]
-                });
-            }
-            Self::pre_activations(pre, w_hh, (&h_prev, h), (b, t_len, h), t, &mut z);
-            for r in 0..b {
-                let c_prev_at = if t == 0 {
-                    r * 2 * h + h
-                } else {
-                    (r * t_len + t - 1) * w + h
-                };
-                let row = &z[r * 4 * h..(r + 1) * 4 * h];
-                let at = (r * t_len + t) * w;
-                for j in 0..h {
-                    let c_prev = if t == 0 {
-                        state[c_prev_at + j]
-                    } else {
-                        out[c_prev_at + j]
-                    };
-                    let (i, f, g, o) = gates(row, h, j);
-                    let c = f * c_prev + i * g;
-                    let tanh_c = c.tanh();
-                    let slot = &mut out[at..at + w];
-                    slot[j] = o * tanh_c;
-                    slot[h + j] = c;
-                    slot[2 * h + j] = i;
-                    slot[3 * h + j] = f;
-                    slot[4 * h + j] = g;
-                    slot[5 * h + j] = o;
-                    slot[6 * h + j] = tanh_c;
-                }
-            }
+        // The sequences are independent: runs of them side by side on candle's threads, each
+        // the same sums as in one pass over the batch (`forward_rows`; tested bit for bit).
+        let parts = rayon::current_num_threads().min(b).max(1);
+        if parts > 1 {
+            let per = b.div_ceil(parts);
+            let runs: Vec<_> = out
+                .chunks_mut(per * t_len * w)
+                .zip(pre.chunks(per * t_len * 4 * h))
+                .zip(state.chunks(per * 2 * h))
+                .collect();
+            crate::threads::on_candle_threads(runs, |((out, pre), state)| {
+                Self::forward_rows(pre, w_hh, state, (t_len, h), out)
+            });
+        } else {
+            Self::forward_rows(pre, w_hh, state, (t_len, h), &mut out);
         }
         Ok((CpuStorage::F32(out), Shape::from((b, t_len, w))))
     }
@@ -372,6 +401,41 @@ mod tests {
     use super::*;
     use crate::model::temporal::{TemporalConfig, TemporalLstm};
     use candle_core::{DType, Device};
+
+    #[test]
+    fn sequences_side_by_side_give_the_one_pass_output_bit_for_bit() {
+        let (b, t, h) = (5, 3, 4);
+        let mut state = 11u64;
+        let mut draw = |n: usize| -> Vec<f32> {
+            (0..n)
+                .map(|_| {
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    ((state >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+                })
+                .collect()
+        };
+        let (pre, w_hh, init) = (draw(b * t * 4 * h), draw(4 * h * h), draw(b * 2 * h));
+        let mut one_pass = vec![0f32; b * t * SAVED * h];
+        LstmSequence::forward_rows(&pre, &w_hh, &init, (t, h), &mut one_pass);
+        let d = Device::Cpu;
+        let op = Tensor::from_vec(pre, (b, t, 4 * h), &d)
+            .unwrap()
+            .apply_op3(
+                &Tensor::from_vec(w_hh, (4 * h, h), &d).unwrap(),
+                &Tensor::from_vec(init, (b, 2 * h), &d).unwrap(),
+                LstmSequence,
+            )
+            .unwrap();
+        let got = op.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert!(rayon::current_num_threads() < 2 || b > 1);
+        assert!(
+            got.iter()
+                .zip(&one_pass)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
+    }
 
     #[test]
     fn fused_layers_match_candles_lstm_and_its_gradients() {
