@@ -1528,6 +1528,17 @@ mod tests {
     use super::*;
     use candle_core::{DType, Device};
 
+    /// Kernel, stride, padding and input size of the im2col tests: every stride up to 3, even
+    /// and odd sizes, a 1x1 kernel.
+    const GEOMETRIES: [(usize, usize, usize, usize, usize); 6] = [
+        (7, 2, 3, 19, 23),
+        (5, 2, 2, 16, 16),
+        (3, 1, 1, 9, 14),
+        (3, 2, 1, 8, 5),
+        (3, 3, 1, 10, 11),
+        (1, 1, 0, 4, 4),
+    ];
+
     /// col2im one value at a time in the plane, in the order (channel, ky, kx, oy, ox): the
     /// reference [`Im2Col::col2im_block`] must match bit for bit.
     fn col2im_one_at_a_time(
@@ -1586,16 +1597,9 @@ mod tests {
     fn col2im_in_phases_adds_as_one_value_at_a_time_bit_for_bit() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        for (k, s, p, h, w) in [
-            (7, 2, 3, 19, 23),
-            (5, 2, 2, 16, 16),
-            (5, 2, 2, 7, 9),
-            (3, 1, 1, 9, 14),
-            (3, 2, 1, 8, 5),
-            (3, 3, 1, 10, 11),
-            (3, 2, 1, 1, 3),
-            (1, 1, 0, 4, 4),
-        ] {
+        // Odd sizes and a single output row besides the shared geometries.
+        let more = [(5, 2, 2, 7, 9), (3, 2, 1, 1, 3)];
+        for (k, s, p, h, w) in GEOMETRIES.into_iter().chain(more) {
             let g = Im2Col {
                 k,
                 stride: s,
@@ -1628,14 +1632,7 @@ mod tests {
     #[test]
     fn im2col_matches_candle_conv_for_all_strides_and_kernels() {
         let d = Device::Cpu;
-        for (k, s, p, h, w) in [
-            (7, 2, 3, 19, 23),
-            (5, 2, 2, 16, 16),
-            (3, 1, 1, 9, 14),
-            (3, 2, 1, 8, 5),
-            (3, 3, 1, 10, 11),
-            (1, 1, 0, 4, 4),
-        ] {
+        for (k, s, p, h, w) in GEOMETRIES {
             for (bias, slope) in [
                 (true, None),
                 (false, None),
