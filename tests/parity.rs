@@ -180,6 +180,7 @@ fn parity_temporal_lstm_window_and_steps() {
         hidden_dim: 16,
         layers: 2,
         dropout: 0.2,
+        input_dropout: 0.0,
     };
     let lstm = TemporalLstm::new(&cfg, g.vb()).unwrap();
     let x = g.get("in.x");

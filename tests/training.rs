@@ -32,6 +32,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         init_from: None,
         init_also: Vec::new(),
         temporal_from: None,
+        feature_dropout: None,
         freeze: Vec::new(),
         out_dir: out.to_path_buf(),
         hard_logits: Default::default(),

@@ -270,6 +270,7 @@ impl ModelConfig {
                     hidden_dim: 512,
                     layers: 2,
                     dropout: 0.2,
+                    input_dropout: 0.0,
                 },
             ),
             Preset::Compact => (
@@ -290,6 +291,7 @@ impl ModelConfig {
                     hidden_dim: 128,
                     layers: 2,
                     dropout: 0.2,
+                    input_dropout: 0.0,
                 },
             ),
         };

@@ -445,6 +445,7 @@ mod tests {
             hidden_dim: 5,
             layers: 2,
             dropout: 0.0,
+            input_dropout: 0.0,
         };
         let varmap = candle_nn::VarMap::new();
         let lstm = TemporalLstm::new(

@@ -18,6 +18,13 @@ pub struct TemporalConfig {
     pub layers: usize,
     /// Dropout between layers and on the output in training (paper 0.2).
     pub dropout: f64,
+    /// Dropout on the input (the fused features) in training; 0: none (the paper's).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub input_dropout: f64,
+}
+
+fn is_zero(p: &f64) -> bool {
+    *p == 0.0
 }
 
 /// Recurrent state: one `(h, c)` per layer, each `(B, hidden)`.
@@ -116,7 +123,7 @@ impl TemporalLstm {
     }
 
     /// A whole window from `state`: `(B, T, input) -> (B, T, hidden)`; with `train`, seeded
-    /// dropout between layers and on the output, and the cells as this thread's
+    /// dropout on the input (`input_dropout`, none by default), between layers and on the output, and the cells as this thread's
     /// [`super::fused_lstm::lstm_kernel`] says (fused by default; without `train`, as in
     /// inference, always candle's).
     pub fn sequence(
@@ -128,10 +135,13 @@ impl TemporalLstm {
         let mut x = xs.clone();
         let mut next = Vec::with_capacity(self.layers.len());
         for (l, (layer, s)) in self.layers.iter().zip(&state.layers).enumerate() {
-            if l > 0
-                && let Some(rng) = train.as_deref_mut()
-            {
-                x = super::dropout(&x, self.cfg.dropout, rng)?;
+            if let Some(rng) = train.as_deref_mut() {
+                let p = if l == 0 {
+                    self.cfg.input_dropout
+                } else {
+                    self.cfg.dropout
+                };
+                x = super::dropout(&x, p, rng)?;
             }
             let fused = train.is_some()
                 && super::fused_lstm::lstm_kernel() == super::fused_lstm::LstmKernel::Fused
@@ -151,5 +161,50 @@ impl TemporalLstm {
             x = super::dropout(&x, self.cfg.dropout, rng)?;
         }
         Ok((x, TemporalState { layers: next }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device, Tensor};
+    use rand::SeedableRng;
+
+    #[test]
+    fn input_dropout_drops_inputs_in_training_only() {
+        let d = Device::Cpu;
+        let run = |input_dropout: f64, train: bool| {
+            let cfg = TemporalConfig {
+                input_dim: 6,
+                hidden_dim: 5,
+                layers: 1,
+                dropout: 0.0,
+                input_dropout,
+            };
+            let varmap = candle_nn::VarMap::new();
+            let vb = candle_nn::VarBuilder::from_varmap(&varmap, DType::F32, &d);
+            let lstm = TemporalLstm::new(&cfg, vb).unwrap();
+            // Fixed weights, the same in every run.
+            for var in varmap.all_vars() {
+                let n = var.elem_count();
+                let values: Vec<f32> = (0..n).map(|i| (i as f32 * 0.7).sin() * 0.3).collect();
+                var.set(&Tensor::from_vec(values, var.shape(), &d).unwrap())
+                    .unwrap();
+            }
+            let xs = Tensor::ones((2, 3, 6), DType::F32, &d).unwrap();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+            let state = lstm.zero_state(2).unwrap();
+            let (h, _) = lstm
+                .sequence(&xs, &state, train.then_some(&mut rng))
+                .unwrap();
+            h.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        };
+        let plain = run(0.0, true);
+        assert_ne!(run(0.5, true), plain, "training drops inputs");
+        assert_eq!(
+            run(0.5, false),
+            run(0.0, false),
+            "inference keeps every input"
+        );
     }
 }

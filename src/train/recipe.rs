@@ -201,6 +201,10 @@ pub struct Recipe {
     /// model predicts. None: as `init_from` and `init_also` leave them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub temporal_from: Option<PathBuf>,
+    /// Dropout on the temporal model's input (the fused features) in training, so that it
+    /// cannot lean on a few features; None: none (the paper's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feature_dropout: Option<f64>,
     /// Modalities whose encoders are frozen (their features are computed once and cached).
     #[serde(default)]
     pub freeze: Vec<crate::model::Modality>,

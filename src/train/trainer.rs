@@ -177,6 +177,9 @@ fn check_recipe(recipe: &Recipe, cfg: &ModelConfig) -> Result<()> {
             message,
         })
     };
+    if let Some(p) = recipe.feature_dropout.filter(|p| !(0.0..1.0).contains(p)) {
+        return invalid(format!("feature_dropout = {p} is not in [0, 1)"));
+    }
     if recipe.mask_penalty.is_some() && !cfg.kind.has_mask() {
         return invalid("mask_penalty is set but the model has no mask".into());
     }
@@ -437,6 +440,7 @@ fn data_key(recipe: &Recipe, cfg: &ModelConfig) -> Result<String> {
             "conv_weight_gradient",
             "lstm_kernel",
             "temporal_from",
+            "feature_dropout",
             "epochs",
             "batch",
             "learning_rate",
@@ -958,6 +962,7 @@ pub fn train_sharing_data(
     let mut cfg = ModelConfig::preset(recipe.preset, recipe.task, recipe.kind);
     cfg.hard_logits = recipe.hard_logits;
     cfg.quaternion_loss = recipe.quaternion_loss;
+    cfg.temporal.input_dropout = recipe.feature_dropout.unwrap_or(0.0);
     cfg.seed = recipe.seed;
     std::fs::create_dir_all(&recipe.out_dir).map_err(|e| file_err(&recipe.out_dir, e))?;
     let files = RunFiles::new(recipe);
