@@ -8,6 +8,7 @@ mod imu_window;
 pub mod kitti;
 pub mod kitti_raw;
 pub mod mcap;
+pub mod memo;
 mod open;
 mod pairs;
 pub mod preview;

@@ -1,6 +1,7 @@
 //! The optimiser loop.
 
 use super::{CacheStage, ConvInit, Dataset, Recipe, Reporter, Result, TrainError, build_dataset};
+use crate::data::memo::MemoSequence;
 use crate::degrade::DegradeConfig;
 use crate::model::heads::{odometry_loss, relocalization_loss, window_translation_loss};
 use crate::model::{
@@ -481,10 +482,14 @@ fn data_key(recipe: &Recipe, cfg: &ModelConfig) -> Result<String> {
     Ok(v.to_string())
 }
 
+/// Most bytes of frames kept per validation drive between epochs' drift passes (256 MB: the
+/// compact drives at 192x64 hold 37 KB a frame).
+const KEPT_DRIVE_BYTES: usize = 256 << 20;
+
 /// Mean KITTI t_rel (%) of the checkpoint at `weights` over the recipe's validation sequences,
 /// each run clean through the streaming pipeline (the estimate integrated from its first
 /// ground-truth pose), as `evaluate` measures it.
-fn validation_drift(recipe: &Recipe, weights: &Path) -> Result<f64> {
+fn validation_drift(recipe: &Recipe, weights: &Path, drives: &[MemoSequence]) -> Result<f64> {
     use rayon::prelude::*;
     // The sequences side by side, each on its own thread with its own copy of the model (a
     // sequence's frames run one after another): with three validation drives on two cores
@@ -493,7 +498,8 @@ fn validation_drift(recipe: &Recipe, weights: &Path) -> Result<f64> {
         .data
         .validation
         .par_iter()
-        .map(|spec| -> Result<Option<f64>> {
+        .zip(drives)
+        .map(|(spec, seq)| -> Result<Option<f64>> {
             let invalid = |e: crate::pipeline::PipelineError| TrainError::Validation {
                 sequence: spec.clone(),
                 source: Box::new(e),
@@ -505,17 +511,12 @@ fn validation_drift(recipe: &Recipe, weights: &Path) -> Result<f64> {
                         source: Box::new(e),
                     }
                 })?;
-            let seq = crate::data::open_sequence(spec, &recipe.data.open)?;
             // Each sequence from a fresh start: zero temporal state, no estimate carried over.
             runner.reset(recipe.seed).map_err(invalid)?;
             let models = std::slice::from_mut(&mut runner);
-            let results = crate::pipeline::run(
-                seq.as_ref(),
-                models,
-                DegradeConfig::clean(recipe.seed),
-                |_| {},
-            )
-            .map_err(invalid)?;
+            let results =
+                crate::pipeline::run(seq, models, DegradeConfig::clean(recipe.seed), |_| {})
+                    .map_err(invalid)?;
             let metrics = crate::analysis::model_metrics(&results, models, &Default::default());
             Ok(match metrics.first().map(|m| &m.errors) {
                 Some(crate::analysis::TaskErrors::Odometry {
@@ -991,6 +992,20 @@ pub fn train_sharing_data(
     let (train_set, val_set) = (&cached.train, &cached.validation);
     let mut opt = optimiser(recipe, &varmap)?;
     let mut best = log.best;
+    // The validation drives of the drift checkpoint, opened once: their frames and windows
+    // are made in the first pass and read back in the later ones.
+    let drives: Vec<MemoSequence> = match recipe.checkpoint {
+        super::Checkpoint::ValidationDrift => recipe
+            .data
+            .validation
+            .iter()
+            .map(|spec| {
+                let seq = crate::data::open_sequence(spec, &recipe.data.open)?;
+                Ok(MemoSequence::new(seq, KEPT_DRIVE_BYTES))
+            })
+            .collect::<Result<_>>()?,
+        super::Checkpoint::ValidationLoss => Vec::new(),
+    };
     for epoch in log.epochs.len()..recipe.epochs {
         let start = Instant::now();
         let sums = train_epoch(
@@ -1029,7 +1044,7 @@ pub fn train_sharing_data(
             Some(match recipe.checkpoint {
                 super::Checkpoint::ValidationLoss => val_loss,
                 super::Checkpoint::ValidationDrift => {
-                    let t_rel = validation_drift(recipe, &files.last)?;
+                    let t_rel = validation_drift(recipe, &files.last, &drives)?;
                     e.val_t_rel = Some(t_rel);
                     // The epoch's time includes running the validation sequences.
                     e.seconds = start.elapsed().as_secs_f64();
