@@ -224,7 +224,9 @@ fn ms_since(t: Instant) -> f64 {
 /// Where a training step's time goes (`cargo bench --bench training -- --profile`): the step's
 /// phases (forward, backward, optimiser), then each operation alone at the step's shapes,
 /// forward and backward: the ten convolutions, the projection, the two-layer LSTM over the
-/// windows, the head with the loss. Rows as [`pytorch_profile`] names them.
+/// windows, the head with the loss. Rows as [`pytorch_profile`] names them. With `--no-dx`
+/// each convolution's backward pass is also timed without its input gradient (the input as
+/// data), which shows what the input gradient costs.
 fn profile() -> Vec<(String, f64, f64)> {
     const ROUNDS: usize = 9;
     let d = Device::Cpu;
@@ -233,6 +235,7 @@ fn profile() -> Vec<(String, f64, f64)> {
     let (mut fwd, mut bwd, mut opt) = (Vec::new(), Vec::new(), Vec::new());
     let conv_only = std::env::args().any(|a| a == "--conv");
     let lstm_only = std::env::args().any(|a| a == "--lstm");
+    let without_dx = std::env::args().any(|a| a == "--no-dx");
     for _ in 0..if conv_only || lstm_only { 1 } else { ROUNDS } {
         let t = Instant::now();
         let loss = case.loss();
@@ -336,16 +339,20 @@ fn profile() -> Vec<(String, f64, f64)> {
                 b_columns,
             ));
         }
-        if std::env::var("NODX").is_ok() {
-            let xc = x.detach();
-            let bn = median_of(ROUNDS, || {
-                let y = candle_core::Module::forward(&conv, &xc).expect("forward");
+        if without_dx {
+            let data = x.detach();
+            let b_data = median_of(ROUNDS, || {
+                let y = candle_core::Module::forward(&conv, &data).expect("forward");
                 let loss = (y * &g).expect("mul").sum_all().expect("sum");
                 let t = Instant::now();
                 std::hint::black_box(loss.backward().expect("backward"));
                 ms_since(t)
             });
-            rows.push(("  no dx".to_string(), f, bn));
+            rows.push((
+                "  the same, without the input gradient".to_string(),
+                f,
+                b_data,
+            ));
         }
         (h, w, c_in) = (oh, ow, fl.widths[i]);
     }
