@@ -8,6 +8,7 @@
 use super::{Frame, ImuSample, PoseStamped, Result, Sequence, SequenceInfo, SequenceStreams};
 use std::borrow::Cow;
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Mutex, OnceLock, PoisonError};
 
 /// Windows keyed by their `(t0_ns, t1_ns)`.
@@ -19,6 +20,9 @@ pub struct MemoSequence {
     /// Most bytes of frames kept; a longer sequence streams its frames every time.
     max_frame_bytes: usize,
     frames: OnceLock<Vec<Frame>>,
+    /// Set when a pass found the frames longer than `max_frame_bytes`: later passes stream
+    /// them without copying.
+    too_long: AtomicBool,
     imu: Windows<ImuSample>,
     ground_truth: Windows<PoseStamped>,
 }
@@ -31,6 +35,7 @@ impl MemoSequence {
             inner,
             max_frame_bytes,
             frames: OnceLock::new(),
+            too_long: AtomicBool::new(false),
             imu: Mutex::default(),
             ground_truth: Mutex::default(),
         }
@@ -80,6 +85,7 @@ struct Recording<'a> {
     room: usize,
     failed: bool,
     into: &'a OnceLock<Vec<Frame>>,
+    too_long: &'a AtomicBool,
 }
 
 impl Iterator for Recording<'_> {
@@ -98,6 +104,7 @@ impl Iterator for Recording<'_> {
                             // Too long to keep: this pass streams on, and so will the next.
                             self.failed = true;
                             self.kept = Vec::new();
+                            self.too_long.store(true, Ordering::Relaxed);
                         }
                     }
                 }
@@ -126,7 +133,7 @@ impl Sequence for MemoSequence {
         if let Some(frames) = self.frames.get() {
             return Box::new(frames.iter().skip(start).cloned().map(Ok));
         }
-        if start > 0 {
+        if start > 0 || self.too_long.load(Ordering::Relaxed) {
             return self.inner.frames_from(start);
         }
         Box::new(Recording {
@@ -135,6 +142,7 @@ impl Sequence for MemoSequence {
             room: self.max_frame_bytes,
             failed: false,
             into: &self.frames,
+            too_long: &self.too_long,
         })
     }
 

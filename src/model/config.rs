@@ -342,6 +342,19 @@ impl ModelConfig {
         }
     }
 
+    /// Each modality's columns in the concatenated features, in concatenation order.
+    pub fn feature_ranges(&self) -> Vec<(Modality, std::ops::Range<usize>)> {
+        let mut offset = 0;
+        self.modalities()
+            .into_iter()
+            .map(|m| {
+                let d = self.feature_dim(m);
+                offset += d;
+                (m, offset - d..offset)
+            })
+            .collect()
+    }
+
     /// Width of the (fused) feature fed to the temporal model.
     pub fn fused_dim(&self) -> usize {
         self.modalities().iter().map(|m| self.feature_dim(*m)).sum()

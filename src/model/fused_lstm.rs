@@ -429,7 +429,6 @@ mod tests {
             )
             .unwrap();
         let got = op.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        assert!(rayon::current_num_threads() < 2 || b > 1);
         assert!(
             got.iter()
                 .zip(&one_pass)

@@ -349,11 +349,8 @@ impl SelectFusion {
         let masks = match out.mask {
             Some(full) => {
                 let mut per_modality = Vec::new();
-                let mut offset = 0;
-                for m in self.cfg.modalities() {
-                    let d = self.cfg.feature_dim(m);
-                    per_modality.push((m, full.narrow(1, offset, d)?));
-                    offset += d;
+                for (m, cols) in self.cfg.feature_ranges() {
+                    per_modality.push((m, full.narrow(1, cols.start, cols.len())?));
                 }
                 Some(ModalityMasks { per_modality, full })
             }

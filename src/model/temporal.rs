@@ -123,9 +123,9 @@ impl TemporalLstm {
     }
 
     /// A whole window from `state`: `(B, T, input) -> (B, T, hidden)`; with `train`, seeded
-    /// dropout on the input (`input_dropout`, none by default), between layers and on the output, and the cells as this thread's
-    /// [`super::fused_lstm::lstm_kernel`] says (fused by default; without `train`, as in
-    /// inference, always candle's).
+    /// dropout on the input (`input_dropout`, none by default), between layers and on the
+    /// output, and the cells as this thread's [`super::fused_lstm::lstm_kernel`] says (fused by
+    /// default; without `train`, as in inference, always candle's).
     pub fn sequence(
         &self,
         xs: &Tensor,

@@ -91,7 +91,7 @@ impl Adam {
         let (b1, b2) = (b1 as f32, b2 as f32);
         // The variables side by side on candle's threads: each one's update is the same
         // whichever thread runs it.
-        let errors = std::sync::Mutex::new(Vec::new());
+        let first_error = std::sync::Mutex::new(None);
         crate::threads::on_candle_threads(vars.iter_mut().collect(), |cv: &mut CpuVar| {
             let Some(g) = grads.get(cv.var.as_tensor()) else {
                 return;
@@ -110,17 +110,15 @@ impl Adam {
                     .set(&Tensor::from_vec(theta, shape, cv.var.device())?)
             };
             if let Err(e) = update() {
-                errors
+                first_error
                     .lock()
                     .unwrap_or_else(std::sync::PoisonError::into_inner)
-                    .push(e);
+                    .get_or_insert(e);
             }
         });
-        match errors
+        match first_error
             .into_inner()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .into_iter()
-            .next()
         {
             Some(e) => Err(e),
             None => Ok(()),

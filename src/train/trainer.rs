@@ -607,12 +607,7 @@ fn temporal_from(
             source.name()
         )));
     };
-    let Some(offset) = cfg.modalities().iter().position(|&k| k == m).map(|i| {
-        cfg.modalities()[..i]
-            .iter()
-            .map(|&k| cfg.feature_dim(k))
-            .sum::<usize>()
-    }) else {
+    let Some((_, cols)) = cfg.feature_ranges().into_iter().find(|(k, _)| *k == m) else {
         return Err(bad(format!(
             "{} is not a modality of {}",
             m.name(),
@@ -642,11 +637,11 @@ fn temporal_from(
             && t.dims().len() == 2
             && var.dims().len() == 2
             && t.dim(0)? == var.dim(0)?
-            && t.dim(1)? == cfg.feature_dim(m)
+            && t.dim(1)? == cols.len()
         {
-            let (rows, cols) = (var.dim(0)?, var.dim(1)?);
-            let before = Tensor::zeros((rows, offset), DType::F32, device)?;
-            let after = Tensor::zeros((rows, cols - offset - t.dim(1)?), DType::F32, device)?;
+            let rows = var.dim(0)?;
+            let before = Tensor::zeros((rows, cols.start), DType::F32, device)?;
+            let after = Tensor::zeros((rows, var.dim(1)? - cols.end), DType::F32, device)?;
             var.set(&Tensor::cat(&[&before, &t, &after], 1)?)?;
         } else {
             return Err(bad(format!(
