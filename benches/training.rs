@@ -1,14 +1,16 @@
 //! Training throughput of the compact vision-only VIO model, the most expensive shipped recipe
 //! per pair (run: `cargo bench --bench training`): one optimiser step (forward over windows,
 //! the paper's loss, backward, Adam) on a batch of 8 windows of 5 frame pairs at 64x192, with
-//! our kernels (the defaults: weight gradients straight from the input, the fused LSTM; and
-//! the shipped models': weight gradients through the im2col columns, candle's LSTM) and with
+//! our kernels (the defaults: convolutions straight from the input, the fused LSTM; and the
+//! shipped models': convolutions through the im2col columns, candle's LSTM) and with
 //! candle's conv2d, side by side in one run (median step over interleaved rounds, each round
 //! starting with an untimed step), then PyTorch's reference before and after them.
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
-use selectfusion::model::conv::{ConvImpl, WeightGradient, set_weight_gradient};
+use selectfusion::model::conv::{
+    ConvForward, ConvImpl, WeightGradient, set_conv_forward, set_weight_gradient,
+};
 use selectfusion::model::fused_lstm::{LstmKernel, set_lstm_kernel};
 use selectfusion::model::heads::odometry_loss;
 use selectfusion::model::{
@@ -16,11 +18,23 @@ use selectfusion::model::{
 };
 use std::time::Instant;
 
-/// The recipes' default kernels: weight gradients straight from the input, fused LSTM cells.
-const DEFAULT_KERNELS: (WeightGradient, LstmKernel) = (WeightGradient::Direct, LstmKernel::Fused);
+/// How a case's convolutions sum their weight gradients and compute their outputs, and how
+/// its LSTM runs its cells.
+type Kernels = (WeightGradient, ConvForward, LstmKernel);
+
+/// The recipes' default kernels: convolutions straight from the input, fused LSTM cells.
+const DEFAULT_KERNELS: Kernels = (
+    WeightGradient::Direct,
+    ConvForward::Direct,
+    LstmKernel::Fused,
+);
 
 /// The kernels the shipped models trained with (their recipes name them).
-const SHIPPED_KERNELS: (WeightGradient, LstmKernel) = (WeightGradient::Columns, LstmKernel::Candle);
+const SHIPPED_KERNELS: Kernels = (
+    WeightGradient::Columns,
+    ConvForward::Columns,
+    LstmKernel::Candle,
+);
 
 #[path = "common/pytorch.rs"]
 mod reference;
@@ -36,13 +50,12 @@ struct Case {
     target: Tensor,
     rng: rand_chacha::ChaCha8Rng,
     step_ms: Vec<f64>,
-    /// How its convolutions sum their weight gradients and its LSTM runs its cells (set
-    /// before each of its steps).
-    kernels: (WeightGradient, LstmKernel),
+    /// Its kernels, set before each of its steps.
+    kernels: Kernels,
 }
 
 impl Case {
-    fn new(name: &'static str, imp: ConvImpl, kernels: (WeightGradient, LstmKernel)) -> Self {
+    fn new(name: &'static str, imp: ConvImpl, kernels: Kernels) -> Self {
         let d = Device::Cpu;
         let mut cfg = ModelConfig::preset(
             Preset::Compact,
@@ -105,7 +118,8 @@ impl Case {
 
     fn step(&mut self) {
         set_weight_gradient(self.kernels.0);
-        set_lstm_kernel(self.kernels.1);
+        set_conv_forward(self.kernels.1);
+        set_lstm_kernel(self.kernels.2);
         let start = Instant::now();
         let loss = self.loss();
         self.opt.backward_step(&loss).expect("step");
@@ -301,11 +315,19 @@ fn profile() -> Vec<(String, f64, f64)> {
         };
         let (oh, ow) = conv.output_hw(h, w);
         let g = Tensor::randn(0f32, 1.0, (n, fl.widths[i], oh, ow), &d).expect("tensor");
-        let f = median_of(ROUNDS, || {
-            let t = Instant::now();
-            std::hint::black_box(candle_core::Module::forward(&conv, &x).expect("forward"));
-            ms_since(t)
-        });
+        let forward = || {
+            median_of(ROUNDS, || {
+                let t = Instant::now();
+                std::hint::black_box(candle_core::Module::forward(&conv, &x).expect("forward"));
+                ms_since(t)
+            })
+        };
+        // Both passes through the columns beside the defaults, for the layers where the
+        // defaults run the direct kernels.
+        set_conv_forward(ConvForward::Columns);
+        let f_columns = forward();
+        set_conv_forward(ConvForward::Direct);
+        let f = forward();
         let backward = || {
             median_of(ROUNDS, || {
                 let y = candle_core::Module::forward(&conv, &x).expect("forward");
@@ -315,8 +337,6 @@ fn profile() -> Vec<(String, f64, f64)> {
                 ms_since(t)
             })
         };
-        // The weight gradient through the columns beside the default, for the layers where
-        // the default sums it straight from the input.
         set_weight_gradient(WeightGradient::Columns);
         let b_columns = backward();
         set_weight_gradient(WeightGradient::Direct);
@@ -332,10 +352,10 @@ fn profile() -> Vec<(String, f64, f64)> {
             f,
             b,
         ));
-        if oh * ow > 256 {
+        if oh * ow > 256 || ow >= 16 {
             rows.push((
-                "  the same, weight gradient through the columns".to_string(),
-                f,
+                "  the same, through the columns".to_string(),
+                f_columns,
                 b_columns,
             ));
         }

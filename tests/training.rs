@@ -42,6 +42,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         carry_state: None,
         conv_init: Default::default(),
         conv_weight_gradient: Default::default(),
+        conv_forward: Default::default(),
         lstm_kernel: Default::default(),
         checkpoint: Default::default(),
         checkpoint_from: 1,
@@ -266,19 +267,29 @@ fn mask_penalty_lowers_the_kept_fraction() {
 /// repeat bit for bit.
 #[test]
 fn vision_training_repeats_exactly() {
-    use selectfusion::model::conv::{WeightGradient, direct_weight_gradient_available};
+    use selectfusion::model::conv::{
+        ConvForward, WeightGradient, direct_weight_gradient_available,
+    };
     use selectfusion::model::fused_lstm::LstmKernel;
     let stop = AtomicBool::new(false);
-    let weights = |kernels: (WeightGradient, LstmKernel)| {
+    let weights = |kernels: (WeightGradient, ConvForward, LstmKernel)| {
         let dir = tempfile::tempdir().unwrap();
         let mut r = recipe(ModelKind::Single(Modality::Visual), dir.path(), 2);
-        (r.conv_weight_gradient, r.lstm_kernel) = kernels;
+        (r.conv_weight_gradient, r.conv_forward, r.lstm_kernel) = kernels;
         let out = train(&r, false, &stop).unwrap();
         std::fs::read(&out.weights).unwrap()
     };
     // The defaults, the shipped recipes' kernels, and each of those alone.
-    let fast = (WeightGradient::Direct, LstmKernel::Fused);
-    let shipped = (WeightGradient::Columns, LstmKernel::Candle);
+    let fast = (
+        WeightGradient::Direct,
+        ConvForward::Direct,
+        LstmKernel::Fused,
+    );
+    let shipped = (
+        WeightGradient::Columns,
+        ConvForward::Columns,
+        LstmKernel::Candle,
+    );
     let (a, b) = (weights(fast), weights(shipped));
     assert!(
         a == weights(fast),
@@ -288,12 +299,24 @@ fn vision_training_repeats_exactly() {
         b == weights(shipped),
         "two runs of one recipe with the shipped models' kernels gave different weights"
     );
-    // Each option reaches its kernel: other float sums, other weights (the direct weight
-    // gradient where its kernel runs; elsewhere both are the columns').
-    let lstm_only = weights((WeightGradient::Columns, LstmKernel::Fused));
+    // Each option reaches its kernel: other float sums, other weights (the direct kernels
+    // where they run; elsewhere both are the columns').
+    let lstm_only = weights((
+        WeightGradient::Columns,
+        ConvForward::Columns,
+        LstmKernel::Fused,
+    ));
     assert!(lstm_only != b, "lstm_kernel changed nothing");
+    // The direct forward sums each output in the columns' order: for this encoder's layers it
+    // gives the gemm's bits where the gemm sums their depth in one pass, so `conv_forward` is
+    // checked on the layer (src/model/conv.rs), not here.
     if direct_weight_gradient_available() {
-        assert!(lstm_only != a, "conv_weight_gradient changed nothing");
+        let forward_too = weights((
+            WeightGradient::Columns,
+            ConvForward::Direct,
+            LstmKernel::Fused,
+        ));
+        assert!(forward_too != a, "conv_weight_gradient changed nothing");
     }
 }
 

@@ -56,6 +56,41 @@ pub fn weight_gradient() -> WeightGradient {
     WEIGHT_GRADIENT.get()
 }
 
+/// How a training batch's convolutions compute their outputs. Both give the same output up to
+/// float rounding; each repeats bit for bit, but not the other's bits, so a recipe names the
+/// one its shipped weights were trained with (`conv_forward`). Inference (one image at a
+/// time) runs the same way under both.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ConvForward {
+    /// Straight from the input, without im2col columns, where the CPU has AVX2 and FMA, in
+    /// training batches of at least twice as many images as threads, for layers of a shallow
+    /// sum (`C * k * k` up to 1,600) and rows of at least 16 outputs (`conv/direct_forward.rs`);
+    /// elsewhere through the columns (default).
+    #[default]
+    Direct,
+    /// A gemm of the weights and the im2col columns, for every layer.
+    Columns,
+}
+
+thread_local! {
+    /// This thread's [`ConvForward`], read by the forward passes it runs.
+    static CONV_FORWARD: std::cell::Cell<ConvForward> =
+        const { std::cell::Cell::new(ConvForward::Direct) };
+}
+
+/// Sets how the training batches' convolutions that this thread runs compute their outputs
+/// from now on (the trainer sets it from each recipe before its first step).
+pub fn set_conv_forward(mode: ConvForward) {
+    CONV_FORWARD.set(mode);
+}
+
+/// How the training batches' convolutions that this thread runs compute their outputs
+/// ([`set_conv_forward`]).
+pub fn conv_forward() -> ConvForward {
+    CONV_FORWARD.get()
+}
+
 /// Whether [`WeightGradient::Direct`] runs its own kernel on this CPU (AVX2 with FMA) for a
 /// training batch of at least twice as many images as threads; elsewhere it falls back to the
 /// columns.
@@ -627,6 +662,13 @@ const ROW_SPLIT_POSITIONS: usize = 512;
 /// direct kernel ([`ConvGemm::direct_forward_fits`]).
 const DIRECT_FORWARD_DEPTH: usize = 1600;
 
+/// Narrowest output row of a grouped layer (up to [`GROUP_MAX_POSITIONS`] positions) that a
+/// training batch runs through the direct forward kernel ([`ConvGemm::direct_batch_forward`]):
+/// two vectors of 8, the kernel's full register block. The compact conv3 and conv3_1 (rows of
+/// 24) measured 2.9-3.0 -> 2.1-2.3 and 2.1-2.8 -> 1.5-1.7 ms per batch; rows of 12 and fewer
+/// ran mostly through the kernel's one-value tail and took 10-20x longer.
+const DIRECT_GROUPED_MIN_WIDTH: usize = 16;
+
 /// Largest column chunk of one thread's block of rows ([`ConvGemm::forward_image_rows`]), in
 /// floats (4 MB): the paper conv1's gemm measured 13-14 ms in chunks of 2,048 positions or
 /// more and 23-24 ms in chunks of 1,024 or fewer.
@@ -738,6 +780,35 @@ impl ConvGemm {
         let (l, plane) = (oh * ow, g.c * g.h * g.w);
         let per_image = Self::per_image(b);
         let mut out = filled_on_threads(b * self.c_out * l, per_image, |_, _| {});
+        if per_image && self.direct_batch_forward() {
+            let packed = direct_forward::pack_weights(self.c_out, g.c * g.k * g.k, w);
+            let slope = self.leaky_slope.unwrap_or(1.0);
+            let images = out.chunks_mut(self.c_out * l).enumerate().collect();
+            on_candle_threads(images, |(bi, image_out): (usize, &mut [f32])| {
+                let mut split_buf = SPLIT.take();
+                let phases =
+                    direct::padded_phases(g, &x[bi * plane..(bi + 1) * plane], &mut split_buf);
+                // SAFETY: `image_out` holds this image's c_out * oh * ow values and no other
+                // call touches them.
+                unsafe {
+                    direct_forward::forward_rows(
+                        g,
+                        self.c_out,
+                        phases,
+                        &packed,
+                        bias,
+                        slope,
+                        (0, oh),
+                        image_out.as_mut_ptr(),
+                    )
+                };
+                SPLIT.set(split_buf);
+            });
+            return Ok((
+                candle_core::CpuStorage::F32(out),
+                candle_core::Shape::from((b, self.c_out, oh, ow)),
+            ));
+        }
         let image = |(bi, image_out): (usize, &mut [f32])| {
             self.forward_image(
                 &x[bi * plane..(bi + 1) * plane],
@@ -774,6 +845,17 @@ impl ConvGemm {
     fn grouped(&self) -> bool {
         let (oh, ow) = self.geo.out_hw();
         oh * ow <= GROUP_MAX_POSITIONS
+    }
+
+    /// Whether a training batch's images run the direct forward kernel, one image per thread
+    /// ([`ConvForward::Direct`]): layers that [`ConvGemm::direct_forward_fits`], the grouped
+    /// ones only with rows of at least [`DIRECT_GROUPED_MIN_WIDTH`]. Measured on the compact
+    /// encoder's training batch (40 images, 2 threads, Zen 2): conv1 (8 output channels, a
+    /// gemm of 8 rows) 14.8-14.9 -> 8.3-8.7 ms, conv2 4.1-4.2 -> 2.2-2.4 ms.
+    fn direct_batch_forward(&self) -> bool {
+        conv_forward() == ConvForward::Direct
+            && self.direct_forward_fits()
+            && (!self.grouped() || self.geo.out_hw().1 >= DIRECT_GROUPED_MIN_WIDTH)
     }
 
     /// Whether a training batch's weight gradient runs the direct kernel
@@ -1908,6 +1990,70 @@ mod tests {
                 dw_direct, dw_cols,
                 "k{k} s{stride}: the same float sums, not the kernel"
             );
+        }
+    }
+
+    #[test]
+    fn direct_batch_forward_matches_the_columns() {
+        let d = Device::Cpu;
+        // A layer of one image per thread (784 outputs), a grouped one with rows of 16, and
+        // one of the deepest sum the kernel takes (1,600).
+        for (k, stride, c, c_out, h, w) in [
+            (7, 2, 6, 8, 28, 56),
+            (3, 1, 5, 7, 6, 16),
+            (5, 1, 64, 9, 6, 16),
+        ] {
+            let op = ConvGemm {
+                geo: Im2Col {
+                    k,
+                    stride,
+                    padding: (k - 1) / 2,
+                    c,
+                    h,
+                    w,
+                },
+                c_out,
+                chunk_floats: CONV_CHUNK_FLOATS,
+                leaky_slope: Some(0.1),
+            };
+            let b = 8;
+            let values = |n: usize| -> Vec<f32> {
+                Tensor::randn(0f32, 1.0, n, &d).unwrap().to_vec1().unwrap()
+            };
+            let (x, wt, bias) = (
+                values(b * c * h * w),
+                values(c_out * c * k * k),
+                values(c_out),
+            );
+            let run = |mode| {
+                set_conv_forward(mode);
+                let (out, _) = op.forward(&x, &wt, Some(&bias), b).unwrap();
+                set_conv_forward(ConvForward::default());
+                match out {
+                    candle_core::CpuStorage::F32(v) => v,
+                    _ => unreachable!(),
+                }
+            };
+            let (direct, columns) = (run(ConvForward::Direct), run(ConvForward::Columns));
+            for (a, e) in direct.iter().zip(&columns) {
+                assert!(
+                    (a - e).abs() < 1e-4 * (1.0 + e.abs()),
+                    "k{k} s{stride}: {a} vs {e}"
+                );
+            }
+            let runs = ConvGemm::per_image(b) && op.direct_batch_forward();
+            assert_eq!(
+                runs,
+                direct::available() && rayon::current_num_threads() > 1,
+                "k{k} s{stride}: where the kernel runs"
+            );
+            // Each output is one chain of fused multiply-adds in the columns' order, so where
+            // the gemm sums a layer's depth in one pass the bits are the same (the compact
+            // encoder's layers, depth 200 to 400, on a Zen 2); a depth of 1,600 is longer than
+            // the gemm's pass on any x86 first-level cache.
+            if runs && c * k * k == 1600 {
+                assert_ne!(direct, columns, "k{k}: the columns' sums, not the kernel");
+            }
         }
     }
 

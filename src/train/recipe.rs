@@ -269,6 +269,11 @@ pub struct Recipe {
     /// recipes name so that they still give the shipped weights bit for bit).
     #[serde(default, skip_serializing_if = "is_default_weight_gradient")]
     pub conv_weight_gradient: crate::model::conv::WeightGradient,
+    /// How a training batch's convolutions compute their outputs (default `direct`, the
+    /// faster; `columns`: the gemm over im2col columns the shipped models trained with, which
+    /// their recipes name so that they still give the shipped weights bit for bit).
+    #[serde(default, skip_serializing_if = "is_default_conv_forward")]
+    pub conv_forward: crate::model::conv::ConvForward,
     /// How training runs the temporal LSTM (default `fused`, one op per layer and window;
     /// `candle`: candle's step by step, as the shipped models trained, which their recipes
     /// name).
@@ -289,6 +294,10 @@ pub struct Recipe {
 
 fn is_default_weight_gradient(w: &crate::model::conv::WeightGradient) -> bool {
     *w == crate::model::conv::WeightGradient::default()
+}
+
+fn is_default_conv_forward(f: &crate::model::conv::ConvForward) -> bool {
+    *f == crate::model::conv::ConvForward::default()
 }
 
 fn is_default_lstm_kernel(k: &crate::model::fused_lstm::LstmKernel) -> bool {

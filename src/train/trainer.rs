@@ -439,6 +439,7 @@ fn data_key(recipe: &Recipe, cfg: &ModelConfig) -> Result<String> {
             "name",
             "kind",
             "conv_weight_gradient",
+            "conv_forward",
             "lstm_kernel",
             "temporal_from",
             "feature_dropout",
@@ -954,6 +955,7 @@ pub fn train_sharing_data(
 ) -> Result<TrainOutcome> {
     let device = recipe.device.open()?;
     crate::model::conv::set_weight_gradient(recipe.conv_weight_gradient);
+    crate::model::conv::set_conv_forward(recipe.conv_forward);
     crate::model::fused_lstm::set_lstm_kernel(recipe.lstm_kernel);
     let mut cfg = ModelConfig::preset(recipe.preset, recipe.task, recipe.kind);
     cfg.hard_logits = recipe.hard_logits;
