@@ -135,4 +135,51 @@ fn main() {
         ),
         Err(e) => println!("\nPyTorch reference not run: {e}"),
     }
+    // The stack again, its calls in turn with PyTorch's (a server process): the machine's speed
+    // drifts within minutes, and calls taken turn about see the same machine.
+    let Ok(mut server) = reference::Server::start("flownet", rayon::current_num_threads()) else {
+        return;
+    };
+    let (mut ours, mut theirs, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+    let pause = || std::thread::sleep(std::time::Duration::from_millis(50));
+    for _ in 0..TURN_ROUNDS {
+        let _ = encoder.conv_features(&x).expect("forward");
+        let mine: Vec<f64> = (0..2)
+            .map(|_| {
+                let t = Instant::now();
+                std::hint::black_box(encoder.conv_features(&x).expect("forward"));
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        pause();
+        let Ok(t) = server.steps(3) else {
+            println!("PyTorch's server stopped");
+            return;
+        };
+        pause();
+        ratios.push(median(&mine) / median(&t[1..]));
+        ours.extend(mine);
+        theirs.extend_from_slice(&t[1..]);
+    }
+    ratios.sort_by(f64::total_cmp);
+    println!(
+        "The stack in turn with PyTorch ({TURN_ROUNDS} rounds of an untimed call and two timed \
+         ones each): {:.1} ms against {:.1} (medians); ours / PyTorch = {:.2} (per round \
+         {:.2}-{:.2})",
+        median(&ours),
+        median(&theirs),
+        median(&ours) / median(&theirs),
+        ratios[0],
+        ratios[ratios.len() - 1],
+    );
+}
+
+/// Rounds of the stack taken in turn with PyTorch.
+const TURN_ROUNDS: usize = 12;
+
+/// The median of `v` (NaN when empty).
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }

@@ -4,6 +4,7 @@ same way (median over rounds, untimed warm-up), so `cargo bench` can print the r
 in one run. Needs `torch` (PyPI); the Rust benches call it when it imports and skip it otherwise.
 
     python3 benches/pytorch_reference.py CASE [--threads N] [--json]
+    python3 benches/pytorch_reference.py {training,flownet} --serve [--threads N]
 
 CASE is one of:
   training   one optimiser step of the compact vision-only VIO model: 8 windows x 5 frame pairs
@@ -85,7 +86,8 @@ def median_ms(fn, rounds, per_round):
     return statistics.median(times)
 
 
-def training(rounds):
+def training_step():
+    """One optimiser step of the training case, as a function."""
     torch.manual_seed(0)
     batch, steps = 8, 5
     model = CompactVioVision().train()
@@ -101,8 +103,27 @@ def training(rounds):
         loss.backward()
         opt.step()
 
-    ms = median_ms(step, rounds, 3)
-    return {"case": "training", "ms": ms, "pairs_per_s": batch * steps / ms * 1e3}
+    return step
+
+
+def training(rounds):
+    ms = median_ms(training_step(), rounds, 3)
+    return {"case": "training", "ms": ms, "pairs_per_s": 40 / ms * 1e3}
+
+
+def serve(step):
+    """Runs `step` on request, so that a Rust bench can interleave it with its own steps: each
+    line on stdin is a count n; n steps run, each timed, and one JSON line
+    {"ms": [...]} answers. Ends at end of input."""
+    step()  # warm-up
+    print(json.dumps({"ready": True}), flush=True)
+    for line in sys.stdin:
+        times = []
+        for _ in range(int(line)):
+            start = time.perf_counter()
+            step()
+            times.append((time.perf_counter() - start) * 1e3)
+        print(json.dumps({"ms": times}), flush=True)
 
 
 def inference(rounds):
@@ -133,6 +154,19 @@ def flownet(rounds):
             layers.append(median_ms(lambda: act(conv(inp)), rounds, 1))
             h = act(conv(inp))
     return {"case": "flownet", "ms": total, "layer_ms": layers}
+
+
+def flownet_step():
+    """One call of the paper FlowNetS convolutions on one frame pair, as a function."""
+    torch.manual_seed(0)
+    stack = conv_stack(6, PAPER_WIDTHS).eval()
+    x = torch.randn(1, 6, 256, 512)
+
+    def step():
+        with torch.inference_mode():
+            stack(x)
+
+    return step
 
 
 def flownet_fc(rounds):
@@ -246,15 +280,30 @@ CASES = {
 }
 
 
+# The cases --serve runs: each a function that builds the case and returns one step.
+SERVED = {"training": training_step, "flownet": flownet_step}
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("case", choices=sorted(CASES))
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--rounds", type=int, default=None)
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument(
+        "--serve",
+        action="store_true",
+        help="steps on request: a count per stdin line, their times as a JSON line "
+        "(training, flownet)",
+    )
     a = p.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
+    if a.serve:
+        if a.case not in SERVED:
+            p.error(f"--serve runs {', '.join(sorted(SERVED))}")
+        serve(SERVED[a.case]())
+        return 0
     fn, rounds = CASES[a.case]
     out = fn(a.rounds or rounds)
     out.update(torch=torch.__version__, threads=torch.get_num_threads())

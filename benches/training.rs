@@ -4,7 +4,7 @@
 //! our kernels (the defaults: convolutions straight from the input, the fused LSTM; and the
 //! shipped models': convolutions through the im2col columns, candle's LSTM) and with
 //! candle's conv2d, side by side in one run (median step over interleaved rounds, each round
-//! starting with an untimed step), then PyTorch's reference before and after them.
+//! starting with an untimed step), with PyTorch's reference taking its steps in turn with them.
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
@@ -148,9 +148,9 @@ fn main() {
          {STEPS} pairs, 64x192\n",
         rayon::current_num_threads()
     );
-    // PyTorch before and after our cases: the machine's speed drifts within minutes, so the
-    // two show how far the ratio can move in one run.
-    let torch_before = reference::ms("training", rayon::current_num_threads());
+    // PyTorch's steps taken in turn with ours (a server process): the machine's speed drifts
+    // within minutes, and steps taken turn about see the same machine.
+    let mut torch = reference::Server::start("training", rayon::current_num_threads());
     let only_ours = std::env::args().any(|a| a == "--ours");
     let mut cases: Vec<Case> = if only_ours {
         vec![Case::new(
@@ -170,13 +170,14 @@ fn main() {
         ]
     };
     // Rounds of one untimed step (the other case's allocations and weights leave this one's
-    // memory cold), then three timed steps, per case.
+    // memory cold), then three timed steps, per case and for PyTorch.
     let args: Vec<String> = std::env::args().collect();
     let rounds = args
         .iter()
         .position(|a| a == "--rounds")
         .and_then(|i| args.get(i + 1)?.parse().ok())
-        .unwrap_or(5);
+        .unwrap_or(10);
+    let (mut torch_ms, mut round_ratios) = (Vec::new(), Vec::new());
     for _ in 0..rounds {
         for c in cases.iter_mut() {
             c.step();
@@ -185,6 +186,23 @@ fn main() {
                 c.step();
             }
         }
+        let Ok(server) = torch.as_mut() else {
+            continue;
+        };
+        // A pause on either side of PyTorch's turn, so that the other side's threads have
+        // stopped spinning and parked (candle's after 25,000 spins, OpenMP's after its own).
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        match server.steps(4) {
+            Ok(t) => {
+                let ours = cases
+                    .last()
+                    .map_or(&[][..], |c| &c.step_ms[c.step_ms.len() - 3..]);
+                round_ratios.push(median(ours) / median(&t[1..]));
+                torch_ms.extend_from_slice(&t[1..]);
+            }
+            Err(e) => torch = Err(e),
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
     }
     println!("| conv implementation | ms / step | pairs / s | vs candle |");
     println!("|---|---|---|---|");
@@ -205,22 +223,30 @@ fn main() {
         }
     }
     let ours = cases.last().map(Case::median_ms).unwrap_or(f64::NAN);
-    let torch_after = match &torch_before {
-        Ok(_) => reference::ms("training", rayon::current_num_threads()),
-        Err(e) => Err(e.clone()),
-    };
-    match (torch_before, torch_after) {
-        (Ok(before), Ok(after)) => println!(
-            "\nPyTorch (benches/pytorch_reference.py training, same shapes, loss and AdamW): \
-             {before:.1} ms / step before our cases, {after:.1} after ({:.0} pairs / s at \
-             their mean); ours / PyTorch = {:.2} (before), {:.2} (after), {:.2} (their mean)",
-            (BATCH * STEPS) as f64 / ((before + after) / 2.0) * 1e3,
-            ours / before,
-            ours / after,
-            ours / ((before + after) / 2.0)
-        ),
-        (Err(e), _) | (_, Err(e)) => println!("\nPyTorch reference not run: {e}"),
+    match torch {
+        Ok(_) => {
+            let torch = median(&torch_ms);
+            round_ratios.sort_by(f64::total_cmp);
+            println!(
+                "\nPyTorch (benches/pytorch_reference.py training, same shapes, loss and AdamW; \
+                 its steps in turn with ours, {} rounds): {torch:.1} ms / step ({:.0} pairs / s); \
+                 ours (default) / PyTorch = {:.2} (per round {:.2}-{:.2})",
+                round_ratios.len(),
+                (BATCH * STEPS) as f64 / torch * 1e3,
+                ours / torch,
+                round_ratios.first().unwrap_or(&f64::NAN),
+                round_ratios.last().unwrap_or(&f64::NAN),
+            );
+        }
+        Err(e) => println!("\nPyTorch reference not run: {e}"),
     }
+}
+
+/// The median of `v` (NaN when empty).
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
 /// Median of `rounds` timings of `f` (after one untimed call), milliseconds.

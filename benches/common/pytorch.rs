@@ -34,3 +34,79 @@ pub fn ms(case: &str, threads: usize) -> Result<f64, String> {
         .and_then(|v| v.as_f64())
         .ok_or_else(|| format!("{case}: no \"ms\" in the reference's output"))
 }
+
+/// The reference running as a server (`pytorch_reference.py CASE --serve`), so that a bench
+/// can interleave its steps with its own: the machine's speed drifts within minutes, and
+/// steps taken turn about see the same machine. The process ends when this is dropped.
+#[allow(dead_code)]
+pub struct Server {
+    child: std::process::Child,
+    stdin: std::process::ChildStdin,
+    stdout: std::io::BufReader<std::process::ChildStdout>,
+}
+
+#[allow(dead_code)]
+impl Server {
+    /// Starts the reference's `case` with `threads` threads and waits until it has built the
+    /// case and taken its warm-up step; the reasons [`run`] gives where it cannot.
+    pub fn start(case: &str, threads: usize) -> Result<Self, String> {
+        use std::io::BufRead;
+        if std::env::var_os("SELECTFUSION_NO_TORCH").is_some() {
+            return Err("SELECTFUSION_NO_TORCH is set".into());
+        }
+        let python = std::env::var("SELECTFUSION_PYTHON").unwrap_or_else(|_| "python3".into());
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/pytorch_reference.py");
+        let mut child = Command::new(&python)
+            .args([script, case, "--serve", "--threads", &threads.to_string()])
+            .stdin(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .map_err(|e| format!("{python}: {e}"))?;
+        let (Some(stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else {
+            return Err(format!("{script} {case} --serve: no pipes"));
+        };
+        let mut server = Self {
+            child,
+            stdin,
+            stdout: std::io::BufReader::new(stdout),
+        };
+        let mut line = String::new();
+        let read = server.stdout.read_line(&mut line);
+        if read.map_or(true, |n| n == 0) || !line.contains("\"ready\"") {
+            let mut err = String::new();
+            if let Some(mut stderr) = server.child.stderr.take() {
+                use std::io::Read;
+                let _ = stderr.read_to_string(&mut err);
+            }
+            let last = err.lines().last().unwrap_or("no output");
+            return Err(format!("{script} {case} --serve: {last}"));
+        }
+        Ok(server)
+    }
+
+    /// Runs `n` of the reference's steps and returns each one's time in ms.
+    pub fn steps(&mut self, n: usize) -> Result<Vec<f64>, String> {
+        use std::io::{BufRead, Write};
+        writeln!(self.stdin, "{n}")
+            .and_then(|_| self.stdin.flush())
+            .map_err(|e| format!("reference server: {e}"))?;
+        let mut line = String::new();
+        self.stdout
+            .read_line(&mut line)
+            .map_err(|e| format!("reference server: {e}"))?;
+        let v: serde_json::Value = serde_json::from_str(line.trim())
+            .map_err(|e| format!("reference server: {e} in {line:?}"))?;
+        v.get("ms")
+            .and_then(|ms| ms.as_array())
+            .map(|ms| ms.iter().filter_map(|t| t.as_f64()).collect())
+            .ok_or_else(|| format!("reference server: no \"ms\" in {line:?}"))
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
