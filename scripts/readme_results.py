@@ -84,6 +84,25 @@ def verdict_summary(task):
     return "\n".join([head + " Those that do not hold:", ""] + rows[:2] + failing)
 
 
+def target_rows():
+    """The protocol's targets of the KITTI-shaped VIO study, without the support column (the
+    README's table; every column in recordings/study-vio/study.md)."""
+    with open("recordings/study-vio/study.md", encoding="utf-8") as f:
+        lines = f.read().splitlines()
+    start = next(i for i, l in enumerate(lines) if l.startswith("## The protocol's targets"))
+    first = next(i for i in range(start, len(lines)) if lines[i].startswith("| "))
+    end = next((i for i in range(first, len(lines)) if not lines[i].startswith("|")), len(lines))
+    out = []
+    for row in lines[first:end]:
+        cells = [c.strip() for c in row.strip().strip("|").split("|")]
+        del cells[3]
+        if all(set(c) == {"-"} for c in cells):
+            out.append("|" + "|".join(cells) + "|")
+        else:
+            out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(["From `recordings/study-vio/study.md`:", ""] + out)
+
+
 def replace_block(text, name, content):
     pattern = re.compile(rf"(<!-- {name}:begin -->\n).*?(\n<!-- {name}:end -->)", re.S)
     if not pattern.search(text):
@@ -99,6 +118,7 @@ def main():
         readme = replace_block(readme, f"results:{task}", headline(task))
     for task in VERDICT_TASKS:
         readme = replace_block(readme, f"verdicts:{task}", verdict_counts(task))
+    readme = replace_block(readme, "targets:vio-kitti", target_rows())
     with open("README.md.tmp", "w", encoding="utf-8") as f:
         f.write(readme)
     os.replace("README.md.tmp", "README.md")

@@ -117,6 +117,42 @@ fn readme_verdicts_are_the_committed_verdict_studies() {
     }
 }
 
+/// The cells of a Markdown table row.
+fn cells(row: &str) -> Vec<&str> {
+    row.trim()
+        .trim_matches('|')
+        .split('|')
+        .map(str::trim)
+        .collect()
+}
+
+#[test]
+fn readme_targets_are_the_committed_kitti_study_s() {
+    let readme = read("README.md");
+    let shown = first_table(block(&readme, "targets:vio-kitti"));
+    let study = read("recordings/study-vio/study.md");
+    let section = study
+        .split_once("## The protocol's targets")
+        .map(|(_, rest)| rest)
+        .expect("the KITTI-shaped VIO study has no targets section");
+    let rows = first_table(section);
+    assert!(rows.len() > 2, "the targets table has no rows");
+    // The README's rows are the study's without the support column.
+    let want: Vec<Vec<&str>> = rows
+        .iter()
+        .map(|r| {
+            let mut c = cells(r);
+            c.remove(3);
+            c
+        })
+        .collect();
+    let got: Vec<Vec<&str>> = shown.iter().map(|r| cells(r)).collect();
+    assert_eq!(
+        got, want,
+        "README targets differ from recordings/study-vio/study.md (run scripts/readme_results.py)"
+    );
+}
+
 #[test]
 fn readme_links_point_at_files_that_exist() {
     let readme = read("README.md");

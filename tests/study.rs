@@ -460,3 +460,44 @@ fn drive_table_groups_kitti_shapes_and_sets_the_paper_beside() {
     );
     assert!(result.markdown().contains("per test drive"));
 }
+
+/// The protocol's targets of the committed KITTI-shaped VIO study: each status follows from
+/// its interval and bound, and the study of towns has none.
+#[test]
+fn protocol_targets_follow_their_intervals() {
+    use selectfusion::study::StudyResult;
+    use selectfusion::study::verdicts::TargetStatus;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let kitti = StudyResult::read(&root.join("recordings/study-vio/study.json")).unwrap();
+    let targets = kitti.targets();
+    assert_eq!(targets.len(), 11, "{targets:#?}");
+    for t in &targets {
+        let i = t.interval.expect("nine drives: an interval");
+        assert!(i.lo <= i.estimate && i.estimate <= i.hi, "{t:?}");
+        let (below, bound) = match t.target.as_str() {
+            "hard t_rel < 5%" => (true, 5.0),
+            "hard r_rel < 2 deg / 100 m" => (true, 2.0),
+            s if s.starts_with("hard: inertial share") => (false, 0.9),
+            s if s.contains("not above 0") => {
+                // Reached unless the whole interval lies above zero.
+                let want = if i.lo > 0.0 {
+                    TargetStatus::NotReached
+                } else {
+                    TargetStatus::Reached
+                };
+                assert_eq!(t.status, want, "{t:?}");
+                continue;
+            }
+            _ => (true, 0.0),
+        };
+        let want = match (below, i.lo > bound, i.hi < bound) {
+            (true, _, true) | (false, true, _) => TargetStatus::Reached,
+            (true, true, _) | (false, _, true) => TargetStatus::NotReached,
+            _ => TargetStatus::Undecided,
+        };
+        assert_eq!(t.status, want, "{t:?}");
+    }
+    let towns = StudyResult::read(&root.join("recordings/verdicts-vio/study.json")).unwrap();
+    assert!(!towns.markdown().contains("## The protocol's targets"));
+    assert!(kitti.markdown().contains("## The protocol's targets"));
+}

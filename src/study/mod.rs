@@ -896,6 +896,12 @@ impl StudyResult {
             crate::analysis::bootstrap::RESAMPLES
         ));
         s.push_str(&self.verdict_table().to_markdown());
+        let groups = self.drive_groups();
+        let targets = self.target_table();
+        if !targets.rows.is_empty() && groups.iter().all(|(g, _)| drives::is_kitti(g)) {
+            s.push_str("\n## The protocol's targets on the KITTI-shaped drives (docs/protocol.md; tested as the verdicts: hard's values against their bound, the paired differences against zero)\n\n");
+            s.push_str(&targets.to_markdown());
+        }
         s.push_str("\n## Runs\n\n");
         let mut models = Table::new(&["model", "fusion", "hash", "file"]);
         for m in &self.models {

@@ -322,6 +322,51 @@ pub struct Verdict {
     pub outcome: Outcome,
 }
 
+/// Whether a target of the protocol is reached ([`StudyResult::targets`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum TargetStatus {
+    /// The interval lies on the target's side.
+    Reached,
+    /// The interval lies on the other side.
+    NotReached,
+    /// The interval straddles the target, or too few sequences for one.
+    Undecided,
+}
+
+impl TargetStatus {
+    /// A claim's outcome read as a target: reached where it holds.
+    fn of(o: Outcome) -> Self {
+        match o {
+            Outcome::Holds => Self::Reached,
+            Outcome::DoesNotHold => Self::NotReached,
+            Outcome::Undecided | Outcome::TooFewRuns => Self::Undecided,
+        }
+    }
+
+    fn text(self) -> &'static str {
+        match self {
+            Self::Reached => "reached",
+            Self::NotReached => "not reached",
+            Self::Undecided => "undecided",
+        }
+    }
+}
+
+/// One target of the protocol, tested.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Target {
+    /// The target in words.
+    pub target: String,
+    /// Test set.
+    pub test_set: String,
+    /// Our estimate and interval (a value or a paired difference).
+    pub interval: Option<Interval>,
+    /// Units (held-out sequences) and models per strategy behind it.
+    pub support: String,
+    /// Whether it is reached.
+    pub status: TargetStatus,
+}
+
 /// Which correlations of a model's motion analysis (with rotation or with translation).
 type Correlations =
     fn(&crate::analysis::masks::MotionCorrelation) -> &Vec<(Option<f64>, Option<f64>)>;
@@ -567,6 +612,122 @@ impl StudyResult {
             );
         }
         out
+    }
+
+    /// The targets of the protocol for the VIO fusions on the KITTI-shaped test drives
+    /// (docs/protocol.md), each tested as the verdicts are: hard fusion's clean t_rel under 5%
+    /// and r_rel under 2 deg / 100 m; every fusion ahead of vision-only (clean); hard fusion not
+    /// behind direct fusion under `vision` and `all` (the interval of hard - direct not above
+    /// zero); the inertial share of the kept features above 90% on pairs with a missing image.
+    /// Empty for other tasks or where the strategies are missing.
+    pub fn targets(&self) -> Vec<Target> {
+        let strategies = self.strategies();
+        let group = |name: &str| strategies.iter().find(|(k, _)| k == name).map(|(_, v)| v);
+        let sets = self.test_set_names();
+        let has = |set: &str| sets.iter().any(|s| s == set);
+        let mut out = Vec::new();
+        if self.task != Task::Vio {
+            return out;
+        }
+        let Some(hard) = group("hard") else {
+            return out;
+        };
+        let metric =
+            |m: PaperMetric| move |r: &super::StudyRun, i: usize| Self::paper_value(r, i, m);
+        let support = |n: usize, models: String| format!("{n} sequences x {models} models");
+        if has("clean") {
+            for (m, bound, unit) in [
+                (PaperMetric::TRel, 5.0, "%"),
+                (PaperMetric::RRel, 2.0, " deg / 100 m"),
+            ] {
+                let s = self.samples("clean", hard, &metric(m));
+                let interval = mean_difference(&s, None, SEED);
+                out.push(Target {
+                    target: format!("hard {} < {bound}{unit}", m.name()),
+                    test_set: "clean".into(),
+                    interval,
+                    support: support(s.len(), hard.len().to_string()),
+                    status: TargetStatus::of(Outcome::of(interval, bound, true)),
+                });
+            }
+            if let Some(vision) = group("vision") {
+                for fusion in ["direct", "soft", "hard"] {
+                    let Some(g) = group(fusion) else { continue };
+                    for m in [PaperMetric::TRel, PaperMetric::RRel] {
+                        let (a, b) = self.paired("clean", (g, vision), &metric(m));
+                        let interval = mean_difference(&a, Some(&b), SEED);
+                        out.push(Target {
+                            target: format!("{fusion} - vision < 0 in {}", m.name()),
+                            test_set: "clean".into(),
+                            interval,
+                            support: support(a.len(), format!("{}/{}", g.len(), vision.len())),
+                            status: TargetStatus::of(Outcome::of(interval, 0.0, true)),
+                        });
+                    }
+                }
+            }
+        }
+        if let Some(direct) = group("direct") {
+            for set in ["vision", "all"].into_iter().filter(|s| has(s)) {
+                let (a, b) = self.paired(set, (hard, direct), &metric(PaperMetric::TRel));
+                let interval = mean_difference(&a, Some(&b), SEED);
+                // Reached unless the whole interval lies above zero.
+                let status = match Outcome::of(interval, 0.0, false) {
+                    Outcome::Holds => TargetStatus::NotReached,
+                    Outcome::TooFewRuns => TargetStatus::Undecided,
+                    _ => TargetStatus::Reached,
+                };
+                out.push(Target {
+                    target: "hard - direct not above 0 in t_rel (the interval)".into(),
+                    test_set: set.into(),
+                    interval,
+                    support: support(a.len(), format!("{}/{}", hard.len(), direct.len())),
+                    status,
+                });
+            }
+        }
+        if has("missing-image") {
+            let inertial = |r: &super::StudyRun, i: usize| {
+                r.models[i]
+                    .rates_by_degradation
+                    .get("missing-image")
+                    .and_then(|p| p.rates.get(1).copied())
+            };
+            let s = self.samples("missing-image", hard, &inertial);
+            let interval = mean_difference(&s, None, SEED);
+            out.push(Target {
+                target: "hard: inertial share > 0.9 on pairs with a missing image".into(),
+                test_set: "missing-image".into(),
+                interval,
+                support: support(s.len(), hard.len().to_string()),
+                status: TargetStatus::of(Outcome::of(interval, 0.9, false)),
+            });
+        }
+        out
+    }
+
+    /// [`Self::targets`] as a table.
+    pub fn target_table(&self) -> Table {
+        let mut t = Table::new(&[
+            "test set",
+            "target",
+            "ours: estimate [95% interval]",
+            "support",
+            "status",
+        ]);
+        for v in self.targets() {
+            t.push(vec![
+                v.test_set,
+                v.target,
+                match v.interval {
+                    Some(i) => format!("{:+.3} [{:+.3}, {:+.3}]", i.estimate, i.lo, i.hi),
+                    None => "-".into(),
+                },
+                v.support,
+                v.status.text().into(),
+            ]);
+        }
+        t
     }
 
     /// The verdicts as a table.
