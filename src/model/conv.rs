@@ -669,10 +669,14 @@ const DIRECT_FORWARD_DEPTH: usize = 1600;
 /// ran mostly through the kernel's one-value tail and took 10-20x longer.
 const DIRECT_GROUPED_MIN_WIDTH: usize = 16;
 
-/// Largest column chunk of one thread's block of rows ([`ConvGemm::forward_image_rows`]), in
-/// floats (4 MB): the paper conv1's gemm measured 13-14 ms in chunks of 2,048 positions or
-/// more and 23-24 ms in chunks of 1,024 or fewer.
-const ROW_CHUNK_FLOATS: usize = 1 << 20;
+/// Multiply-accumulates of one gemm of a thread's block of rows
+/// ([`ConvGemm::forward_image_rows`]): each chunk takes the fewest output rows that reach it.
+/// A shallow layer needs many positions per gemm (the paper conv1 through the columns, 2.4 M
+/// multiply-accumulates per 64 positions, measured 13-14 ms in chunks of 2,048 positions or more
+/// and 23-24 ms in chunks of 1,024 or fewer); a deep one runs best on one or two rows whose
+/// columns stay in cache (the paper conv3 and conv4, 33-52 M per row: 24.8-25.6 against
+/// 26.6-27.5 ms and 17.2-17.9 against 18.0-18.8 ms with chunks of 4 MB, min of 12 calls).
+const ROW_CHUNK_MACS: usize = 40 << 20;
 
 /// Largest column chunk of one thread's sequential gemms (a training batch's images, one per
 /// thread), in floats (1 MB): the chunk is written by im2col and read by the gemm while it is
@@ -1065,8 +1069,8 @@ impl ConvGemm {
     /// One image `x` into `out` `(c_out, oh * ow)`, its output rows in one block per thread.
     /// With `direct` each thread runs [`direct_forward`] over the zero-padded input (AVX2
     /// with FMA; sums in another order than the gemm's, so the last bits differ). Otherwise
-    /// each thread builds its block's columns in chunks of [`ROW_CHUNK_FLOATS`] in its own
-    /// buffer, multiplies each chunk by the weights into its columns of `out`, then adds the
+    /// each thread builds its block's columns in chunks of rows (about [`ROW_CHUNK_MACS`]) in
+    /// its own buffer, multiplies each chunk by the weights into its columns of `out`, adds the
     /// bias and activation while they are in cache: every output value is then the same sum in
     /// the same order as in one gemm over the layer (`gemm` blocks only `k` in the sum).
     fn forward_image_rows(
@@ -1112,7 +1116,9 @@ impl ConvGemm {
             return;
         }
         let split = g.split_columns(x, &mut split_buf, true);
-        let rows = (ROW_CHUNK_FLOATS / (kk * ow).max(1)).clamp(1, oh);
+        let rows = ROW_CHUNK_MACS
+            .div_ceil((self.c_out * kk * ow).max(1))
+            .clamp(1, oh);
         blocks.into_par_iter().for_each(|block| {
             let dst = &dst;
             self.row_chunks(split, block, rows, false, |r0, r1, cols| {
@@ -1784,9 +1790,9 @@ mod tests {
 
     #[test]
     fn rows_on_threads_give_the_single_gemm_output() {
-        // The paper conv1's shape at 80x512 (40 output rows of 256, 13 rows per chunk: blocks
+        // The paper conv1's shape at 80x512 (40 output rows of 256, 9 rows per chunk: blocks
         // of several chunks, the last one shorter), with bias and activation.
-        let (c, c_out, k, stride, padding, h, w) = (6, 16, 7, 2, 3, 80, 512);
+        let (c, c_out, k, stride, padding, h, w) = (6, 64, 7, 2, 3, 80, 512);
         let geo = Im2Col {
             k,
             stride,
