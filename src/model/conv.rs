@@ -658,9 +658,17 @@ const SPREAD_MACS: usize = 32 << 20;
 /// runs each); conv5 and smaller measured the same either way and keep `gemm`'s split.
 const ROW_SPLIT_POSITIONS: usize = 512;
 
-/// Deepest sum (`C * k * k`) of a layer that [`ConvGemm::forward_image_rows`] runs with the
-/// direct kernel ([`ConvGemm::direct_forward_fits`]).
+/// Deepest sum (`C * k * k`) of a layer that a training batch runs with the direct forward
+/// kernel ([`ConvGemm::direct_batch_forward`]; the compact encoder's layers that take it sum
+/// 200 to 400 terms).
 const DIRECT_FORWARD_DEPTH: usize = 1600;
+
+/// Deepest sum (`C * k * k`) of a layer that one image's rows on the threads
+/// ([`ConvGemm::forward_image_rows`]) run with the direct kernel instead of the columns, in
+/// chunks of [`ROW_CHUNK_MACS`]: the paper conv1 (depth 294) measured 12.7-18.9 ms direct
+/// against 14.1-19.6 through the columns, conv2 (1,600) 30.4-30.6 against 27.0-28.4 (min of
+/// 15 calls, side by side).
+const DIRECT_ROWS_DEPTH: usize = 1024;
 
 /// Narrowest output row of a grouped layer (up to [`GROUP_MAX_POSITIONS`] positions) that a
 /// training batch runs through the direct forward kernel ([`ConvGemm::direct_batch_forward`]):
@@ -858,7 +866,7 @@ impl ConvGemm {
     /// gemm of 8 rows) 14.8-14.9 -> 8.3-8.7 ms, conv2 4.1-4.2 -> 2.2-2.4 ms.
     fn direct_batch_forward(&self) -> bool {
         conv_forward() == ConvForward::Direct
-            && self.direct_forward_fits()
+            && self.direct_forward_fits(DIRECT_FORWARD_DEPTH)
             && (!self.grouped() || self.geo.out_hw().1 >= DIRECT_GROUPED_MIN_WIDTH)
     }
 
@@ -1024,7 +1032,7 @@ impl ConvGemm {
         let (oh, ow) = self.geo.out_hw();
         let l = oh * ow;
         if parallel && self.rows_on_threads() {
-            self.forward_image_rows(x, w, bias, out, self.direct_forward_fits());
+            self.forward_image_rows(x, w, bias, out, self.direct_forward_fits(DIRECT_ROWS_DEPTH));
             return;
         }
         self.column_chunks(x, parallel, |r0, r1, cols| {
@@ -1054,16 +1062,13 @@ impl ConvGemm {
         threads > 1 && oh >= threads && oh * ow >= ROW_SPLIT_POSITIONS * threads
     }
 
-    /// Whether [`ConvGemm::forward_image_rows`] runs the direct kernel: layers of a shallow
-    /// sum (`C * k * k` up to [`DIRECT_FORWARD_DEPTH`]) on AVX2 with FMA. Measured on the paper
-    /// FlowNetS (2 threads, Zen 2): conv1 (depth 294) 10-12 ms against 22-28 ms through the
-    /// columns, conv2 (1,600) 26-28 against 28-35; from conv3 (3,200) on the kernel lost (its
-    /// inputs no longer stay in the first-level cache across the channel blocks).
-    fn direct_forward_fits(&self) -> bool {
+    /// Whether the direct forward kernel takes this layer: a sum (`C * k * k`) of up to
+    /// `max_depth` terms on AVX2 with FMA ([`DIRECT_FORWARD_DEPTH`], [`DIRECT_ROWS_DEPTH`]).
+    /// Beyond a few thousand terms the kernel loses to the gemm on any path (the paper conv3,
+    /// 3,200: its inputs no longer stay in the first-level cache across the channel blocks).
+    fn direct_forward_fits(&self, max_depth: usize) -> bool {
         let g = &self.geo;
-        direct::available()
-            && g.k <= direct_forward::MAX_K
-            && g.c * g.k * g.k <= DIRECT_FORWARD_DEPTH
+        direct::available() && g.k <= direct_forward::MAX_K && g.c * g.k * g.k <= max_depth
     }
 
     /// One image `x` into `out` `(c_out, oh * ow)`, its output rows in one block per thread.

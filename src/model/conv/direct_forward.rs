@@ -1,6 +1,7 @@
-//! A convolution's output straight from its input, without im2col columns, for one image's
-//! large layers of a shallow sum (the paper-sized FlowNetS's first two layers, one image
-//! spread over the threads).
+//! A convolution's output straight from its input, without im2col columns, for layers of a
+//! shallow sum: one image's large layers spread over the threads (the paper-sized FlowNetS's
+//! first layer) and a training batch's images one per thread (the compact encoder's first four
+//! layers).
 //!
 //! `y[co, oy, ox] = b[co] + sum over (c, ky, kx) of w[co, c, ky, kx] * x[c, oy * s + ky - p, ox * s + kx - p]`.
 //! On the zero-padded input split into its `s` column phases
@@ -14,7 +15,9 @@
 //! rows over a depth of 294, where `gemm` ran at 40-46 GFLOP/s per core on a Zen 2.
 //!
 //! Each output is one fused multiply-add chain over `(c, ky, kx)` in order, so the result
-//! repeats bit for bit; it differs from the gemm's in the last bits.
+//! repeats bit for bit. That is the columns' order: where the gemm sums a layer's whole depth
+//! in one block the bits are the gemm's (the compact encoder's layers, up to 400 terms, on a
+//! Zen 2); deeper, they differ in the last bits.
 
 use super::Im2Col;
 use super::direct::{LANES, phase_width};
