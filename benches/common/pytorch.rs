@@ -45,6 +45,19 @@ pub struct Server {
     stdout: std::io::BufReader<std::process::ChildStdout>,
 }
 
+/// Reads a child's stderr to its end on a thread of its own (a pipe nobody reads would stop the
+/// child once full); the thread returns what it read.
+fn drain(stderr: Option<std::process::ChildStderr>) -> std::thread::JoinHandle<String> {
+    std::thread::spawn(move || {
+        use std::io::Read;
+        let mut err = String::new();
+        if let Some(mut stderr) = stderr {
+            let _ = stderr.read_to_string(&mut err);
+        }
+        err
+    })
+}
+
 #[allow(dead_code)]
 impl Server {
     /// Starts the reference's `case` with `threads` threads and waits until it has built the
@@ -63,6 +76,7 @@ impl Server {
             .stderr(std::process::Stdio::piped())
             .spawn()
             .map_err(|e| format!("{python}: {e}"))?;
+        let stderr = drain(child.stderr.take());
         let (Some(stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else {
             return Err(format!("{script} {case} --serve: no pipes"));
         };
@@ -74,11 +88,8 @@ impl Server {
         let mut line = String::new();
         let read = server.stdout.read_line(&mut line);
         if read.map_or(true, |n| n == 0) || !line.contains("\"ready\"") {
-            let mut err = String::new();
-            if let Some(mut stderr) = server.child.stderr.take() {
-                use std::io::Read;
-                let _ = stderr.read_to_string(&mut err);
-            }
+            let _ = server.child.kill();
+            let err = stderr.join().unwrap_or_default();
             let last = err.lines().last().unwrap_or("no output");
             return Err(format!("{script} {case} --serve: {last}"));
         }

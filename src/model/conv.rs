@@ -673,17 +673,18 @@ const DIRECT_ROWS_DEPTH: usize = 1024;
 /// Narrowest output row of a grouped layer (up to [`GROUP_MAX_POSITIONS`] positions) that a
 /// training batch runs through the direct forward kernel ([`ConvGemm::direct_batch_forward`]):
 /// two vectors of 8, the kernel's full register block. The compact conv3 and conv3_1 (rows of
-/// 24) measured 2.9-3.0 -> 2.1-2.3 and 2.1-2.8 -> 1.5-1.7 ms per batch; rows of 12 and fewer
-/// ran mostly through the kernel's one-value tail and took 10-20x longer.
+/// 24) measured 3.2-4.3 -> 2.4-3.0 and 2.3-2.8 -> 1.8-2.4 ms per batch (min of 30 calls); rows
+/// of 12 and fewer ran mostly through the kernel's one-value tail and took 10-20x longer.
 const DIRECT_GROUPED_MIN_WIDTH: usize = 16;
 
 /// Multiply-accumulates of one gemm of a thread's block of rows
 /// ([`ConvGemm::forward_image_rows`]): each chunk takes the fewest output rows that reach it.
-/// A shallow layer needs many positions per gemm (the paper conv1 through the columns, 2.4 M
-/// multiply-accumulates per 64 positions, measured 13-14 ms in chunks of 2,048 positions or more
-/// and 23-24 ms in chunks of 1,024 or fewer); a deep one runs best on one or two rows whose
-/// columns stay in cache (the paper conv3 and conv4, 33-52 M per row: 24.8-25.6 against
-/// 26.6-27.5 ms and 17.2-17.9 against 18.0-18.8 ms with chunks of 4 MB, min of 12 calls).
+/// A shallow layer needs many positions per gemm (the paper conv1 through the columns, 4.8 M
+/// multiply-accumulates per output row of 256, measured 13-14 ms in chunks of 2,048 positions
+/// or more and 23-24 ms in chunks of 1,024 or fewer); a deep one runs best on one or two rows
+/// whose columns stay in cache (the paper conv3 and conv4, 52 and 38 M per row: 24.8-25.6
+/// against 26.6-27.5 ms and 17.2-17.9 against 18.0-18.8 ms with chunks of 4 MB, min of 12
+/// calls).
 const ROW_CHUNK_MACS: usize = 40 << 20;
 
 /// Largest column chunk of one thread's sequential gemms (a training batch's images, one per
@@ -862,8 +863,8 @@ impl ConvGemm {
     /// Whether a training batch's images run the direct forward kernel, one image per thread
     /// ([`ConvForward::Direct`]): layers that [`ConvGemm::direct_forward_fits`], the grouped
     /// ones only with rows of at least [`DIRECT_GROUPED_MIN_WIDTH`]. Measured on the compact
-    /// encoder's training batch (40 images, 2 threads, Zen 2): conv1 (8 output channels, a
-    /// gemm of 8 rows) 14.8-14.9 -> 8.3-8.7 ms, conv2 4.1-4.2 -> 2.2-2.4 ms.
+    /// encoder's training batch (40 images, 2 threads, Zen 2, min of 30 calls): conv1 (8 output
+    /// channels, a gemm of 8 rows) 13.0-15.0 -> 8.4-10.4 ms, conv2 3.4-4.5 -> 2.5-3.4 ms.
     fn direct_batch_forward(&self) -> bool {
         conv_forward() == ConvForward::Direct
             && self.direct_forward_fits(DIRECT_FORWARD_DEPTH)
@@ -1073,7 +1074,7 @@ impl ConvGemm {
 
     /// One image `x` into `out` `(c_out, oh * ow)`, its output rows in one block per thread.
     /// With `direct` each thread runs [`direct_forward`] over the zero-padded input (AVX2
-    /// with FMA; sums in another order than the gemm's, so the last bits differ). Otherwise
+    /// with FMA; the last bits differ from the gemm's where it splits the depth). Otherwise
     /// each thread builds its block's columns in chunks of rows (about [`ROW_CHUNK_MACS`]) in
     /// its own buffer, multiplies each chunk by the weights into its columns of `out`, adds the
     /// bias and activation while they are in cache: every output value is then the same sum in
