@@ -33,6 +33,7 @@ fn recipe(kind: ModelKind, out: &std::path::Path, epochs: usize) -> Recipe {
         init_also: Vec::new(),
         temporal_from: None,
         feature_dropout: None,
+        weight_decay: None,
         freeze: Vec::new(),
         out_dir: out.to_path_buf(),
         hard_logits: Default::default(),

@@ -205,6 +205,10 @@ pub struct Recipe {
     /// cannot lean on a few features; None: none (the paper's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub feature_dropout: Option<f64>,
+    /// AdamW's decoupled weight decay: each step multiplies every trained weight by
+    /// `1 - learning_rate * weight_decay`; None: none (the paper's Adam).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight_decay: Option<f64>,
     /// Modalities whose encoders are frozen (their features are computed once and cached).
     #[serde(default)]
     pub freeze: Vec<crate::model::Modality>,

@@ -443,6 +443,7 @@ fn data_key(recipe: &Recipe, cfg: &ModelConfig) -> Result<String> {
             "lstm_kernel",
             "temporal_from",
             "feature_dropout",
+            "weight_decay",
             "epochs",
             "batch",
             "learning_rate",
@@ -756,7 +757,7 @@ fn optimiser(recipe: &Recipe, varmap: &VarMap) -> Result<super::Adam> {
     })?;
     let params = candle_nn::ParamsAdamW {
         lr: recipe.learning_rate,
-        weight_decay: 0.0,
+        weight_decay: recipe.weight_decay.unwrap_or(0.0),
         ..Default::default()
     };
     Ok(super::Adam::new(vars, params)?)
