@@ -100,7 +100,7 @@ def target_rows():
             out.append("|" + "|".join(cells) + "|")
         else:
             out.append("| " + " | ".join(cells) + " |")
-    return "\n".join(["From `recordings/study-vio/study.md`:", ""] + out)
+    return "\n".join(out)
 
 
 def replace_block(text, name, content):
