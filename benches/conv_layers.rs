@@ -9,6 +9,7 @@ use std::time::Instant;
 
 #[path = "common/pytorch.rs"]
 mod reference;
+use reference::median;
 
 /// `(c_in, c_out, kernel, stride)` of FlowNetS conv1 .. conv6_1.
 const LAYERS: [(usize, usize, usize, usize); 10] = [
@@ -176,10 +177,3 @@ fn main() {
 
 /// Rounds of the stack taken in turn with PyTorch.
 const TURN_ROUNDS: usize = 12;
-
-/// The median of `v` (NaN when empty).
-fn median(v: &[f64]) -> f64 {
-    let mut v = v.to_vec();
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-}

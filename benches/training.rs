@@ -38,6 +38,7 @@ const SHIPPED_KERNELS: Kernels = (
 
 #[path = "common/pytorch.rs"]
 mod reference;
+use reference::median;
 
 const BATCH: usize = 8;
 const STEPS: usize = 5;
@@ -127,9 +128,7 @@ impl Case {
     }
 
     fn median_ms(&self) -> f64 {
-        let mut v = self.step_ms.clone();
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
+        median(&self.step_ms)
     }
 }
 
@@ -240,13 +239,6 @@ fn main() {
         }
         Err(e) => println!("\nPyTorch reference not run: {e}"),
     }
-}
-
-/// The median of `v` (NaN when empty).
-fn median(v: &[f64]) -> f64 {
-    let mut v = v.to_vec();
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
 /// Median of `rounds` timings of `f` (after one untimed call), milliseconds.

@@ -5,17 +5,26 @@
 
 use std::process::Command;
 
-/// The reference's result for `case`, or why it did not run.
-pub fn run(case: &str, threads: usize) -> Result<serde_json::Value, String> {
+/// The reference script.
+const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/pytorch_reference.py");
+
+/// The command running the reference's `case` with `threads` threads and `mode` (`--json`,
+/// `--serve`), and its interpreter's name; why not where `SELECTFUSION_NO_TORCH` is set.
+fn reference(case: &str, threads: usize, mode: &str) -> Result<(Command, String), String> {
     if std::env::var_os("SELECTFUSION_NO_TORCH").is_some() {
         return Err("SELECTFUSION_NO_TORCH is set".into());
     }
     let python = std::env::var("SELECTFUSION_PYTHON").unwrap_or_else(|_| "python3".into());
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/pytorch_reference.py");
-    let out = Command::new(&python)
-        .args([script, case, "--json", "--threads", &threads.to_string()])
-        .output()
-        .map_err(|e| format!("{python}: {e}"))?;
+    let mut command = Command::new(&python);
+    command.args([SCRIPT, case, mode, "--threads", &threads.to_string()]);
+    Ok((command, python))
+}
+
+/// The reference's result for `case`, or why it did not run.
+pub fn run(case: &str, threads: usize) -> Result<serde_json::Value, String> {
+    let script = SCRIPT;
+    let (mut command, python) = reference(case, threads, "--json")?;
+    let out = command.output().map_err(|e| format!("{python}: {e}"))?;
     if !out.status.success() {
         let err = String::from_utf8_lossy(&out.stderr);
         let last = err.lines().last().unwrap_or("no output");
@@ -64,13 +73,9 @@ impl Server {
     /// case and taken its warm-up step; the reasons [`run`] gives where it cannot.
     pub fn start(case: &str, threads: usize) -> Result<Self, String> {
         use std::io::BufRead;
-        if std::env::var_os("SELECTFUSION_NO_TORCH").is_some() {
-            return Err("SELECTFUSION_NO_TORCH is set".into());
-        }
-        let python = std::env::var("SELECTFUSION_PYTHON").unwrap_or_else(|_| "python3".into());
-        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/pytorch_reference.py");
-        let mut child = Command::new(&python)
-            .args([script, case, "--serve", "--threads", &threads.to_string()])
+        let script = SCRIPT;
+        let (mut command, python) = reference(case, threads, "--serve")?;
+        let mut child = command
             .stdin(std::process::Stdio::piped())
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::piped())
@@ -120,4 +125,12 @@ impl Drop for Server {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// The median of `v` (NaN when empty): of our times, and of the reference's.
+#[allow(dead_code)]
+pub fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }

@@ -793,35 +793,6 @@ impl ConvGemm {
         let (l, plane) = (oh * ow, g.c * g.h * g.w);
         let per_image = Self::per_image(b);
         let mut out = filled_on_threads(b * self.c_out * l, per_image, |_, _| {});
-        if per_image && self.direct_batch_forward() {
-            let packed = direct_forward::pack_weights(self.c_out, g.c * g.k * g.k, w);
-            let slope = self.leaky_slope.unwrap_or(1.0);
-            let images = out.chunks_mut(self.c_out * l).enumerate().collect();
-            on_candle_threads(images, |(bi, image_out): (usize, &mut [f32])| {
-                let mut split_buf = SPLIT.take();
-                let phases =
-                    direct::padded_phases(g, &x[bi * plane..(bi + 1) * plane], &mut split_buf);
-                // SAFETY: `image_out` holds this image's c_out * oh * ow values and no other
-                // call touches them.
-                unsafe {
-                    direct_forward::forward_rows(
-                        g,
-                        self.c_out,
-                        phases,
-                        &packed,
-                        bias,
-                        slope,
-                        (0, oh),
-                        image_out.as_mut_ptr(),
-                    )
-                };
-                SPLIT.set(split_buf);
-            });
-            return Ok((
-                candle_core::CpuStorage::F32(out),
-                candle_core::Shape::from((b, self.c_out, oh, ow)),
-            ));
-        }
         let image = |(bi, image_out): (usize, &mut [f32])| {
             self.forward_image(
                 &x[bi * plane..(bi + 1) * plane],
@@ -831,7 +802,9 @@ impl ConvGemm {
                 !per_image && self.spread_one_image(),
             )
         };
-        if per_image && self.grouped() {
+        if per_image && self.direct_batch_forward() {
+            self.forward_direct_images(x, w, bias, &mut out);
+        } else if per_image && self.grouped() {
             let runs = image_runs(b, &mut out, self.c_out * l);
             on_candle_threads(runs, |(images, out_run)| {
                 self.forward_group(
@@ -850,6 +823,36 @@ impl ConvGemm {
             candle_core::CpuStorage::F32(out),
             candle_core::Shape::from((b, self.c_out, oh, ow)),
         ))
+    }
+
+    /// A training batch's images `x` into `out` `(b, c_out, oh * ow)`, one image per thread
+    /// with the direct forward kernel ([`ConvGemm::direct_batch_forward`]).
+    fn forward_direct_images(&self, x: &[f32], w: &[f32], bias: Option<&[f32]>, out: &mut [f32]) {
+        let g = &self.geo;
+        let (oh, ow) = g.out_hw();
+        let plane = g.c * g.h * g.w;
+        let packed = direct_forward::pack_weights(self.c_out, g.c * g.k * g.k, w);
+        let slope = self.leaky_slope.unwrap_or(1.0);
+        let images = out.chunks_mut(self.c_out * oh * ow).enumerate().collect();
+        on_candle_threads(images, |(bi, image_out): (usize, &mut [f32])| {
+            let mut split_buf = SPLIT.take();
+            let phases = direct::padded_phases(g, &x[bi * plane..(bi + 1) * plane], &mut split_buf);
+            // SAFETY: `image_out` holds this image's c_out * oh * ow values and no other
+            // call touches them.
+            unsafe {
+                direct_forward::forward_rows(
+                    g,
+                    self.c_out,
+                    phases,
+                    &packed,
+                    bias,
+                    slope,
+                    (0, oh),
+                    image_out.as_mut_ptr(),
+                )
+            };
+            SPLIT.set(split_buf);
+        });
     }
 
     /// Whether a training batch's images go through this layer in groups, one gemm per group
