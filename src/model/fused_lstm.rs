@@ -19,16 +19,31 @@
 use super::conv::f32_slice;
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
 
-/// How a training forward pass runs the temporal LSTM.
+/// How a training forward pass runs the LSTMs (the temporal model's and the IMU encoder's).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum LstmKernel {
-    /// The input projections of a window in one product, the recurrence as one
-    /// [`LstmSequence`] op per layer (default; CPU).
+    /// Every LSTM layer as the input projections of a window in one product and the
+    /// recurrence as one [`LstmSequence`] op (default; CPU).
     #[default]
     Fused,
+    /// The temporal model's layers fused, the IMU encoder's candle's step by step (the
+    /// kernels the shipped `vio-imu` trained with).
+    FusedTemporal,
     /// candle's `LSTM` step by step, as in inference.
     Candle,
+}
+
+impl LstmKernel {
+    /// Whether training runs the temporal model's layers fused.
+    pub fn fuses_temporal(self) -> bool {
+        matches!(self, Self::Fused | Self::FusedTemporal)
+    }
+
+    /// Whether training runs the IMU encoder's layers fused.
+    pub fn fuses_imu_encoder(self) -> bool {
+        self == Self::Fused
+    }
 }
 
 thread_local! {
@@ -350,36 +365,52 @@ pub struct LstmWeights {
 }
 
 impl LstmWeights {
-    /// The tensors of layer `layer` at `vb` (the ones `candle_nn::lstm` made or loaded there).
+    /// The tensors of layer `layer` at `vb` (the ones `candle_nn::lstm` made or loaded there;
+    /// `direction` picks the `_reverse` names of a bidirectional layer's backward half).
     pub fn new(
         vb: &candle_nn::VarBuilder,
         in_dim: usize,
         hidden: usize,
         layer: usize,
+        direction: candle_nn::rnn::Direction,
     ) -> candle_core::Result<Self> {
+        let suffix = match direction {
+            candle_nn::rnn::Direction::Forward => "",
+            candle_nn::rnn::Direction::Backward => "_reverse",
+        };
         Ok(Self {
-            w_ih: vb.get((4 * hidden, in_dim), &format!("weight_ih_l{layer}"))?,
-            w_hh: vb.get((4 * hidden, hidden), &format!("weight_hh_l{layer}"))?,
-            b_ih: vb.get(4 * hidden, &format!("bias_ih_l{layer}"))?,
-            b_hh: vb.get(4 * hidden, &format!("bias_hh_l{layer}"))?,
+            w_ih: vb.get((4 * hidden, in_dim), &format!("weight_ih_l{layer}{suffix}"))?,
+            w_hh: vb.get((4 * hidden, hidden), &format!("weight_hh_l{layer}{suffix}"))?,
+            b_ih: vb.get(4 * hidden, &format!("bias_ih_l{layer}{suffix}"))?,
+            b_hh: vb.get(4 * hidden, &format!("bias_hh_l{layer}{suffix}"))?,
         })
     }
 
     /// A window `(B, T, input)` from `(h, c)` through this layer: the input projections of
     /// every step in one product, then [`LstmSequence`]. Returns the hidden states `(B, T, H)`
-    /// and the last `(h, c)`.
+    /// and the last `(h, c)`. With `bias_in_product` the biases join the product as one more
+    /// row (faster to differentiate than a broadcast add; other float sums, so the temporal
+    /// model, whose fused training the shipped VIO models used, keeps the add).
     pub fn sequence(
         &self,
         xs: &Tensor,
         state: &candle_nn::rnn::LSTMState,
+        bias_in_product: bool,
     ) -> candle_core::Result<(Tensor, candle_nn::rnn::LSTMState)> {
         let (b, t, in_dim) = xs.dims3()?;
         let hidden = self.w_hh.dim(1)?;
-        let projected = xs
-            .reshape((b * t, in_dim))?
-            .matmul(&self.w_ih.t()?)?
-            .broadcast_add(&(&self.b_ih + &self.b_hh)?)?
-            .reshape((b, t, 4 * hidden))?;
+        let rows = xs.reshape((b * t, in_dim))?;
+        let bias = (&self.b_ih + &self.b_hh)?;
+        let projected = if bias_in_product {
+            // The biases as one more row of the product (on a column of ones): their gradient
+            // is then that product's too, instead of a sum over the rows of a broadcast.
+            let ones = Tensor::ones((b * t, 1), xs.dtype(), xs.device())?;
+            let weights = Tensor::cat(&[&self.w_ih.t()?, &bias.unsqueeze(0)?], 0)?;
+            Tensor::cat(&[&rows, &ones], 1)?.matmul(&weights)?
+        } else {
+            rows.matmul(&self.w_ih.t()?)?.broadcast_add(&bias)?
+        }
+        .reshape((b, t, 4 * hidden))?;
         let state0 = Tensor::cat(&[&state.h, &state.c], 1)?;
         let out = projected.apply_op3(
             &self.w_hh.contiguous()?,

@@ -86,6 +86,7 @@ impl TemporalLstm {
                 in_dim,
                 cfg.hidden_dim,
                 l,
+                candle_nn::rnn::Direction::Forward,
             )?);
         }
         Ok(Self {
@@ -144,11 +145,11 @@ impl TemporalLstm {
                 x = super::dropout(&x, p, rng)?;
             }
             let fused = train.is_some()
-                && super::fused_lstm::lstm_kernel() == super::fused_lstm::LstmKernel::Fused
+                && super::fused_lstm::lstm_kernel().fuses_temporal()
                 && x.device().is_cpu()
                 && x.dim(1)? > 0;
             if fused {
-                let (hs, last) = self.weights[l].sequence(&x, s)?;
+                let (hs, last) = self.weights[l].sequence(&x, s, false)?;
                 next.push(last);
                 x = hs;
                 continue;

@@ -278,9 +278,10 @@ pub struct Recipe {
     /// their recipes name so that they still give the shipped weights bit for bit).
     #[serde(default, skip_serializing_if = "is_default_conv_forward")]
     pub conv_forward: crate::model::conv::ConvForward,
-    /// How training runs the temporal LSTM (default `fused`, one op per layer and window;
-    /// `candle`: candle's step by step, as the shipped models trained, which their recipes
-    /// name).
+    /// How training runs the LSTMs (default `fused`: the temporal model's and the IMU
+    /// encoder's, one op per layer and window; `fused-temporal`: the temporal model's only, the
+    /// IMU encoder's candle's step by step, as `vio-imu` trained; `candle`: both candle's, as
+    /// most shipped models trained). The shipped recipes name theirs.
     #[serde(default, skip_serializing_if = "is_default_lstm_kernel")]
     pub lstm_kernel: crate::model::fused_lstm::LstmKernel,
     /// How the best epoch is chosen (default: the lowest validation loss).
