@@ -521,12 +521,60 @@ impl<'a> Stepper<'a> {
         &mut self,
         models: &mut [ModelRunner],
     ) -> Option<Result<FrameResult, PipelineError>> {
+        self.step_remembering(models, None)
+    }
+
+    fn step_remembering(
+        &mut self,
+        models: &mut [ModelRunner],
+        memo: Option<&mut TrunkMemo>,
+    ) -> Option<Result<FrameResult, PipelineError>> {
         let dp = match self.pairs.next()? {
             Ok(dp) => dp,
             Err(e) => return Some(Err(e.into())),
         };
-        Some(step_models(dp, models, &self.device))
+        Some(step_models(dp, models, &self.device, memo))
     }
+}
+
+/// Encoder trunk features of a sequence's clean pairs, kept from one run to the next: the
+/// drift checkpoint runs the same validation drives after every epoch, and a frozen encoder
+/// (the same weights, so the same fingerprint) gives the same features each time. Keyed by the
+/// encoder's fingerprint and the pair's frame indices; an encoder whose weights moved has
+/// another fingerprint and is encoded again.
+#[derive(Debug, Default)]
+pub struct TrunkMemo {
+    features: std::collections::HashMap<((Modality, u64), usize, usize), candle_core::Tensor>,
+}
+
+impl TrunkMemo {
+    /// Trunk features held (one per encoder and pair).
+    pub fn len(&self) -> usize {
+        self.features.len()
+    }
+
+    /// Whether nothing is held yet.
+    pub fn is_empty(&self) -> bool {
+        self.features.is_empty()
+    }
+}
+
+/// [`run`] without degradations, the encoders' trunk features read from `memo` where an
+/// earlier run of the same sequence left them and written to it where not: the same results
+/// bit for bit as `run` with [`DegradeConfig::clean`].
+pub fn run_clean_remembering(
+    seq: &dyn Sequence,
+    models: &mut [ModelRunner],
+    seed: u64,
+    memo: &mut TrunkMemo,
+) -> Result<Vec<FrameRecord>, PipelineError> {
+    let stride = pairing_for(models)?.frame_stride.max(1);
+    let mut stepper = Stepper::new(seq, models, DegradeConfig::clean(seed))?;
+    let mut out = Vec::with_capacity(seq.frame_count().div_ceil(stride).saturating_sub(1));
+    while let Some(r) = stepper.step_remembering(models, Some(memo)) {
+        out.push(r?.into_record());
+    }
+    Ok(out)
 }
 
 /// Runs `models` over `seq` degraded by `degrade`, calling `on_frame` with each whole pair
@@ -568,7 +616,9 @@ fn step_models(
     dp: crate::degrade::DegradedPair,
     models: &mut [ModelRunner],
     device: &Device,
+    mut memo: Option<&mut TrunkMemo>,
 ) -> Result<FrameResult, PipelineError> {
+    let pair_key = (dp.pair.prev.index, dp.pair.curr.index);
     let mut frames = Vec::with_capacity(models.len());
     // Encoder features of this pair before the projections, shared by models with the same
     // encoder trunk (inference is deterministic up to the fusion, so sharing changes no
@@ -579,19 +629,28 @@ fn step_models(
         // the first model with that encoder.
         let mut inputs = ModelInputs::default();
         for key in &m.encoder_keys {
-            let f = match features.iter().find(|(k, _)| k == key) {
-                Some((_, f)) => f.clone(),
-                None => {
-                    let x = modality_input(&dp.pair, m.model.config(), key.0, device)?;
-                    let mut ctx = ForwardContext {
-                        train: false,
-                        temperature: 1.0,
-                        rng: &mut m.rng,
-                    };
-                    let f = m.model.encode_trunk(key.0, &x, &mut ctx)?.detach();
-                    features.push((*key, f.clone()));
-                    f
+            let remembered = memo
+                .as_deref()
+                .and_then(|memo| memo.features.get(&(*key, pair_key.0, pair_key.1)));
+            let f = if let Some((_, f)) = features.iter().find(|(k, _)| k == key) {
+                f.clone()
+            } else if let Some(f) = remembered {
+                features.push((*key, f.clone()));
+                f.clone()
+            } else {
+                let x = modality_input(&dp.pair, m.model.config(), key.0, device)?;
+                let mut ctx = ForwardContext {
+                    train: false,
+                    temperature: 1.0,
+                    rng: &mut m.rng,
+                };
+                let f = m.model.encode_trunk(key.0, &x, &mut ctx)?.detach();
+                features.push((*key, f.clone()));
+                if let Some(memo) = memo.as_deref_mut() {
+                    memo.features
+                        .insert((*key, pair_key.0, pair_key.1), f.clone());
                 }
+                f
             };
             inputs.cached_trunk.push((key.0, f));
         }

@@ -1,9 +1,12 @@
 //! The run loop: a model gives the same outputs alone as beside models that share its encoder
-//! features, and a runner's snapshot resumes its stream bit for bit.
+//! features, features remembered from an earlier run give the run's outputs, and a runner's
+//! snapshot resumes its stream bit for bit.
 
 use selectfusion::data::open_sequence;
 use selectfusion::degrade::DegradeConfig;
-use selectfusion::pipeline::{FrameResult, ModelFrame, ModelRunner, Stepper, run};
+use selectfusion::pipeline::{
+    FrameResult, ModelFrame, ModelRunner, Stepper, TrunkMemo, run, run_clean_remembering,
+};
 use std::path::PathBuf;
 
 const SEQUENCE: &str = "synthetic:driving?seed=103&frames=30&width=192&height=64&lidar=0";
@@ -49,6 +52,46 @@ fn a_model_alone_matches_itself_beside_models_sharing_its_encoders() {
             );
         }
     }
+}
+
+/// The drift checkpoint's passes: a clean run's encoder trunks remembered and read back give
+/// the plain run's outputs bit for bit, for the models that wrote them and for a model with
+/// other encoders (`vio-imu`'s visual-free trunk and `lvo-vision`'s are not the VIO fusions').
+#[test]
+fn remembered_trunks_give_the_plain_run_bit_for_bit() {
+    let seq = open_sequence(SEQUENCE, &Default::default()).unwrap();
+    let plain = |names: &[&str]| {
+        run(
+            seq.as_ref(),
+            &mut load(names),
+            DegradeConfig::clean(0),
+            |_| {},
+        )
+        .unwrap()
+    };
+    let mut memo = TrunkMemo::default();
+    for names in [
+        &["vio-hard"][..],
+        &["vio-hard"],
+        &["vio-direct", "vio-imu"],
+        &["vio-vision"],
+    ] {
+        let expected = plain(names);
+        let remembered =
+            run_clean_remembering(seq.as_ref(), &mut load(names), 0, &mut memo).unwrap();
+        assert_eq!(remembered.len(), expected.len());
+        for (a, b) in remembered.iter().zip(&expected) {
+            for (i, name) in names.iter().enumerate() {
+                assert!(
+                    same(&a.models[i], &b.models[i]),
+                    "{name}: pair {} differs with remembered trunks",
+                    a.pair.index
+                );
+            }
+        }
+    }
+    // One visual and one inertial trunk per pair: the VIO models share both encoders.
+    assert_eq!(memo.len(), 2 * plain(&["vio-imu"]).len());
 }
 
 #[test]

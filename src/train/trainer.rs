@@ -394,6 +394,33 @@ struct CachedData {
     recipe: String,
     train: Dataset,
     validation: Dataset,
+    /// The drift checkpoint's validation drives, opened by the first recipe that runs them:
+    /// their frames and the encoders' trunk features, made in the first pass and read back in
+    /// the later ones (the next recipe's included; a trunk whose weights differ is encoded
+    /// again, [`crate::pipeline::TrunkMemo`]).
+    drives: Option<ValidationDrives>,
+}
+
+/// The validation drives of the drift checkpoint, each with its remembered trunk features.
+struct ValidationDrives {
+    sequences: Vec<MemoSequence>,
+    trunks: Vec<crate::pipeline::TrunkMemo>,
+}
+
+impl ValidationDrives {
+    fn open(recipe: &Recipe) -> Result<Self> {
+        let sequences: Vec<MemoSequence> = recipe
+            .data
+            .validation
+            .iter()
+            .map(|spec| {
+                let seq = crate::data::open_sequence(spec, &recipe.data.open)?;
+                Ok(MemoSequence::new(seq, KEPT_DRIVE_BYTES))
+            })
+            .collect::<Result<_>>()?;
+        let trunks = sequences.iter().map(|_| Default::default()).collect();
+        Ok(Self { sequences, trunks })
+    }
 }
 
 impl DataCache {
@@ -409,7 +436,7 @@ impl DataCache {
         key: String,
         recipe: &str,
         build: impl FnOnce() -> Result<(Dataset, Dataset)>,
-    ) -> Result<(&CachedData, bool)> {
+    ) -> Result<(&mut CachedData, bool)> {
         let held = self.last.as_ref().is_some_and(|c| c.key == key);
         match (held, &mut self.last) {
             (true, Some(c)) => Ok((c, true)),
@@ -421,6 +448,7 @@ impl DataCache {
                     recipe: recipe.to_owned(),
                     train,
                     validation,
+                    drives: None,
                 });
                 Ok((c, false))
             }
@@ -490,8 +518,14 @@ const KEPT_DRIVE_BYTES: usize = 256 << 20;
 
 /// Mean KITTI t_rel (%) of the checkpoint at `weights` over the recipe's validation sequences,
 /// each run clean through the streaming pipeline (the estimate integrated from its first
-/// ground-truth pose), as `evaluate` measures it.
-fn validation_drift(recipe: &Recipe, weights: &Path, drives: &[MemoSequence]) -> Result<f64> {
+/// ground-truth pose), as `evaluate` measures it. `memos` (one per drive) keep the encoders'
+/// trunk features from one pass to the next, so a frozen encoder encodes each drive once.
+fn validation_drift(
+    recipe: &Recipe,
+    weights: &Path,
+    drives: &[MemoSequence],
+    memos: &mut [crate::pipeline::TrunkMemo],
+) -> Result<f64> {
     use rayon::prelude::*;
     // The sequences side by side, each on its own thread with its own copy of the model (a
     // sequence's frames run one after another): with three validation drives on two cores
@@ -501,7 +535,8 @@ fn validation_drift(recipe: &Recipe, weights: &Path, drives: &[MemoSequence]) ->
         .validation
         .par_iter()
         .zip(drives)
-        .map(|(spec, seq)| -> Result<Option<f64>> {
+        .zip(memos)
+        .map(|((spec, seq), memo)| -> Result<Option<f64>> {
             let invalid = |e: crate::pipeline::PipelineError| TrainError::Validation {
                 sequence: spec.clone(),
                 source: Box::new(e),
@@ -516,9 +551,8 @@ fn validation_drift(recipe: &Recipe, weights: &Path, drives: &[MemoSequence]) ->
             // Each sequence from a fresh start: zero temporal state, no estimate carried over.
             runner.reset(recipe.seed).map_err(invalid)?;
             let models = std::slice::from_mut(&mut runner);
-            let results =
-                crate::pipeline::run(seq, models, DegradeConfig::clean(recipe.seed), |_| {})
-                    .map_err(invalid)?;
+            let results = crate::pipeline::run_clean_remembering(seq, models, recipe.seed, memo)
+                .map_err(invalid)?;
             let metrics = crate::analysis::model_metrics(&results, models, &Default::default());
             Ok(match metrics.first().map(|m| &m.errors) {
                 Some(crate::analysis::TaskErrors::Odometry {
@@ -987,23 +1021,18 @@ pub fn train_sharing_data(
             recipe.name, cached.recipe
         ));
     }
-    let (train_set, val_set) = (&cached.train, &cached.validation);
+    if recipe.checkpoint == super::Checkpoint::ValidationDrift && cached.drives.is_none() {
+        cached.drives = Some(ValidationDrives::open(recipe)?);
+    }
+    let CachedData {
+        train: train_set,
+        validation: val_set,
+        drives,
+        ..
+    } = cached;
+    let (train_set, val_set) = (&*train_set, &*val_set);
     let mut opt = optimiser(recipe, &varmap)?;
     let mut best = log.best;
-    // The validation drives of the drift checkpoint, opened once: their frames and windows
-    // are made in the first pass and read back in the later ones.
-    let drives: Vec<MemoSequence> = match recipe.checkpoint {
-        super::Checkpoint::ValidationDrift => recipe
-            .data
-            .validation
-            .iter()
-            .map(|spec| {
-                let seq = crate::data::open_sequence(spec, &recipe.data.open)?;
-                Ok(MemoSequence::new(seq, KEPT_DRIVE_BYTES))
-            })
-            .collect::<Result<_>>()?,
-        super::Checkpoint::ValidationLoss => Vec::new(),
-    };
     for epoch in log.epochs.len()..recipe.epochs {
         let start = Instant::now();
         let sums = train_epoch(
@@ -1042,7 +1071,16 @@ pub fn train_sharing_data(
             Some(match recipe.checkpoint {
                 super::Checkpoint::ValidationLoss => val_loss,
                 super::Checkpoint::ValidationDrift => {
-                    let t_rel = validation_drift(recipe, &files.last, &drives)?;
+                    let drives = drives.as_mut().ok_or_else(|| TrainError::NoData {
+                        sequences: recipe.data.validation.join(","),
+                        message: "the validation drives were not opened".into(),
+                    })?;
+                    let t_rel = validation_drift(
+                        recipe,
+                        &files.last,
+                        &drives.sequences,
+                        &mut drives.trunks,
+                    )?;
                     e.val_t_rel = Some(t_rel);
                     // The epoch's time includes running the validation sequences.
                     e.seconds = start.elapsed().as_secs_f64();
