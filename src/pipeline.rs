@@ -568,13 +568,13 @@ pub fn run_clean_remembering(
     seed: u64,
     memo: &mut TrunkMemo,
 ) -> Result<Vec<FrameRecord>, PipelineError> {
-    let stride = pairing_for(models)?.frame_stride.max(1);
-    let mut stepper = Stepper::new(seq, models, DegradeConfig::clean(seed))?;
-    let mut out = Vec::with_capacity(seq.frame_count().div_ceil(stride).saturating_sub(1));
-    while let Some(r) = stepper.step_remembering(models, Some(memo)) {
-        out.push(r?.into_record());
-    }
-    Ok(out)
+    run_loop(
+        seq,
+        models,
+        DegradeConfig::clean(seed),
+        &mut Callback(|_: &FrameResult| {}),
+        Some(memo),
+    )
 }
 
 /// Runs `models` over `seq` degraded by `degrade`, calling `on_frame` with each whole pair
@@ -596,12 +596,24 @@ pub fn run_into(
     degrade: DegradeConfig,
     sink: &mut dyn FrameSink,
 ) -> Result<Vec<FrameRecord>, PipelineError> {
+    run_loop(seq, models, degrade, sink, None)
+}
+
+/// The loop of [`run_into`] and [`run_clean_remembering`]: `memo`, where given, holds the
+/// trunk features between runs.
+fn run_loop(
+    seq: &dyn Sequence,
+    models: &mut [ModelRunner],
+    degrade: DegradeConfig,
+    sink: &mut dyn FrameSink,
+    mut memo: Option<&mut TrunkMemo>,
+) -> Result<Vec<FrameRecord>, PipelineError> {
     let stride = pairing_for(models)?.frame_stride.max(1);
     let mut stepper = Stepper::new(seq, models, degrade)?;
     // One result per pair (fewer where frames are dropped): reserved once, so a long run's
     // results do not carry a doubling vector's slack.
     let mut out = Vec::with_capacity(seq.frame_count().div_ceil(stride).saturating_sub(1));
-    while let Some(r) = stepper.step(models) {
+    while let Some(r) = stepper.step_remembering(models, memo.as_deref_mut()) {
         let r = r?;
         sink.frame(&r).map_err(|source| PipelineError::Sink {
             frame: r.pair.curr.index,
@@ -629,12 +641,10 @@ fn step_models(
         // the first model with that encoder.
         let mut inputs = ModelInputs::default();
         for key in &m.encoder_keys {
-            let remembered = memo
-                .as_deref()
-                .and_then(|memo| memo.features.get(&(*key, pair_key.0, pair_key.1)));
+            let memo_key = (*key, pair_key.0, pair_key.1);
             let f = if let Some((_, f)) = features.iter().find(|(k, _)| k == key) {
                 f.clone()
-            } else if let Some(f) = remembered {
+            } else if let Some(f) = memo.as_deref().and_then(|m| m.features.get(&memo_key)) {
                 features.push((*key, f.clone()));
                 f.clone()
             } else {
@@ -647,8 +657,7 @@ fn step_models(
                 let f = m.model.encode_trunk(key.0, &x, &mut ctx)?.detach();
                 features.push((*key, f.clone()));
                 if let Some(memo) = memo.as_deref_mut() {
-                    memo.features
-                        .insert((*key, pair_key.0, pair_key.1), f.clone());
+                    memo.features.insert(memo_key, f.clone());
                 }
                 f
             };

@@ -55,8 +55,8 @@ fn a_model_alone_matches_itself_beside_models_sharing_its_encoders() {
 }
 
 /// The drift checkpoint's passes: a clean run's encoder trunks remembered and read back give
-/// the plain run's outputs bit for bit, for the models that wrote them and for a model with
-/// other encoders (`vio-imu`'s visual-free trunk and `lvo-vision`'s are not the VIO fusions').
+/// the plain run's outputs bit for bit, for the model that wrote them and for other models
+/// reading them (`vio-imu` and `vio-vision` hold the fusions' encoders, one each).
 #[test]
 fn remembered_trunks_give_the_plain_run_bit_for_bit() {
     let seq = open_sequence(SEQUENCE, &Default::default()).unwrap();

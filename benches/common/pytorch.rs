@@ -22,17 +22,16 @@ fn reference(case: &str, threads: usize, mode: &str) -> Result<(Command, String)
 
 /// The reference's result for `case`, or why it did not run.
 pub fn run(case: &str, threads: usize) -> Result<serde_json::Value, String> {
-    let script = SCRIPT;
     let (mut command, python) = reference(case, threads, "--json")?;
     let out = command.output().map_err(|e| format!("{python}: {e}"))?;
     if !out.status.success() {
         let err = String::from_utf8_lossy(&out.stderr);
         let last = err.lines().last().unwrap_or("no output");
-        return Err(format!("{script} {case}: {last}"));
+        return Err(format!("{SCRIPT} {case}: {last}"));
     }
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().last().unwrap_or("");
-    serde_json::from_str(line).map_err(|e| format!("{script} {case}: {e} in {line:?}"))
+    serde_json::from_str(line).map_err(|e| format!("{SCRIPT} {case}: {e} in {line:?}"))
 }
 
 /// The reference's `ms` for `case`, or why there is none.
@@ -73,7 +72,6 @@ impl Server {
     /// case and taken its warm-up step; the reasons [`run`] gives where it cannot.
     pub fn start(case: &str, threads: usize) -> Result<Self, String> {
         use std::io::BufRead;
-        let script = SCRIPT;
         let (mut command, python) = reference(case, threads, "--serve")?;
         let mut child = command
             .stdin(std::process::Stdio::piped())
@@ -83,7 +81,7 @@ impl Server {
             .map_err(|e| format!("{python}: {e}"))?;
         let stderr = drain(child.stderr.take());
         let (Some(stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else {
-            return Err(format!("{script} {case} --serve: no pipes"));
+            return Err(format!("{SCRIPT} {case} --serve: no pipes"));
         };
         let mut server = Self {
             child,
@@ -96,7 +94,7 @@ impl Server {
             let _ = server.child.kill();
             let err = stderr.join().unwrap_or_default();
             let last = err.lines().last().unwrap_or("no output");
-            return Err(format!("{script} {case} --serve: {last}"));
+            return Err(format!("{SCRIPT} {case} --serve: {last}"));
         }
         Ok(server)
     }

@@ -1021,16 +1021,24 @@ pub fn train_sharing_data(
             recipe.name, cached.recipe
         ));
     }
-    if recipe.checkpoint == super::Checkpoint::ValidationDrift && cached.drives.is_none() {
-        cached.drives = Some(ValidationDrives::open(recipe)?);
-    }
     let CachedData {
         train: train_set,
         validation: val_set,
-        drives,
+        drives: held_drives,
         ..
     } = cached;
     let (train_set, val_set) = (&*train_set, &*val_set);
+    // The drift checkpoint's validation drives (none for the validation loss), opened by the
+    // first recipe of these sets that needs them.
+    let mut drives = match recipe.checkpoint {
+        super::Checkpoint::ValidationDrift => {
+            if held_drives.is_none() {
+                *held_drives = Some(ValidationDrives::open(recipe)?);
+            }
+            held_drives.as_mut()
+        }
+        super::Checkpoint::ValidationLoss => None,
+    };
     let mut opt = optimiser(recipe, &varmap)?;
     let mut best = log.best;
     for epoch in log.epochs.len()..recipe.epochs {
@@ -1068,13 +1076,9 @@ pub fn train_sharing_data(
         let measure = if epoch + 1 < recipe.checkpoint_from {
             None
         } else {
-            Some(match recipe.checkpoint {
-                super::Checkpoint::ValidationLoss => val_loss,
-                super::Checkpoint::ValidationDrift => {
-                    let drives = drives.as_mut().ok_or_else(|| TrainError::NoData {
-                        sequences: recipe.data.validation.join(","),
-                        message: "the validation drives were not opened".into(),
-                    })?;
+            Some(match &mut drives {
+                None => val_loss,
+                Some(drives) => {
                     let t_rel = validation_drift(
                         recipe,
                         &files.last,
