@@ -29,6 +29,31 @@ fn same_seed_same_frames_other_seed_other_world() {
 }
 
 #[test]
+fn an_imu_seed_draws_the_imu_errors_anew_and_keeps_the_world() {
+    let mut s = spec(World::Driving, 5, 30);
+    s.lidar = false;
+    let base = s.build().unwrap();
+    let mut other = s.clone();
+    other.imu_seed = Some(77);
+    let other = other.build().unwrap();
+    let mut same = s.clone();
+    same.imu_seed = Some(5);
+    let same = same.build().unwrap();
+    let f = base.frames_from(20).next().unwrap().unwrap();
+    let g = other.frames_from(20).next().unwrap().unwrap();
+    assert_eq!(f.image, g.image);
+    assert_eq!(base.ground_truth_all(), other.ground_truth_all());
+    assert_ne!(base.imu_all()[5], other.imu_all()[5]);
+    // The world seed's own value gives the world seed's IMU.
+    assert_eq!(base.imu_all(), same.imu_all());
+    // The spec string carries it and reads back.
+    let text = "synthetic:driving?seed=5&frames=30&width=96&height=32&imu_seed=77";
+    let parsed = SyntheticSpec::parse(text).unwrap();
+    assert_eq!(parsed.imu_seed, Some(77));
+    assert!(parsed.to_spec_string().ends_with("&imu_seed=77"));
+}
+
+#[test]
 fn an_800_frame_drive_is_kitti_like() {
     let mut s = spec(World::Driving, 0, 800);
     s.lidar = false;

@@ -63,7 +63,8 @@ pub const DRIVING_HFOV_DEG: f64 = 81.0;
 /// Room camera horizontal field of view, degrees (7-Scenes Kinect: 585 px focal at 640 px).
 pub const ROOM_HFOV_DEG: f64 = 57.3;
 
-/// A synthetic sequence request: `synthetic:<world>?seed=N&frames=N&width=W&height=H&trajectory=PATH&take=K`.
+/// A synthetic sequence request:
+/// `synthetic:<world>?seed=N&frames=N&width=W&height=H&trajectory=PATH&take=K&imu_seed=N`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SyntheticSpec {
     /// World kind.
@@ -82,6 +83,9 @@ pub struct SyntheticSpec {
     pub take: u64,
     /// Render LIDAR scans (driving only).
     pub lidar: bool,
+    /// Seed of the IMU's noise and turn-on biases; `None`: the world seed. Another value keeps
+    /// the world, the motion and every image, and draws only the IMU's errors anew.
+    pub imu_seed: Option<u64>,
 }
 
 impl SyntheticSpec {
@@ -100,6 +104,7 @@ impl SyntheticSpec {
             trajectory: None,
             take: 0,
             lidar: world == World::Driving,
+            imu_seed: None,
         }
     }
 
@@ -139,9 +144,10 @@ impl SyntheticSpec {
                 "take" => s.take = num(v)?,
                 "lidar" => s.lidar = matches!(v, "1" | "true" | "yes"),
                 "trajectory" => s.trajectory = Some(PathBuf::from(v)),
+                "imu_seed" => s.imu_seed = Some(num(v)?),
                 other => {
                     return Err(bad(format!(
-                        "unknown key '{other}' (valid: seed, frames, width, height, take, lidar, trajectory)"
+                        "unknown key '{other}' (valid: seed, frames, width, height, take, lidar, trajectory, imu_seed)"
                     )));
                 }
             }
@@ -169,6 +175,9 @@ impl SyntheticSpec {
         }
         if let Some(t) = &self.trajectory {
             s.push_str(&format!("&trajectory={}", t.display()));
+        }
+        if let Some(imu_seed) = self.imu_seed {
+            s.push_str(&format!("&imu_seed={imu_seed}"));
         }
         s
     }
@@ -219,7 +228,7 @@ impl SyntheticSequence {
             t_end,
             SYNTHETIC_IMU_RATE_HZ,
             &noise,
-            rng_for(spec.seed, "imu", spec.take),
+            rng_for(spec.imu_seed.unwrap_or(spec.seed), "imu", spec.take),
         );
         let name = match spec.world {
             World::Driving => format!("driving-s{}", spec.seed),
