@@ -378,6 +378,7 @@ fn lidar_depth_and_other_imu_types_change_their_sensor_only() {
         (Degradation::DepthNoise, "depth"),
         (Degradation::ImuScale, "imu"),
         (Degradation::ImuBiasDrift, "imu"),
+        (Degradation::ImuBias, "imu"),
         (Degradation::ImuSaturation, "imu"),
         (Degradation::ImuDropout, "imu"),
         (Degradation::ImageNoise, "image"),
@@ -491,4 +492,51 @@ fn presets_cli_syntax_files_and_errors() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("d.toml") && e.contains("snow"), "{e}");
+}
+
+#[test]
+fn imu_bias_adds_one_offset_per_pair_with_the_turn_on_spread() {
+    let mut spec = SyntheticSpec::new(World::Driving, 21, 201);
+    spec.width = 32;
+    spec.height = 16;
+    spec.lidar = false;
+    let s = spec.build().unwrap();
+    let clean = clean_pairs(&s);
+    // Severity 3: twice the turn-on standard deviations (2e-3 rad/s, 0.03 m/s^2 per axis).
+    let out = run(&s, always(Degradation::ImuBias, 3));
+    let mut gyro_sq = 0.0;
+    let mut accel_sq = 0.0;
+    let mut n = 0.0;
+    for (a, b) in out.iter().zip(&clean) {
+        let reported = a
+            .applied
+            .iter()
+            .find_map(|x| match x.detail {
+                Detail::GyroBias { bias_rad_per_s } if x.kind == Degradation::ImuBias => {
+                    Some(bias_rad_per_s)
+                }
+                _ => None,
+            })
+            .expect("every pair reports its bias");
+        let dg0 = a.pair.imu_window[0].gyro_rad_per_s - b.imu_window[0].gyro_rad_per_s;
+        let da0 = a.pair.imu_window[0].accel_m_per_s2 - b.imu_window[0].accel_m_per_s2;
+        for (x, y) in a.pair.imu_window.iter().zip(&b.imu_window) {
+            assert!((x.gyro_rad_per_s - y.gyro_rad_per_s - dg0).norm() < 1e-12);
+            assert!((x.accel_m_per_s2 - y.accel_m_per_s2 - da0).norm() < 1e-12);
+        }
+        for i in 0..3 {
+            assert!((dg0[i] - reported[i]).abs() < 1e-12);
+        }
+        gyro_sq += dg0.norm_squared();
+        accel_sq += da0.norm_squared();
+        n += 3.0;
+    }
+    // 600 draws per sensor: the sample standard deviation within 10% of the model's.
+    let gyro_std = (gyro_sq / n).sqrt();
+    let accel_std = (accel_sq / n).sqrt();
+    assert!((gyro_std / 4e-3 - 1.0).abs() < 0.1, "gyro std {gyro_std}");
+    assert!(
+        (accel_std / 0.06 - 1.0).abs() < 0.1,
+        "accel std {accel_std}"
+    );
 }

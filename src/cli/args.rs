@@ -111,7 +111,7 @@ pub struct DegradeArgs {
     /// `occlusion=0.1,imu-noise=0.05:3,blur=1@100-200`. Severity 1-5, 3 = the paper's setting.
     /// Names: occlusion, blur, missing-image, imu-noise, imu-missing, spatial-misalignment,
     /// temporal-misalignment, image-noise, brightness, darkness, frozen-frame, frame-drop,
-    /// imu-scale, imu-bias-drift, imu-saturation, imu-dropout, lidar-point-dropout,
+    /// imu-scale, imu-bias-drift, imu-bias, imu-saturation, imu-dropout, lidar-point-dropout,
     /// lidar-beam-dropout, lidar-noise, depth-holes, depth-noise.
     #[arg(long)]
     degrade: Option<String>,

@@ -49,6 +49,9 @@ pub enum Degradation {
     ImuScale,
     /// IMU biases drifting linearly from the degradation's onset.
     ImuBiasDrift,
+    /// Constant IMU biases drawn afresh for the pair, Gaussian per axis: another unit's
+    /// turn-on biases (the synthetic IMU's own are drawn once per drive).
+    ImuBias,
     /// IMU saturation: readings clipped to a range.
     ImuSaturation,
     /// Raw IMU samples dropped inside the window (the window is re-interpolated).
@@ -88,7 +91,7 @@ pub const PAPER_SEVERITY: u8 = 3;
 
 impl Degradation {
     /// All types, the paper's seven first.
-    pub const ALL: [Degradation; 21] = [
+    pub const ALL: [Degradation; 22] = [
         Self::Occlusion,
         Self::Blur,
         Self::MissingImage,
@@ -103,6 +106,7 @@ impl Degradation {
         Self::FrameDrop,
         Self::ImuScale,
         Self::ImuBiasDrift,
+        Self::ImuBias,
         Self::ImuSaturation,
         Self::ImuDropout,
         Self::LidarPointDropout,
@@ -139,6 +143,7 @@ impl Degradation {
             Self::FrameDrop => "frame-drop",
             Self::ImuScale => "imu-scale",
             Self::ImuBiasDrift => "imu-bias-drift",
+            Self::ImuBias => "imu-bias",
             Self::ImuSaturation => "imu-saturation",
             Self::ImuDropout => "imu-dropout",
             Self::LidarPointDropout => "lidar-point-dropout",
@@ -176,6 +181,7 @@ impl Degradation {
             | Self::TemporalMisalignment
             | Self::ImuScale
             | Self::ImuBiasDrift
+            | Self::ImuBias
             | Self::ImuSaturation
             | Self::ImuDropout => Target::Imu,
             Self::LidarPointDropout | Self::LidarBeamDropout | Self::LidarNoise => Target::Lidar,
@@ -212,6 +218,9 @@ impl Degradation {
             Self::ImuScale => [0.01, 0.02, 0.05, 0.1, 0.2],
             // Gyro bias drift rate, rad/s per second (accel: x 50 m/s^2 per second).
             Self::ImuBiasDrift => [0.0005, 0.001, 0.002, 0.005, 0.01],
+            // Standard deviation as a multiple of an ADIS16448's turn-on biases (the synthetic
+            // IMU's: 2e-3 rad/s gyro, 0.03 m/s^2 accel, per axis).
+            Self::ImuBias => [0.5, 1.0, 2.0, 3.0, 4.0],
             // Gyro range, rad/s (accel range = 8 x this, m/s^2, floored at 4).
             Self::ImuSaturation => [2.0, 1.0, 0.5, 0.3, 0.15],
             // Fraction of raw samples dropped.

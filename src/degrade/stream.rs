@@ -506,7 +506,7 @@ impl<'a> Degrader<'a> {
     }
 
     /// The degradations that act on the resampled window, in order: a missing window ends
-    /// there; then noise, spatial misalignment, per-sample zeroing, scale, bias drift,
+    /// there; then noise, biases, spatial misalignment, per-sample zeroing, scale, bias drift,
     /// saturation.
     fn degrade_window(&self, window: &mut [ImuSample], k: usize, applied: &mut Vec<Applied>) {
         use Degradation::*;
@@ -520,6 +520,16 @@ impl<'a> Degrader<'a> {
             let b = sx::imu_noise(window, ImuNoise.magnitude(s), &mut self.rng(ImuNoise, k));
             note(
                 ImuNoise,
+                s,
+                Detail::GyroBias {
+                    bias_rad_per_s: [b.x, b.y, b.z],
+                },
+            );
+        }
+        if let Some(s) = self.active(ImuBias, k) {
+            let b = sx::imu_bias(window, ImuBias.magnitude(s), &mut self.rng(ImuBias, k));
+            note(
+                ImuBias,
                 s,
                 Detail::GyroBias {
                     bias_rad_per_s: [b.x, b.y, b.z],
