@@ -218,8 +218,8 @@ impl Degradation {
             Self::ImuScale => [0.01, 0.02, 0.05, 0.1, 0.2],
             // Gyro bias drift rate, rad/s per second (accel: x 50 m/s^2 per second).
             Self::ImuBiasDrift => [0.0005, 0.001, 0.002, 0.005, 0.01],
-            // Standard deviation as a multiple of an ADIS16448's turn-on biases (the synthetic
-            // IMU's: 2e-3 rad/s gyro, 0.03 m/s^2 accel, per axis).
+            // Standard deviation as a multiple of the synthetic IMU's turn-on biases
+            // (`TURN_ON_GYRO_BIAS_RAD_PER_S`, `TURN_ON_ACCEL_BIAS_M_PER_S2`).
             Self::ImuBias => [0.5, 1.0, 2.0, 3.0, 4.0],
             // Gyro range, rad/s (accel range = 8 x this, m/s^2, floored at 4).
             Self::ImuSaturation => [2.0, 1.0, 0.5, 0.3, 0.15],

@@ -1,5 +1,6 @@
 //! IMU, LIDAR and depth degradations.
 
+use crate::data::synthetic::{TURN_ON_ACCEL_BIAS_M_PER_S2, TURN_ON_GYRO_BIAS_RAD_PER_S, normal3};
 use crate::sensors::{DepthImage, ImuSample, LidarScan, RangeProjection};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::Rng;
@@ -23,23 +24,12 @@ pub fn imu_noise(window: &mut [ImuSample], scale: f64, rng: &mut impl Rng) -> Ve
     bias
 }
 
-/// Gyro turn-on bias standard deviation per axis of the synthetic IMU (ADIS16448-like), rad/s.
-pub const TURN_ON_GYRO_BIAS_RAD_PER_S: f64 = 2e-3;
-/// Accelerometer turn-on bias standard deviation per axis, m/s^2.
-pub const TURN_ON_ACCEL_BIAS_M_PER_S2: f64 = 3e-2;
-
 /// Adds constant gyro and accelerometer biases, Gaussian per axis with `scale` times the
-/// turn-on standard deviations, to every sample of the window. Returns the gyro bias.
+/// synthetic IMU's turn-on standard deviations, to every sample of the window. Returns the
+/// gyro bias.
 pub fn imu_bias(window: &mut [ImuSample], scale: f64, rng: &mut impl Rng) -> Vector3<f64> {
-    let mut normal3 = || {
-        Vector3::new(
-            StandardNormal.sample(&mut *rng),
-            StandardNormal.sample(&mut *rng),
-            StandardNormal.sample(&mut *rng),
-        )
-    };
-    let gyro: Vector3<f64> = normal3() * (TURN_ON_GYRO_BIAS_RAD_PER_S * scale);
-    let accel: Vector3<f64> = normal3() * (TURN_ON_ACCEL_BIAS_M_PER_S2 * scale);
+    let gyro = normal3(rng) * (TURN_ON_GYRO_BIAS_RAD_PER_S * scale);
+    let accel = normal3(rng) * (TURN_ON_ACCEL_BIAS_M_PER_S2 * scale);
     for s in window.iter_mut() {
         s.gyro_rad_per_s += gyro;
         s.accel_m_per_s2 += accel;
@@ -59,11 +49,7 @@ pub fn imu_zero(window: &mut [ImuSample]) {
 /// `[0, max_deg]`. Returns `(axis, angle_deg)`.
 pub fn imu_misalign(window: &mut [ImuSample], max_deg: f64, rng: &mut impl Rng) -> ([f64; 3], f64) {
     let axis = loop {
-        let v: Vector3<f64> = Vector3::new(
-            StandardNormal.sample(rng),
-            StandardNormal.sample(rng),
-            StandardNormal.sample(rng),
-        );
+        let v = normal3(rng);
         if v.norm() > 1e-6 {
             break v.normalize();
         }

@@ -10,6 +10,10 @@ use rand_distr::{Distribution, StandardNormal};
 
 /// Gravity magnitude, m/s^2 (world z up).
 pub const GRAVITY_M_PER_S2: f64 = 9.81;
+/// Standard deviation per axis of the gyro's turn-on bias (an ADIS16448-like unit), rad/s.
+pub const TURN_ON_GYRO_BIAS_RAD_PER_S: f64 = 2e-3;
+/// Standard deviation per axis of the accelerometer's turn-on bias, m/s^2.
+pub const TURN_ON_ACCEL_BIAS_M_PER_S2: f64 = 3e-2;
 /// Differentiation step, seconds.
 const H_SECS: f64 = 1e-3;
 
@@ -67,7 +71,8 @@ pub struct ImuSimulator<R> {
     walk: (f64, f64),
 }
 
-fn normal3(rng: &mut impl Rng) -> Vector3<f64> {
+/// Three independent standard normal draws, x then y then z.
+pub fn normal3(rng: &mut impl Rng) -> Vector3<f64> {
     Vector3::new(
         StandardNormal.sample(rng),
         StandardNormal.sample(rng),
@@ -80,8 +85,8 @@ impl<R: Rng> ImuSimulator<R> {
     /// 0.03 m/s^2) from `rng`; the first sample is at time 0.
     pub fn new(noise: &ImuNoise, rate_hz: f64, mut rng: R) -> Self {
         let dt = 1.0 / rate_hz;
-        let gyro_bias = normal3(&mut rng) * 2e-3;
-        let accel_bias = normal3(&mut rng) * 3e-2;
+        let gyro_bias = normal3(&mut rng) * TURN_ON_GYRO_BIAS_RAD_PER_S;
+        let accel_bias = normal3(&mut rng) * TURN_ON_ACCEL_BIAS_M_PER_S2;
         Self {
             rng,
             gyro_bias,

@@ -12,7 +12,10 @@ pub mod texture;
 pub mod trajectory;
 mod windowed;
 
-pub use imu_sim::{GRAVITY_M_PER_S2, ImuSimulator, ideal_imu, imu_sample_count, simulate_imu};
+pub use imu_sim::{
+    GRAVITY_M_PER_S2, ImuSimulator, TURN_ON_ACCEL_BIAS_M_PER_S2, TURN_ON_GYRO_BIAS_RAD_PER_S,
+    ideal_imu, imu_sample_count, normal3, simulate_imu,
+};
 pub use render::{CameraRig, LidarRig, Lighting};
 
 use super::{
